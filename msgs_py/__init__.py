@@ -1,0 +1,1 @@
+"""msgs_py: the topic contract (topics.py) and fast numpy <-> ROS message conversions. No logic."""

@@ -1,0 +1,1 @@
+"""ROS-free cores of the node graph: safety, watchdogs, cropping/sampling, bag writing, rates."""
