@@ -100,7 +100,8 @@ def gripper_urdf(gripper: GripperConfig, gelsight: GelSightConfig) -> str:
   <joint name="{pad}_finger-{pad}_gelsight_pad" type="fixed"><parent link="{pad}_finger"/>
     <child link="{pad}_gelsight_pad"/>{_origin(pad_origin, PAD_ROTATIONS[pad])}</joint>""")
     parts.append("""
-  <link name="tcp"/>
+  <link name="tcp"><inertial><mass value="0.001"/>
+    <inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/></inertial></link>
   <joint name="tool0-tcp" type="fixed"><parent link="tool0"/><child link="tcp"/>""" +
                  _origin(np.array([0.0, 0.0, tcp_z])) + "</joint>")
     return "".join(parts)
