@@ -78,9 +78,7 @@ def msg_to_joint_state(msg: JointState, expected_names: Sequence[str] | None = N
         order = [names.index(name) for name in expected_names]
         names = list(expected_names)
         arrays = {k: (v[order] if v.size else v) for k, v in arrays.items()}
-    return JointStateData(
-        time_to_ns(msg.header.stamp), names, arrays["position"], arrays["velocity"], arrays["effort"]
-    )
+    return JointStateData(time_to_ns(msg.header.stamp), names, arrays["position"], arrays["velocity"], arrays["effort"])
 
 
 def pose_to_msg(

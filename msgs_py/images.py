@@ -29,9 +29,7 @@ def image_to_msg(array: np.ndarray, encoding: str, frame_id: str, stamp_ns: int 
     array = np.asarray(array)
     expected_ndim = 2 if channels == 1 else 3
     if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
-        raise ValueError(
-            f"{encoding} needs shape (H, W{'' if channels == 1 else f', {channels}'}), got {array.shape}"
-        )
+        raise ValueError(f"{encoding} needs shape (H, W{'' if channels == 1 else f', {channels}'}), got {array.shape}")
     if array.dtype != base:
         raise ValueError(f"{encoding} needs dtype {base}, got {array.dtype}")
     data = np.ascontiguousarray(array, dtype=base.newbyteorder("<"))

@@ -91,9 +91,7 @@ def _finite_rows(array: np.ndarray) -> np.ndarray:
     return np.isfinite(array).all(axis=1) if array.ndim == 2 else np.isfinite(array)
 
 
-def msg_to_xyz(
-    msg: PointCloud2, nan_policy: NanPolicy = "drop", dtype: np.dtype | type = np.float32
-) -> np.ndarray:
+def msg_to_xyz(msg: PointCloud2, nan_policy: NanPolicy = "drop", dtype: np.dtype | type = np.float32) -> np.ndarray:
     """(N, 3) array of x, y, z.
 
     ``nan_policy``: ``drop`` removes points with a non-finite coordinate, ``keep`` returns them,
@@ -228,9 +226,7 @@ def xyz_to_msg(
     return structured_to_msg(structured, frame_id, stamp_ns)
 
 
-def xyz_fields_to_msg(
-    xyz: np.ndarray, extra: dict[str, np.ndarray], frame_id: str, stamp_ns: int = 0
-) -> PointCloud2:
+def xyz_fields_to_msg(xyz: np.ndarray, extra: dict[str, np.ndarray], frame_id: str, stamp_ns: int = 0) -> PointCloud2:
     """PointCloud2 with float32 x, y, z plus extra scalar fields (e.g. ``rgb`` packed float32)."""
     xyz = np.asarray(xyz)
     names = ["x", "y", "z", *extra]

@@ -83,9 +83,7 @@ class SkillStatus:
     version: int = SCHEMA_VERSION
 
 
-MESSAGE_TYPES: dict[str, type] = {
-    cls.KIND: cls for cls in (TaskRequest, EpisodeEvent, SkillPlan, SkillStatus)
-}
+MESSAGE_TYPES: dict[str, type] = {cls.KIND: cls for cls in (TaskRequest, EpisodeEvent, SkillPlan, SkillStatus)}
 T = TypeVar("T")
 
 
@@ -181,7 +179,5 @@ def decode(msg: String | str, expected: type[T] | None = None) -> T:
         raise MessageFormatError("kind", f"expected {expected.KIND!r}, got {kind!r}")
     version = data.get("version")
     if version != SCHEMA_VERSION:
-        raise MessageFormatError(
-            "version", f"unsupported version {version!r} (this build reads {SCHEMA_VERSION})"
-        )
+        raise MessageFormatError("version", f"unsupported version {version!r} (this build reads {SCHEMA_VERSION})")
     return _from_dict(cls, data, "")

@@ -48,6 +48,8 @@ QOS: dict[str, QosSpec] = {
     "latched": QosSpec("reliable", "transient_local", 1),
     "events": QosSpec("reliable", "volatile", 100),
     "clock": QosSpec("reliable", "volatile", 1),
+    # recorder side: deep queue so bursts are not dropped
+    "record": QosSpec("reliable", "volatile", 200),
 }
 
 
@@ -59,13 +61,9 @@ def qos_profile(name_or_spec: str | QosSpec) -> Any:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=spec.depth,
-        reliability=ReliabilityPolicy.RELIABLE
-        if spec.reliability == "reliable"
-        else ReliabilityPolicy.BEST_EFFORT,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
         durability=(
-            DurabilityPolicy.TRANSIENT_LOCAL
-            if spec.durability == "transient_local"
-            else DurabilityPolicy.VOLATILE
+            DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == "transient_local" else DurabilityPolicy.VOLATILE
         ),
     )
 
@@ -124,9 +122,7 @@ CAMERA_DEPTH = TopicSpec(
 CAMERA_DEPTH_INFO = TopicSpec(
     "/camera/camera/depth/camera_info", _INFO, "sensor", CAMERA_DEPTH_FRAME, "depth intrinsics"
 )
-CAMERA_COLOR = TopicSpec(
-    "/camera/camera/color/image_raw", _IMAGE, "sensor", CAMERA_COLOR_FRAME, "D415 color, rgb8"
-)
+CAMERA_COLOR = TopicSpec("/camera/camera/color/image_raw", _IMAGE, "sensor", CAMERA_COLOR_FRAME, "D415 color, rgb8")
 CAMERA_COLOR_INFO = TopicSpec(
     "/camera/camera/color/camera_info", _INFO, "sensor", CAMERA_COLOR_FRAME, "color intrinsics"
 )
@@ -141,9 +137,7 @@ CAMERA_EXTRINSICS = TopicSpec(
 # Universal_Robots_ROS2_Driver
 JOINT_STATES = TopicSpec("/joint_states", _JOINTS, "state", BASE_FRAME, "UR joints, rad, rad/s")
 TCP_POSE = TopicSpec("/tcp_pose_broadcaster/pose", _POSE, "state", BASE_FRAME, "TCP pose in base")
-FT_WRENCH = TopicSpec(
-    "/force_torque_sensor_broadcaster/wrench", _WRENCH, "state", TOOL0_FRAME, "F/T at tool0"
-)
+FT_WRENCH = TopicSpec("/force_torque_sensor_broadcaster/wrench", _WRENCH, "state", TOOL0_FRAME, "F/T at tool0")
 TWIST_CMD = TopicSpec(
     "/servo_node/delta_twist_cmds",
     "geometry_msgs/msg/TwistStamped",
@@ -162,33 +156,21 @@ UR_JOINT_NAMES = (
 
 # parallel gripper (absolute width target, like a Robotiq/OnRobot driver's position command)
 GRIPPER_JOINT = "gripper_width"
-GRIPPER_CMD = TopicSpec(
-    "/gripper/command", _JOINTS, "command", "", "target opening width (m), name gripper_width"
-)
-GRIPPER_STATE = TopicSpec(
-    "/gripper/joint_states", _JOINTS, "state", "", "opening width (m), name gripper_width"
-)
+GRIPPER_CMD = TopicSpec("/gripper/command", _JOINTS, "command", "", "target opening width (m), name gripper_width")
+GRIPPER_STATE = TopicSpec("/gripper/joint_states", _JOINTS, "state", "", "opening width (m), name gripper_width")
 
 CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "clock", "", "simulation time")
-DIAGNOSTICS = TopicSpec(
-    "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "events", "", "watchdogs, rejects"
-)
+DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "events", "", "watchdogs, rejects")
 
 # policy-ready clouds from twin_merger_node
-POLICY_VISUAL = TopicSpec(
-    "/vtdp/policy/visual_points", _CLOUD, "sensor", BASE_FRAME, "cropped visual cloud, 256 pts"
-)
+POLICY_VISUAL = TopicSpec("/vtdp/policy/visual_points", _CLOUD, "sensor", BASE_FRAME, "cropped visual cloud, 256 pts")
 POLICY_TACTILE = TopicSpec("/vtdp/policy/tactile_points", _CLOUD, "sensor", BASE_FRAME, "both pads, 128 pts")
 
 # semantic JSON messages (msgs_py.semantic)
 TASK_REQUEST = TopicSpec("/vtdp/task_request", _STRING, "events", "", "task episode request", "task_request")
-EPISODE_EVENTS = TopicSpec(
-    "/vtdp/episode_events", _STRING, "events", "", "episode life cycle", "episode_event"
-)
+EPISODE_EVENTS = TopicSpec("/vtdp/episode_events", _STRING, "events", "", "episode life cycle", "episode_event")
 SKILL_PLAN = TopicSpec("/vtdp/skill_plan", _STRING, "latched", "", "validated skill plan", "skill_plan")
-SKILL_STATUS = TopicSpec(
-    "/vtdp/skill_status", _STRING, "events", "", "skill execution status", "skill_status"
-)
+SKILL_STATUS = TopicSpec("/vtdp/skill_status", _STRING, "events", "", "skill execution status", "skill_status")
 
 # services
 SIM_RESET = ServiceSpec(
@@ -220,12 +202,8 @@ def pad_topics(side: str) -> PadTopics:
     frame = pad_frame(side)
     root = f"/gelsight/{side}"
     return PadTopics(
-        points=TopicSpec(
-            f"{root}/points", _CLOUD, "sensor", frame, "gel penetration cloud (m) in the pad frame"
-        ),
-        depth=TopicSpec(
-            f"{root}/depth/image_raw", _IMAGE, "sensor", frame, "gel penetration depth, 32FC1, m"
-        ),
+        points=TopicSpec(f"{root}/points", _CLOUD, "sensor", frame, "gel penetration cloud (m) in the pad frame"),
+        depth=TopicSpec(f"{root}/depth/image_raw", _IMAGE, "sensor", frame, "gel penetration depth, 32FC1, m"),
         contact=TopicSpec(
             f"{root}/contact_wrench", _WRENCH, "sensor", frame, "normal = force.z, shear = force.xy, torque.z"
         ),
@@ -272,3 +250,51 @@ def sim_tactile_topics() -> list[TopicSpec]:
 
 
 MERGER_TOPICS = [POLICY_VISUAL, POLICY_TACTILE]
+
+
+def _contract() -> dict[str, TopicSpec]:
+    out = {
+        key.lower(): value
+        for key, value in globals().items()
+        if isinstance(value, TopicSpec) and not key.startswith("_")
+    }
+    for side in PAD_SIDES:
+        pads = pad_topics(side)
+        out.update(
+            {
+                f"gelsight_{side}_points": pads.points,
+                f"gelsight_{side}_depth": pads.depth,
+                f"gelsight_{side}_contact": pads.contact,
+                f"gelsight_{side}_pose": pads.pose,
+            }
+        )
+    return out
+
+
+# Stable keys for config files (config names topics by key, never by string): e.g. "camera_points".
+CONTRACT: dict[str, TopicSpec] = _contract()
+GROUPS: dict[str, list[TopicSpec]] = {
+    "sim_robot": SIM_ROBOT_TOPICS,
+    "sim_tactile": sim_tactile_topics(),
+    "sim_camera": SIM_CAMERA_TOPICS,
+    "merger": MERGER_TOPICS,
+    "semantic": [TASK_REQUEST, EPISODE_EVENTS, SKILL_PLAN, SKILL_STATUS],
+    "commands": [TWIST_CMD, GRIPPER_CMD],
+}
+
+
+def resolve_topics(keys: list[str]) -> list[TopicSpec]:
+    """TopicSpecs for config entries: contract keys ("joint_states") or groups ("group:sim_tactile")."""
+    out: list[TopicSpec] = []
+    for key in keys:
+        if key.startswith("group:"):
+            group = key.removeprefix("group:")
+            if group not in GROUPS:
+                raise KeyError(f"unknown topic group {group!r}; known: {sorted(GROUPS)}")
+            specs = GROUPS[group]
+        elif key in CONTRACT:
+            specs = [CONTRACT[key]]
+        else:
+            raise KeyError(f"unknown topic key {key!r}; known: {sorted(CONTRACT)}")
+        out += [s for s in specs if s not in out]
+    return out

@@ -1,0 +1,102 @@
+"""Helpers shared by the nodes: contract-typed publishers/subscriptions, stamps, spinning, diagnostics."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from vtdp_ros.graph.ros_env import configure_ros_env
+
+configure_ros_env()
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from msgs_py.stamps import make_header  # noqa: E402
+from msgs_py.topics import DIAGNOSTICS, TopicSpec, qos_profile  # noqa: E402
+
+LEVELS = {
+    "ok": DiagnosticStatus.OK,
+    "warn": DiagnosticStatus.WARN,
+    "error": DiagnosticStatus.ERROR,
+    "stale": DiagnosticStatus.STALE,
+}
+
+
+def publisher(node: Node, spec: TopicSpec, qos: str | None = None) -> Any:
+    """Publisher with the contract's type and QoS."""
+    return node.create_publisher(spec.msg_class, spec.name, qos_profile(qos or spec.qos))
+
+
+def subscription(
+    node: Node, spec: TopicSpec, callback: Callable[[Any], None], qos: str | None = None, raw: bool = False
+) -> Any:
+    """Subscription with the contract's type and QoS (``qos`` overrides, e.g. 'sensor_latest')."""
+    return node.create_subscription(spec.msg_class, spec.name, callback, qos_profile(qos or spec.qos), raw=raw)
+
+
+def now_ns(node: Node) -> int:
+    """The node clock (sim time when use_sim_time is set) in nanoseconds, >= 0."""
+    return max(0, int(node.get_clock().now().nanoseconds))
+
+
+def declare(node: Node, defaults: dict[str, Any]) -> dict[str, Any]:
+    """Declare parameters with defaults; return their values."""
+    return {name: node.declare_parameter(name, value).value for name, value in defaults.items()}
+
+
+def diagnostics(node: Node, stamp_ns: int, statuses: Sequence[tuple[str, str, str, dict[str, Any]]]) -> DiagnosticArray:
+    """DiagnosticArray from (name, level, message, values) tuples; level in ok/warn/error/stale."""
+    msg = DiagnosticArray()
+    msg.header = make_header("", stamp_ns)
+    for name, level, message, values in statuses:
+        msg.status.append(
+            DiagnosticStatus(
+                level=LEVELS[level],
+                name=f"{node.get_name()}: {name}",
+                message=message,
+                hardware_id=node.get_name(),
+                values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+            )
+        )
+    return msg
+
+
+def diagnostics_publisher(node: Node) -> Any:
+    return publisher(node, DIAGNOSTICS)
+
+
+def spin_nodes(nodes: Sequence[Node]) -> int:
+    """Spin nodes in one single-threaded executor until Ctrl-C / SIGTERM; clean shutdown."""
+    executor = SingleThreadedExecutor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return 0
+
+
+def run_main(factory: Callable[[], Sequence[Node]], argv: list[str] | None = None) -> int:
+    """Console-script body: env, rclpy.init with ROS args, build nodes, spin."""
+    configure_ros_env()
+    rclpy.init(args=sys.argv if argv is None else argv)
+    try:
+        nodes = factory()
+    except Exception:
+        rclpy.try_shutdown()
+        raise
+    return spin_nodes(nodes)

@@ -1,0 +1,106 @@
+"""recorder_node: one rosbag2 (MCAP) per episode, written with rosbags.
+
+Episode events (/vtdp/episode_events): ``start`` opens ``<out_dir>/.partial/<episode_id>``;
+``end`` keeps recording for ``end_grace_s`` (messages in flight), closes and renames the bag to
+``<out_dir>/<episode_id>`` atomically; ``abort`` closes it and leaves it under .partial/. The
+recorder acknowledges with ``recorder_opened`` / ``recorder_closed`` events (closed carries the path
+and per-topic counts). Messages are recorded raw (CDR bytes, no deserialization).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rclpy.node import Node
+
+from msgs_py import semantic
+from msgs_py import topics as T
+from msgs_py.errors import MessageFormatError
+from vtdp_ros.graph.bagging import EpisodeBag
+from vtdp_ros.nodes.common import declare, now_ns, publisher, subscription
+
+DEFAULT_TOPICS = ["group:sim_robot", "group:sim_tactile", "group:sim_camera", "group:merger", "group:commands"]
+
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        p = declare(self, {"out_dir": "episodes", "topics": DEFAULT_TOPICS, "end_grace_s": 0.5})
+        self.out_dir = Path(p["out_dir"]).resolve()
+        self.end_grace_s = float(p["end_grace_s"])
+        self.specs = [s for s in T.resolve_topics(list(p["topics"])) if s.name != T.EPISODE_EVENTS.name]
+        self.bag: EpisodeBag | None = None
+        self._pending: tuple[str, semantic.EpisodeEvent] | None = None
+        self._close_timer = None
+        self._events_pub = publisher(self, T.EPISODE_EVENTS)
+        subscription(self, T.EPISODE_EVENTS, self._on_event)
+        for spec in self.specs:
+            qos = spec.qos if spec.qos == "latched" else "record"
+            subscription(self, spec, lambda data, name=spec.name: self._on_raw(name, data), qos=qos, raw=True)
+        self.get_logger().info(f"recording {len(self.specs)} topics per episode into {self.out_dir}")
+
+    def _on_raw(self, topic: str, data: bytes) -> None:
+        if self.bag is not None:
+            self.bag.write(topic, now_ns(self), data)
+
+    def _on_event(self, msg) -> None:  # noqa: ANN001
+        try:
+            event = semantic.decode(msg, expected=semantic.EpisodeEvent)
+        except MessageFormatError as error:
+            self.get_logger().warning(f"rejected episode event: {error}")
+            return
+        if event.event == "start":
+            self._finalize_now()  # an unfinished previous episode is abandoned
+            self._open(event)
+        elif (
+            event.event in ("end", "abort")
+            and self.bag is not None
+            and event.episode_id == self.bag.episode_id
+            and self._close_timer is None
+        ):
+            self._pending = (event.event, event)
+            self._close_timer = self.create_timer(self.end_grace_s, self._finalize_now)
+
+    def _open(self, event: semantic.EpisodeEvent) -> None:
+        try:
+            self.bag = EpisodeBag(self.out_dir, event.episode_id, {s.name: s.msg_type for s in self.specs})
+        except (ValueError, FileExistsError) as error:
+            self.get_logger().error(f"cannot record episode {event.episode_id!r}: {error}")
+            return
+        info = {"path": str(self.bag.partial_path)}
+        self._announce("recorder_opened", event, info)
+
+    def _finalize_now(self) -> None:
+        if self._close_timer is not None:
+            self.destroy_timer(self._close_timer)
+            self._close_timer = None
+        if self.bag is None:
+            return
+        bag, self.bag = self.bag, None
+        kind, event = self._pending or ("abort", semantic.EpisodeEvent("abort", bag.episode_id))
+        self._pending = None
+        path = bag.finish() if kind == "end" else bag.abandon()
+        self._announce(
+            "recorder_closed", event, {"path": str(path), "finished": kind == "end", "counts": dict(bag.counts)}
+        )
+
+    def _announce(self, kind: str, event: semantic.EpisodeEvent, info: dict) -> None:
+        ack = semantic.EpisodeEvent(kind, event.episode_id, task=event.task, seed=event.seed, info=info)  # type: ignore[arg-type]
+        self._events_pub.publish(semantic.encode(ack))
+        self.get_logger().info(f"{kind} {event.episode_id}: {info.get('path')}")
+
+    def close(self) -> None:
+        """On shutdown an open episode is abandoned (stays under .partial/)."""
+        if self.bag is not None:
+            self.bag.abandon()
+            self.bag = None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from vtdp_ros.nodes.common import run_main
+
+    return run_main(lambda: [RecorderNode()], argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,84 @@
+"""sim_depth_camera_node: simulated D415 with realsense-ros topics (depth 16UC1 mm, color rgb8,
+camera_info, x,y,z,rgb cloud in camera_depth_optical_frame) plus the latched camera extrinsic.
+
+Shares the SimWorld of sim_robot_node (sim_cell_node). Stamped at capture time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from scipy.spatial.transform import Rotation
+
+from msgs_py import geometry, images, pointcloud2
+from msgs_py import topics as T
+from vtdp_ros.graph.cell import SensorSchedule
+from vtdp_ros.nodes.common import declare, publisher
+from vtdp_ros.nodes.sim_robot_node import SimRobotNode
+
+
+class SimDepthCameraNode(Node):
+    def __init__(self, robot: SimRobotNode) -> None:
+        super().__init__("sim_depth_camera")
+        world_fps = float(robot.core.world.camera.fps)
+        p = declare(self, {"rate_hz": world_fps, "publish_images": True})
+        self.robot = robot
+        self.publish_images = bool(p["publish_images"])
+        self.schedule = SensorSchedule(float(p["rate_hz"]))
+        specs = (T.CAMERA_DEPTH, T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR, T.CAMERA_COLOR_INFO, T.CAMERA_POINTS)
+        self._pubs = {s.name: publisher(self, s) for s in specs}
+        self._extrinsics_pub = publisher(self, T.CAMERA_EXTRINSICS)
+        self._extrinsics_sent: np.ndarray | None = None
+        self.frames = 0
+        if robot.lockstep:
+            robot.listeners.append(self._on_sim_step)
+        else:
+            self.create_timer(1.0 / float(p["rate_hz"]), self.publish_once)
+
+    def _on_sim_step(self, sim_time_s: float, force: bool) -> None:
+        if force:
+            self.schedule.reset()
+        if self.schedule.due(sim_time_s):
+            self.publish_once()
+
+    def publish_once(self) -> None:
+        frame = self.robot.core.world.capture_camera()
+        stamp = self.robot.stamp_ns()
+        k = frame.intrinsics
+        intrinsics = images.Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+        valid = frame.depth_mm.reshape(-1) > 0
+        rgb = frame.rgb.reshape(-1, 3)[valid]
+        cloud = pointcloud2.xyz_fields_to_msg(
+            frame.points_camera, {"rgb": pointcloud2.pack_rgb(rgb)}, T.CAMERA_DEPTH_FRAME, stamp
+        )
+        self._pubs[T.CAMERA_POINTS.name].publish(cloud)
+        if self.publish_images:
+            self._pubs[T.CAMERA_DEPTH.name].publish(
+                images.image_to_msg(frame.depth_mm, "16UC1", T.CAMERA_DEPTH_FRAME, stamp)
+            )
+            self._pubs[T.CAMERA_COLOR.name].publish(images.image_to_msg(frame.rgb, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
+        for spec, frame_id in (
+            (T.CAMERA_DEPTH_INFO, T.CAMERA_DEPTH_FRAME),
+            (T.CAMERA_COLOR_INFO, T.CAMERA_COLOR_FRAME),
+        ):
+            self._pubs[spec.name].publish(images.camera_info_from_intrinsics(intrinsics, frame_id, stamp))
+        if self._extrinsics_sent is None or not np.array_equal(self._extrinsics_sent, frame.T_base_camera):
+            quat = Rotation.from_matrix(frame.T_base_camera[:3, :3]).as_quat()
+            self._extrinsics_pub.publish(geometry.pose_to_msg(frame.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
+            self._extrinsics_sent = frame.T_base_camera.copy()
+        self.frames += 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone camera over its own SimWorld (debugging; use sim_cell_node)."""
+    from vtdp_ros.nodes.common import run_main
+
+    def build() -> list[Node]:
+        robot = SimRobotNode()
+        return [robot, SimDepthCameraNode(robot)]
+
+    return run_main(build, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,137 @@
+"""sim_robot_node: owns the physics; UR-driver-like state topics, /clock, twist + gripper commands.
+
+Modes (parameter ``mode``): ``lockstep`` runs one control step per TwistStamped command and stamps
+everything with sim time; ``realtime`` steps at the control rate with the newest command (stale ->
+hold) and stamps with the node clock, as a hardware driver does. Reset: set the ``task`` and
+``seed`` parameters, then call the std_srvs/Trigger service ``/sim/reset``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from msgs_py import geometry, semantic
+from msgs_py import topics as T
+from msgs_py.errors import MessageFormatError
+from msgs_py.stamps import ns_to_time, seconds_to_ns
+from vtdp_ros.graph.cell import SimCellCore, StepReport
+from vtdp_ros.graph.config import load_safety
+from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, subscription
+
+StepListener = Callable[[float, bool], None]  # (sim_time_s, force_publish)
+
+
+class SimRobotNode(Node):
+    def __init__(self, world=None) -> None:  # noqa: ANN001 - sim_bridge SimWorld (created when None)
+        super().__init__(T.SIM_ROBOT_NODE)
+        p = declare(self, {"mode": "realtime", "safety_config": "config/safety.yaml", "task": "", "seed": 0})
+        if world is None:
+            from sim_bridge.world import SimWorld
+
+            world = SimWorld(seed=int(p["seed"]))
+        self.core = SimCellCore(world, load_safety(p["safety_config"]), p["mode"])
+        self.lockstep = self.core.mode == "lockstep"
+        self.listeners: list[StepListener] = []
+        self._pubs = {s.name: publisher(self, s) for s in (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE)}
+        self._clock_pub = publisher(self, T.CLOCK)
+        self._events_pub = publisher(self, T.EPISODE_EVENTS)
+        self._diag_pub = diagnostics_publisher(self)
+        self.rejected = 0
+        self._last_flags: set[str] = set()
+        subscription(self, T.TWIST_CMD, self._on_twist)
+        subscription(self, T.GRIPPER_CMD, self._on_gripper)
+        self.create_service(T.SIM_RESET.srv_class, T.SIM_RESET.name, self._on_reset)
+        if not self.lockstep:
+            self.create_timer(self.core.control_dt_s, self._on_control_timer)
+        self.get_logger().info(f"sim_robot up: mode={self.core.mode}, control {1 / self.core.control_dt_s:.0f} Hz")
+
+    def stamp_ns(self) -> int:
+        return seconds_to_ns(self.core.world.sim_time_s) if self.lockstep else now_ns(self)
+
+    # ---- commands -----------------------------------------------------------------------------
+    def _on_twist(self, msg) -> None:  # noqa: ANN001
+        try:
+            if msg.header.frame_id not in (T.TOOL0_FRAME, ""):
+                raise MessageFormatError("header.frame_id", f"expected '{T.TOOL0_FRAME}', got '{msg.header.frame_id}'")
+            linear, angular = geometry.msg_to_twist(msg)
+        except MessageFormatError as error:
+            self._reject(error)
+            return
+        if self.lockstep:
+            self._after_step(self.core.step_command(linear, angular))
+        else:
+            self.core.feed_realtime(linear, angular, time.monotonic())
+
+    def _on_gripper(self, msg) -> None:  # noqa: ANN001
+        try:
+            data = geometry.msg_to_joint_state(msg, expected_names=[T.GRIPPER_JOINT])
+        except MessageFormatError as error:
+            self._reject(error)
+            return
+        self.core.set_gripper_target(float(data.position[0]))
+
+    def _reject(self, error: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"rejected command: {error}")
+
+    def _on_control_timer(self) -> None:
+        self._after_step(self.core.step_realtime(time.monotonic()))
+
+    # ---- publishing ---------------------------------------------------------------------------
+    def _after_step(self, report: StepReport | None, force: bool = False) -> None:
+        self.publish_state()
+        for listener in self.listeners:
+            listener(self.core.world.sim_time_s, force)
+        flags = set(report.flags) if report else set()
+        if flags != self._last_flags:
+            self._last_flags = flags
+            level = "warn" if any(f.startswith(("contact", "stale")) for f in flags) else "ok"
+            status = ("command_safety", level, ",".join(sorted(flags)) or "nominal", {"rejected": self.rejected})
+            self._diag_pub.publish(diagnostics(self, self.stamp_ns(), [status]))
+
+    def publish_state(self) -> None:
+        s = self.core.robot_state()
+        stamp = self.stamp_ns()
+        self._clock_pub.publish(Clock(clock=ns_to_time(seconds_to_ns(s.sim_time_s))))
+        self._pubs[T.JOINT_STATES.name].publish(
+            geometry.joint_state_to_msg(s.joint_names, s.joint_positions_rad, s.joint_velocities_rad_s, stamp_ns=stamp)
+        )
+        self._pubs[T.TCP_POSE.name].publish(
+            geometry.pose_to_msg(s.tcp_position_m, s.tcp_quat_xyzw, T.BASE_FRAME, stamp)
+        )
+        self._pubs[T.FT_WRENCH.name].publish(
+            geometry.wrench_to_msg(s.force_tool0_n, s.torque_tool0_nm, T.TOOL0_FRAME, stamp)
+        )
+        self._pubs[T.GRIPPER_STATE.name].publish(
+            geometry.joint_state_to_msg([T.GRIPPER_JOINT], [s.gripper_width_m], stamp_ns=stamp)
+        )
+
+    def _on_reset(self, request, response):  # noqa: ANN001, ANN201
+        task = str(self.get_parameter("task").value)
+        seed = int(self.get_parameter("seed").value)
+        try:
+            self.core.reset(task, seed)
+        except Exception as error:  # a task that fails to build must not take the cell down
+            response.success, response.message = False, f"reset failed: {error}"
+            self.get_logger().error(response.message)
+            return response
+        self._after_step(None, force=True)
+        event = semantic.EpisodeEvent("reset_done", episode_id="", task=task, seed=seed)
+        self._events_pub.publish(semantic.encode(event))
+        response.success, response.message = True, semantic.encode(event).data
+        return response
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone robot (its own SimWorld; sim_cell_node composes it with the sensors)."""
+    from vtdp_ros.nodes.common import run_main
+
+    return run_main(lambda: [SimRobotNode()], argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,153 @@
+"""twin_merger_node: camera cloud + both GelSight clouds -> policy-ready visual (256) and tactile (128)
+clouds in base, stamped with their source stamps; stale-sensor watchdog and malformed-input counts
+on /diagnostics."""
+
+from __future__ import annotations
+
+import time
+
+from rclpy.node import Node
+
+from msgs_py import geometry, pointcloud2
+from msgs_py import topics as T
+from msgs_py.errors import MessageFormatError
+from msgs_py.stamps import require_frame, time_to_ns
+from vtdp_ros.graph.cloud_ops import CropRegion
+from vtdp_ros.graph.config import load_safety
+from vtdp_ros.graph.merger import MergerSettings, TwinMerger
+from vtdp_ros.graph.watchdog import StaleWatchdog
+from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, subscription
+
+INPUTS = ("camera", "tactile", "tcp")
+
+
+class TwinMergerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("twin_merger")
+        p = declare(
+            self,
+            {
+                "crop_box_min_m": [0.2, -0.35, 0.005],
+                "crop_box_max_m": [0.8, 0.35, 0.5],
+                "gripper_radius_m": 0.12,
+                "n_visual": 256,
+                "n_tactile": 128,
+                "prefilter_max_points": 4096,
+                "voxel_m": 0.0,
+                "nan_policy": "drop",
+                "safety_config": "config/safety.yaml",
+                "diagnostics_period_s": 0.5,
+            },
+        )
+        region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
+        self.core = TwinMerger(
+            MergerSettings(
+                region, int(p["n_visual"]), int(p["n_tactile"]), int(p["prefilter_max_points"]), float(p["voxel_m"])
+            )
+        )
+        self.nan_policy = str(p["nan_policy"])
+        stale_s = load_safety(p["safety_config"]).stale_sensor_ms / 1000.0
+        self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, time.monotonic())
+        self.rejected: dict[str, int] = {}
+        self.last_error = ""
+        self.published = {"visual": 0, "tactile": 0}
+        self._visual_pub = publisher(self, T.POLICY_VISUAL)
+        self._tactile_pub = publisher(self, T.POLICY_TACTILE)
+        self._diag_pub = diagnostics_publisher(self)
+        subscription(self, T.CAMERA_POINTS, self._on_camera, qos="sensor_latest")
+        subscription(self, T.CAMERA_EXTRINSICS, self._guard("camera_extrinsics", self._on_extrinsics))
+        subscription(self, T.TCP_POSE, self._guard("tcp", self._on_tcp))
+        for side in T.PAD_SIDES:
+            pads = T.pad_topics(side)
+            subscription(self, pads.points, self._guard(f"{side}_points", lambda m, s=side: self._on_pad(s, m)))
+            subscription(self, pads.pose, self._guard(f"{side}_pose", lambda m, s=side: self._on_pad_pose(s, m)))
+        self.create_timer(float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
+        self.create_timer(0.05, self._check_watchdog)
+
+    def _guard(self, name: str, handler):  # noqa: ANN001, ANN202
+        def callback(msg) -> None:  # noqa: ANN001
+            try:
+                handler(msg)
+            except MessageFormatError as error:
+                self.rejected[name] = self.rejected.get(name, 0) + 1
+                self.last_error = f"{name}: {error}"
+                self.get_logger().warning(f"rejected {name} message: {error}")
+                self._publish_diagnostics()
+
+        return callback
+
+    def _on_camera(self, msg) -> None:  # noqa: ANN001
+        self._guard("camera_points", self._camera)(msg)
+
+    def _camera(self, msg) -> None:  # noqa: ANN001
+        require_frame(msg.header, T.CAMERA_DEPTH_FRAME)
+        xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
+        self.watchdog.feed("camera", time.monotonic())
+        stamp = time_to_ns(msg.header.stamp)
+        cloud = self.core.visual(xyz, seed=stamp % (2**32))
+        if cloud is not None:
+            self._visual_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
+            self.published["visual"] += 1
+
+    def _on_extrinsics(self, msg) -> None:  # noqa: ANN001
+        require_frame(msg.header, T.BASE_FRAME)
+        self.core.set_camera_pose(*geometry.msg_to_pose(msg))
+
+    def _on_tcp(self, msg) -> None:  # noqa: ANN001
+        require_frame(msg.header, T.BASE_FRAME)
+        self.core.set_tcp(geometry.msg_to_pose(msg)[0])
+        self.watchdog.feed("tcp", time.monotonic())
+
+    def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
+        require_frame(msg.header, T.BASE_FRAME)
+        self.core.set_pad_pose(side, *geometry.msg_to_pose(msg))
+
+    def _on_pad(self, side: str, msg) -> None:  # noqa: ANN001
+        require_frame(msg.header, T.pad_frame(side))
+        points = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
+        self.watchdog.feed("tactile", time.monotonic())
+        stamp = time_to_ns(msg.header.stamp)
+        cloud = self.core.add_pad_points(side, stamp, points)
+        if cloud is not None:
+            self._tactile_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
+            self.published["tactile"] += 1
+
+    def _check_watchdog(self) -> None:
+        changed = self.watchdog.check(time.monotonic())
+        for name, stale in changed:
+            log = self.get_logger().error if stale else self.get_logger().info
+            log(f"input '{name}' {'STALE' if stale else 'back'}")
+        if changed:
+            self._publish_diagnostics()
+
+    def _on_diagnostics_timer(self) -> None:
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        statuses = []
+        for name in INPUTS:
+            age = self.watchdog.age_s(name, now)
+            stale = self.watchdog.inputs[name].stale
+            statuses.append(
+                (
+                    f"input {name}",
+                    "stale" if stale else "ok",
+                    "STALE" if stale else "ok",
+                    {"age_s": "never" if age is None else f"{age:.3f}"},
+                )
+            )
+        values = {f"rejected_{k}": v for k, v in self.rejected.items()}
+        values.update({f"published_{k}": v for k, v in self.published.items()})
+        statuses.append(("inputs", "warn" if self.rejected else "ok", self.last_error or "ok", values))
+        self._diag_pub.publish(diagnostics(self, now_ns(self), statuses))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from vtdp_ros.nodes.common import run_main
+
+    return run_main(lambda: [TwinMergerNode()], argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
