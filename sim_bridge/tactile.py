@@ -55,6 +55,15 @@ class GelSightMiniSim:
         self._ray_from_pad = np.column_stack([self.taxels_xy, zeros - thickness])
         self._ray_to_pad = np.column_stack([self.taxels_xy, zeros])
 
+    def read_forces(self) -> dict[str, tuple[float, np.ndarray, float]]:
+        """Per pad (normal_force_n, shear_force_n (2,), torque_nm) without casting rays (cheap: for RL)."""
+        forces = {}
+        for pad, link in self.pad_links.items():
+            state = p.getLinkState(self.robot_body, link, computeForwardKinematics=True,
+                                   physicsClientId=self.client)
+            forces[pad] = self._contact_forces(pad, pose_to_matrix(np.asarray(state[4]), np.asarray(state[5])))
+        return forces
+
     def read(self) -> list[TactileReading]:
         pad_frames = {}
         ray_from, ray_to = [], []

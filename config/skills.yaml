@@ -1,0 +1,78 @@
+# Atomic skill library: the knowledge base the VLM planner reads (VASK). One entry per skill.
+# Each description states the skill's contact-force character, as the paper's skill library does.
+version: 1
+skills:
+  - name: Grasp
+    id: grasp
+    learned: true            # SAC policy in models/skills/grasp/
+    description: >-
+      Move the gripper to the object and perform a grasp, considering normal contact forces to avoid
+      damaging the object: close only until both tactile pads report a stable, gentle squeeze, then
+      lift the object off its support.
+    contact_forces: [normal]
+    parameters:
+      target_object: {type: string, description: "name of the object to grasp (e.g. block, cup, drawer_handle)"}
+      target_lift_m: {type: number, default: 0.05, minimum: 0.0, maximum: 0.15, description: "lift height after grasping"}
+    preconditions: ["gripper is empty and open", "target object is reachable and free to be lifted"]
+    postconditions: ["object held by both pads", "object lifted by target_lift_m"]
+  - name: Rotate
+    id: rotate
+    learned: true
+    description: >-
+      Rotate the grasped object about the gripper's horizontal axis by a given angle (e.g. to pour),
+      considering the torque and shear forces on the tactile pads so the object does not slip.
+    contact_forces: [normal, shear, torque]
+    parameters:
+      angle_rad: {type: number, minimum: -1.8, maximum: 1.8, description: "signed rotation about the TCP x axis"}
+    preconditions: ["an object is held by both pads", "enough free space around the object to rotate"]
+    postconditions: ["object rotated by angle_rad", "object still held"]
+  - name: Move
+    id: move
+    learned: true
+    description: >-
+      Move the grasped object to a target position in free space, considering the combination of
+      normal force, shear force and torque caused by the multidirectional motion so that the object is
+      neither dropped nor squeezed harder than needed.
+    contact_forces: [normal, shear, torque]
+    parameters:
+      target_position_m: {type: array, items: number, length: 3, description: "target object position, base frame"}
+      target_object: {type: string, description: "name of an object to move above (alternative to a position)"}
+    preconditions: ["an object is held by both pads"]
+    postconditions: ["held object within 2 cm of the target position", "object still held"]
+  - name: Lateral move
+    id: lateral_move
+    learned: true
+    description: >-
+      Slide the grasped object along the support surface in one horizontal direction, combining a
+      vertical grasping force with a unidirectional pushing force (e.g. pushing a lid or sliding an
+      object into place) without lifting it.
+    contact_forces: [normal, shear]
+    parameters:
+      heading_rad: {type: number, description: "direction of travel in the base frame, about z"}
+      distance_m: {type: number, minimum: 0.0, maximum: 0.2}
+    preconditions: ["an object resting on a surface is held by both pads"]
+    postconditions: ["object displaced by distance_m along heading_rad", "object still on the surface"]
+  - name: Horizontal pull
+    id: horizontal_pull
+    learned: true
+    description: >-
+      Clamp a handle (e.g. of a drawer) and pull it horizontally, primarily involving the clamping
+      (normal) force and the horizontal friction (shear) force on the pads; pull steadily so the grip
+      does not slip off the handle.
+    contact_forces: [normal, shear]
+    parameters:
+      target_object: {type: string, description: "the handle to pull (e.g. drawer_handle)"}
+      opening_m: {type: number, minimum: 0.0, maximum: 0.16, description: "how far to pull it out"}
+    preconditions: ["gripper is open around the handle"]
+    postconditions: ["the articulated part opened by opening_m"]
+  - name: Open
+    id: open
+    learned: false           # a primitive: open the gripper and retreat upwards
+    description: >-
+      Open the gripper to release the held object (placing it where it is) and retreat upwards; the
+      contact forces drop to zero.
+    contact_forces: []
+    parameters:
+      retreat_m: {type: number, default: 0.05, minimum: 0.0, maximum: 0.15}
+    preconditions: ["an object is held or the gripper touches something"]
+    postconditions: ["gripper open and clear of the object"]

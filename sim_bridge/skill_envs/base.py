@@ -1,0 +1,200 @@
+"""Common machinery of the skill environments: the world, action mapping, forces, episode bookkeeping.
+
+Each skill env is a gymnasium.Env over one SimWorld with full-state observations (robot state, object
+state, per-pad normal and shear forces, goal parameters). The policy acts on the skill's active axes
+of the paper's 7-D TCP command (`action_axes` in config/skill_training.yaml), scaled from [-1, 1] to
+the per-step bounds; the other axes are held at zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sim_bridge.config import config_dir, load_yaml
+from sim_bridge.robot import ACTION_NAMES
+from sim_bridge.skill_envs import rewards
+from sim_bridge.world import SimWorld
+
+
+@dataclasses.dataclass
+class SkillConfig:
+    name: str
+    max_steps: int
+    action_axes: list[str]
+    reward: dict[str, float]
+    randomization: dict[str, Any]
+    contact_threshold_n: float
+    force_penalty: bool
+    extra: dict[str, Any]
+    sac: dict[str, Any]
+    total_steps: int
+    checkpoint_every_steps: int
+    eval_episodes: int
+
+
+def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
+    data = load_yaml(config_dir() / "skill_training.yaml")
+    skills = data.get("skills", {})
+    if skill not in skills:
+        raise ValueError(f"unknown skill {skill!r}; known skills: {sorted(skills)}")
+    defaults, entry = data["defaults"], dict(skills[skill])
+    bad_axes = [a for a in entry.get("action_axes", []) if a not in ACTION_NAMES]
+    if bad_axes:
+        raise ValueError(f"skill_training.yaml: skills.{skill}.action_axes has unknown axes {bad_axes}")
+    reward = {**defaults["reward"], **entry.pop("reward", {})}
+    randomization = {**defaults["randomization"], **entry.pop("randomization", {})}
+    return SkillConfig(
+        name=skill, max_steps=int(entry.pop("max_steps")), action_axes=list(entry.pop("action_axes")),
+        reward=reward, randomization=randomization, contact_threshold_n=float(defaults["contact_threshold_n"]),
+        force_penalty=force_penalty, extra=entry, sac=dict(defaults["sac"]),
+        total_steps=int(defaults["total_steps"]), checkpoint_every_steps=int(defaults["checkpoint_every_steps"]),
+        eval_episodes=int(defaults["eval_episodes"]))
+
+
+def uniform(rng: np.random.Generator, bounds: list[float]) -> float:
+    return float(rng.uniform(bounds[0], bounds[1]))
+
+
+class SkillEnv(gym.Env):
+    """Base class; subclasses implement _setup_scene, _observe_task, _evaluate."""
+
+    metadata = {"render_modes": []}
+    skill_name = "base"
+
+    def __init__(self, force_penalty: bool = True, world: SimWorld | None = None,
+                 config: SkillConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or load_skill_config(self.skill_name, force_penalty)
+        self.world = world or SimWorld(seed=0)
+        self._owns_world = world is None
+        self.axis_index = [ACTION_NAMES.index(a) for a in self.config.action_axes]
+        control = self.world.config.robot.control
+        bounds = {"ax": control.max_translation_m, "ay": control.max_translation_m, "az": control.max_translation_m,
+                  "arx": control.max_rotation_rad, "ary": control.max_rotation_rad, "arz": control.max_rotation_rad,
+                  "ac": control.max_gripper_delta_m}
+        self.action_scale = np.array([bounds[a] for a in self.config.action_axes])
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(len(self.axis_index),), dtype=np.float32)
+        self.steps = 0
+        self.success_streak = 0
+        self.goal: dict[str, Any] = {}
+        self.forces: dict[str, tuple[float, np.ndarray, float]] = {}
+        self.episode_contact_forces_n: list[float] = []
+        observation, _ = self.reset(seed=0)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=observation.shape, dtype=np.float32)
+
+    # ---- helpers for subclasses ----------------------------------------------------------------
+    @property
+    def rng(self) -> np.random.Generator:
+        return self.np_random
+
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """[-1, 1]^k policy output -> the 7-D TCP command (inactive axes zero)."""
+        full = np.zeros(7)
+        full[self.axis_index] = np.clip(action, -1.0, 1.0) * self.action_scale
+        return full
+
+    def read_forces(self) -> None:
+        self.forces = self.world.tactile.read_forces()
+
+    def pad_normal_forces(self) -> list[float]:
+        return [self.forces[pad][0] for pad in self.world.robot.pad_names]
+
+    def pad_shear_forces(self) -> list[float]:
+        return [float(np.linalg.norm(self.forces[pad][1])) for pad in self.world.robot.pad_names]
+
+    def pads_in_contact(self) -> list[bool]:
+        return [f > self.config.contact_threshold_n for f in self.pad_normal_forces()]
+
+    def grasped(self) -> bool:
+        return all(self.pads_in_contact())
+
+    def force_observation(self) -> np.ndarray:
+        values = []
+        for pad in self.world.robot.pad_names:
+            normal, shear, torque = self.forces[pad]
+            values += [normal / 5.0, shear[0] / 5.0, shear[1] / 5.0, torque * 20.0]
+        return np.asarray(values)
+
+    def robot_observation(self) -> np.ndarray:
+        robot = self.world.robot
+        tcp = robot.tcp_matrix()
+        return np.concatenate([tcp[:3, 3], tcp[:3, 0], tcp[:3, 2],
+                               [robot.gripper_width_m() * 10, robot.target_gripper_width_m() * 10]])
+
+    def place_tcp(self, position: np.ndarray, yaw_rad: float = 0.0, width_m: float | None = None) -> None:
+        """Reset the arm so the TCP is at `position`, pointing down, rotated by yaw about base z."""
+        robot = self.world.robot
+        target = np.eye(4)
+        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+        target[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+        target[:3, 3] = position
+        q, error_m = robot.move_tcp_to(target)
+        if error_m > 0.003:
+            raise RuntimeError(f"start pose unreachable (IK error {error_m:.4f} m) at {position}")
+        robot.reset(q, self.world.config.robot.gripper.width_max_m if width_m is None else width_m)
+
+    def squeeze_to(self, width_m: float, settle_steps: int = 10) -> None:
+        """Initial-state helper: close the compliant fingers to a commanded width and settle."""
+        for _ in range(40):
+            delta = width_m - self.world.robot.target_gripper_width_m()
+            if abs(delta) < 1e-9:
+                break
+            self.world.step(np.array([0, 0, 0, 0, 0, 0, delta]))
+        for _ in range(settle_steps):
+            self.world.hold()
+
+    # ---- gymnasium API -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.world.reset(seed=int(self.np_random.integers(1 << 30)))
+        self.steps = 0
+        self.success_streak = 0
+        self.episode_contact_forces_n = []
+        self._setup_scene(options or {})
+        self.read_forces()
+        return self._observation(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.world.step(self.command(np.asarray(action, dtype=float)))
+        self.steps += 1
+        self.read_forces()
+        for normal_n, in_contact in zip(self.pad_normal_forces(), self.pads_in_contact(), strict=True):
+            if in_contact:
+                self.episode_contact_forces_n.append(normal_n)
+        progress, achieved, failed = self._evaluate()
+        self.success_streak = self.success_streak + 1 if achieved else 0
+        success = self.success_streak >= int(self.config.extra.get("hold_steps", 1))
+        weights = self.config.reward
+        reward = (rewards.time_penalty(weights["time_penalty"]) + progress
+                  + rewards.force_penalty(self.pad_normal_forces(), self.pad_shear_forces(),
+                                          weights["force_weight_per_n"], weights["force_limit_n"],
+                                          weights["force_over_limit_weight_per_n"], self.config.force_penalty)
+                  + rewards.success_bonus(success, weights["success"])
+                  + rewards.failure_penalty(failed, weights["failure"]))
+        terminated = success or failed
+        truncated = self.steps >= self.config.max_steps and not terminated
+        info = {"is_success": success, "failed": failed, "contact_forces_n": list(self.pad_normal_forces())}
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate([self.robot_observation(), self.force_observation(),
+                               self._observe_task(), [self.steps / self.config.max_steps]]).astype(np.float32)
+
+    def close(self) -> None:
+        if self._owns_world:
+            self.world.close()
+
+    # ---- per skill -----------------------------------------------------------------------------
+    def _setup_scene(self, options: dict) -> None:
+        raise NotImplementedError
+
+    def _observe_task(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        """(shaped progress reward terms, success condition met this step, unrecoverable failure)."""
+        raise NotImplementedError

@@ -1,0 +1,62 @@
+"""Grasp: move the gripper to the object and grasp and lift it, with gentle normal force."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge import objects
+from sim_bridge.skill_envs import rewards
+from sim_bridge.skill_envs.base import SkillEnv, uniform
+
+
+def wrap_quarter_turn(angle_rad: float) -> float:
+    """A square block looks the same every 90 deg: wrap a relative yaw into [-45, 45) deg."""
+    return float((angle_rad + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+class GraspEnv(SkillEnv):
+    skill_name = "grasp"
+
+    def _setup_scene(self, options: dict) -> None:
+        r = self.config.randomization
+        size_m = uniform(self.rng, r["object_size_m"])
+        (x_lo, x_hi), (y_lo, y_hi) = r["object_xy_m"]
+        self.block = objects.add_block(
+            self.world, (size_m, size_m, size_m), uniform(self.rng, r["object_mass_kg"]),
+            uniform(self.rng, r["object_friction"]),
+            (uniform(self.rng, [x_lo, x_hi]), uniform(self.rng, [y_lo, y_hi]), 0.0),
+            yaw_rad=uniform(self.rng, r["object_yaw_rad"]))
+        self.block_start = self.block.position(self.world).copy()
+        start = self.block_start + np.array([uniform(self.rng, r["start_offset_xy_m"]),
+                                             uniform(self.rng, r["start_offset_xy_m"]),
+                                             uniform(self.rng, r["start_height_m"])])
+        self.place_tcp(start)
+        self.goal = {"target_lift_m": float(options.get("target_lift_m", self.config.extra["target_lift_m"]))}
+
+    def _relative_yaw(self) -> float:
+        tcp_x = self.world.robot.tcp_matrix()[:3, 0]
+        block_x = self.block.pose(self.world)[:3, 0]
+        return wrap_quarter_turn(np.arctan2(block_x[1], block_x[0]) - np.arctan2(tcp_x[1], tcp_x[0]))
+
+    def _observe_task(self) -> np.ndarray:
+        position = self.block.position(self.world)
+        relative = position - self.world.robot.tcp_matrix()[:3, 3]
+        velocity = objects.body_velocity(self.world, self.block.body_id)[0]
+        return np.concatenate([relative * 10, [self._relative_yaw(), self.block.size_m[1] * 10,
+                                               (position[2] - self.block_start[2]) * 10], velocity])
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        position = self.block.position(self.world)
+        distance_m = float(np.linalg.norm(position - self.world.robot.tcp_matrix()[:3, 3]))
+        lift_m = float(position[2] - self.block_start[2])
+        grasped = self.grasped()
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(distance_m, weights["distance_scale_per_m"])
+                    + rewards.premature_closure_penalty(self.world.robot.target_gripper_width_m(), self.block.size_m[1],
+                                                        distance_m, weights["near_m"], weights["premature_closure"])
+                    + rewards.height_reward(lift_m, self.goal["target_lift_m"], weights["height"], grasped)
+                    + rewards.contact_reward(*in_contact, weights["contact"]))
+        achieved = grasped and lift_m >= self.goal["target_lift_m"]
+        knocked_away = float(np.linalg.norm(position[:2] - self.block_start[:2])) > 0.08 or position[2] < -0.05
+        return progress, achieved, knocked_away

@@ -1,0 +1,147 @@
+"""Skills that start with an object already held: Move, Rotate, Lateral move.
+
+Their initial state (object in the closed gripper) is set up in reset by closing the compliant fingers
+on a randomized block; the skill then has to keep the grasp while doing its own objective.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge import objects
+from sim_bridge.skill_envs import rewards
+from sim_bridge.skill_envs.base import SkillEnv, uniform
+from sim_bridge.transforms import quat_to_matrix
+
+
+class HeldObjectSkillEnv(SkillEnv):
+    lift_before_start_m = 0.0
+
+    def _spawn_held_block(self) -> None:
+        r = self.config.randomization
+        size_m = uniform(self.rng, r["object_size_m"])
+        self.block = objects.add_block(self.world, (size_m, size_m, size_m), uniform(self.rng, r["object_mass_kg"]),
+                                       uniform(self.rng, r["object_friction"]),
+                                       (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]), 0.0))
+        self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
+        self.squeeze_to(size_m - uniform(self.rng, r["initial_squeeze_m"]))
+        for _ in range(int(round(self.lift_before_start_m / 0.01))):
+            self.world.step(np.array([0, 0, -0.01, 0, 0, 0, 0]))  # tool z points down: -az lifts
+        self.world.hold()
+        self.no_contact_steps = 0
+
+    def _dropped(self) -> bool:
+        self.no_contact_steps = 0 if any(self.pads_in_contact()) else self.no_contact_steps + 1
+        return self.no_contact_steps >= 3
+
+    def _held_object_offset(self) -> np.ndarray:
+        return (self.block.position(self.world) - self.world.robot.tcp_matrix()[:3, 3]) * 10
+
+
+class MoveEnv(HeldObjectSkillEnv):
+    """Move: carry the held object to a target position (normal + shear + torque on the pads)."""
+
+    skill_name = "move"
+    lift_before_start_m = 0.03
+
+    def _setup_scene(self, options: dict) -> None:
+        self._spawn_held_block()
+        r = self.config.randomization
+        start = self.block.position(self.world)
+        offset = np.array([uniform(self.rng, r["goal_offset_xy_m"]), uniform(self.rng, r["goal_offset_xy_m"]),
+                           uniform(self.rng, r["goal_offset_z_m"])])
+        self.goal = {"target_position_m": np.asarray(options.get("target_position_m", start + offset), float)}
+
+    def _observe_task(self) -> np.ndarray:
+        position = self.block.position(self.world)
+        velocity = objects.body_velocity(self.world, self.block.body_id)[0]
+        return np.concatenate([(self.goal["target_position_m"] - position) * 10, self._held_object_offset(),
+                               velocity])
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        distance_m = float(np.linalg.norm(self.goal["target_position_m"] - self.block.position(self.world)))
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(distance_m, weights["distance_scale_per_m"])
+                    + rewards.contact_reward(*in_contact, weights["contact"]))
+        achieved = distance_m < self.config.extra["success_radius_m"] and self.grasped()
+        return progress, achieved, self._dropped()
+
+
+class RotateEnv(HeldObjectSkillEnv):
+    """Rotate: turn the held object about the TCP x axis by a goal angle (torque + shear on the pads)."""
+
+    skill_name = "rotate"
+    lift_before_start_m = 0.08
+
+    def _setup_scene(self, options: dict) -> None:
+        self._spawn_held_block()
+        r = self.config.randomization
+        self.goal = {"angle_rad": float(options.get("angle_rad", uniform(self.rng, r["goal_angle_rad"])))}
+        tcp = self.world.robot.tcp_matrix()
+        self.axis_base = tcp[:3, 0].copy()
+        self.object_rotation_start = self.block.pose(self.world)[:3, :3].copy()
+        self.tcp_rotation_start = tcp[:3, :3].copy()
+
+    def _angle_about_axis(self, rotation: np.ndarray, start: np.ndarray) -> float:
+        relative = rotation @ start.T
+        from scipy.spatial.transform import Rotation
+
+        return float(Rotation.from_matrix(relative).as_rotvec() @ self.axis_base)
+
+    def object_angle_rad(self) -> float:
+        return self._angle_about_axis(self.block.pose(self.world)[:3, :3], self.object_rotation_start)
+
+    def _observe_task(self) -> np.ndarray:
+        object_angle = self.object_angle_rad()
+        gripper_angle = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
+        return np.concatenate([[self.goal["angle_rad"] - object_angle, object_angle, gripper_angle - object_angle],
+                               self._held_object_offset()])
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        error_rad = abs(self.goal["angle_rad"] - self.object_angle_rad())
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(error_rad, 2.0) + rewards.contact_reward(*in_contact, weights["contact"]))
+        achieved = error_rad < self.config.extra["success_tolerance_rad"] and self.grasped()
+        return progress, achieved, self._dropped()
+
+
+class LateralMoveEnv(HeldObjectSkillEnv):
+    """Lateral move: slide the held object along the table in a goal direction (grip + push force)."""
+
+    skill_name = "lateral_move"
+
+    def _setup_scene(self, options: dict) -> None:
+        self._spawn_held_block()
+        r = self.config.randomization
+        heading_rad = float(options.get("heading_rad", self.rng.uniform(-np.pi, np.pi)))
+        distance_m = float(options.get("distance_m", uniform(self.rng, r["goal_distance_m"])))
+        direction = np.array([np.cos(heading_rad), np.sin(heading_rad)])
+        start = self.block.position(self.world)[:2]
+        self.goal = {"target_xy_m": start + direction * distance_m, "direction": direction}
+
+    def _lift_m(self) -> float:
+        return max(0.0, self.block.bottom_z_m(self.world))
+
+    def _observe_task(self) -> np.ndarray:
+        position = self.block.position(self.world)
+        return np.concatenate([(self.goal["target_xy_m"] - position[:2]) * 10, [self._lift_m() * 100],
+                               self._held_object_offset()])
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        distance_m = float(np.linalg.norm(self.goal["target_xy_m"] - self.block.position(self.world)[:2]))
+        lift_m = self._lift_m()
+        max_lift_m = self.config.extra["max_lift_m"]
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(distance_m, weights["distance_scale_per_m"])
+                    + rewards.contact_reward(*in_contact, weights["contact"])
+                    - 0.5 * max(0.0, lift_m - max_lift_m) / max_lift_m)
+        achieved = distance_m < self.config.extra["success_radius_m"] and lift_m <= max_lift_m and self.grasped()
+        return progress, achieved, self._dropped()
+
+
+def object_tilt_rad(rotation_quat_xyzw: np.ndarray) -> float:
+    """Angle between the object's z axis and the vertical."""
+    return float(np.arccos(np.clip(quat_to_matrix(rotation_quat_xyzw)[2, 2], -1.0, 1.0)))

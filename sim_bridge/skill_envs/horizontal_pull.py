@@ -1,0 +1,41 @@
+"""Horizontal pull: clamp a drawer handle and pull it out horizontally (clamping force + friction)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge import objects
+from sim_bridge.skill_envs import rewards
+from sim_bridge.skill_envs.base import SkillEnv, uniform
+
+
+class HorizontalPullEnv(SkillEnv):
+    skill_name = "horizontal_pull"
+
+    def _setup_scene(self, options: dict) -> None:
+        r = self.config.randomization
+        spec = objects.CabinetSpec(slide_friction_n=uniform(self.rng, r["slide_friction_n"]))
+        self.cabinet = objects.add_drawer_cabinet(self.world, spec, (uniform(self.rng, r["cabinet_x_m"]),
+                                                                    uniform(self.rng, r["cabinet_y_m"])))
+        handle = self.cabinet.handle_pose(self.world)[:3, 3]
+        offset = np.array([uniform(self.rng, r["start_offset_m"]) for _ in range(3)])
+        self.place_tcp(handle + offset + np.array([0.0, 0.0, 0.0]))
+        self.goal = {"opening_m": float(options.get("opening_m", uniform(self.rng, r["goal_opening_m"])))}
+
+    def _observe_task(self) -> np.ndarray:
+        handle = self.cabinet.handle_pose(self.world)[:3, 3]
+        opening_m = self.cabinet.opening_m(self.world)
+        return np.concatenate([(handle - self.world.robot.tcp_matrix()[:3, 3]) * 10,
+                               [opening_m * 10, (self.goal["opening_m"] - opening_m) * 10]])
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        handle = self.cabinet.handle_pose(self.world)[:3, 3]
+        handle_distance_m = float(np.linalg.norm(handle - self.world.robot.tcp_matrix()[:3, 3]))
+        error_m = abs(self.goal["opening_m"] - self.cabinet.opening_m(self.world))
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(error_m, weights["distance_scale_per_m"])
+                    + 0.5 * rewards.distance_term(handle_distance_m, weights["distance_scale_per_m"])
+                    + rewards.contact_reward(*in_contact, weights["contact"]))
+        achieved = error_m < self.config.extra["success_tolerance_m"]
+        return progress, achieved, False

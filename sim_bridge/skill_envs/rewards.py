@@ -1,0 +1,64 @@
+"""Reward terms of the force-aware atomic skills, one named function per term.
+
+The grasp reward follows the paper: R = T - tanh(D_e) + PC_p + H_r + C_r + F_p + S_r. The other skills
+reuse the same structure for their own objective (distance-to-goal term, contact term, force penalty,
+success bonus). Every term returns a float; weights come from config/skill_training.yaml.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def time_penalty(weight: float) -> float:
+    """T: a constant cost per step, so faster completion scores higher (weight > 0)."""
+    return -abs(weight)
+
+
+def distance_term(distance_m: float, scale_per_m: float) -> float:
+    """-tanh(D_e): smooth, bounded attraction towards the goal (finger-object distance for grasp)."""
+    return -float(np.tanh(scale_per_m * max(0.0, distance_m)))
+
+
+def premature_closure_penalty(commanded_width_m: float, object_width_m: float, distance_m: float,
+                              near_m: float, weight: float) -> float:
+    """PC_p: penalise closing the gripper below the object's width while still away from the object."""
+    if distance_m <= near_m:
+        return 0.0
+    closure_m = max(0.0, object_width_m + 0.005 - commanded_width_m)
+    return -weight * closure_m / 0.01
+
+
+def height_reward(lift_m: float, target_lift_m: float, weight: float, grasped: bool) -> float:
+    """H_r: reward for the lifted height (only while grasped, so knocking the object up pays nothing)."""
+    if not grasped:
+        return 0.0
+    return weight * float(np.clip(lift_m / target_lift_m, 0.0, 1.0))
+
+
+def contact_reward(left_in_contact: bool, right_in_contact: bool, weight: float) -> float:
+    """C_r: reward for holding the object with both pads."""
+    return weight if (left_in_contact and right_in_contact) else 0.0
+
+
+def force_penalty(normal_forces_n: list[float], shear_forces_n: list[float], weight_per_n: float,
+                  limit_n: float, over_limit_weight_per_n: float, enabled: bool = True) -> float:
+    """F_p: linear cost of contact force (mean over the pads) plus a steeper cost above a limit.
+
+    `enabled=False` is the no-F_p ablation: the term is removed from the reward.
+    """
+    if not enabled:
+        return 0.0
+    magnitudes = [float(np.hypot(n, s)) for n, s in zip(normal_forces_n, shear_forces_n, strict=True)]
+    mean_n = float(np.mean(magnitudes)) if magnitudes else 0.0
+    return -weight_per_n * mean_n - over_limit_weight_per_n * max(0.0, mean_n - limit_n)
+
+
+def success_bonus(success: bool, weight: float) -> float:
+    """S_r: a large one-off reward when the skill's success condition is met."""
+    return weight if success else 0.0
+
+
+def failure_penalty(failed: bool, weight: float) -> float:
+    """Cost of an unrecoverable failure (object dropped / knocked away); ends the episode."""
+    return -abs(weight) if failed else 0.0

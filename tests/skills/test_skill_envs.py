@@ -1,0 +1,98 @@
+"""Skill environments: spaces, goal parameters, the F_p switch, and the knowledge base."""
+
+import numpy as np
+import pytest
+
+from sim_bridge.config import ConfigError
+from sim_bridge.skill_envs import make_skill_env
+from sim_bridge.skill_envs.base import load_skill_config
+from vtdp_ros.skills.library import load_skill_library, open_primitive
+
+SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+
+
+@pytest.mark.parametrize("skill", SKILLS)
+def test_env_spaces_and_a_random_rollout(skill):
+    env = make_skill_env(skill)
+    try:
+        observation, _ = env.reset(seed=3)
+        assert env.observation_space.contains(observation)
+        assert env.action_space.shape == (len(env.config.action_axes),)
+        for _ in range(5):
+            observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            assert np.isfinite(reward) and np.all(np.isfinite(observation))
+            assert set(info) >= {"is_success", "failed", "contact_forces_n"}
+        # Same seed -> same initial observation (seeded domain randomization).
+        first, _ = env.reset(seed=11)
+        again, _ = env.reset(seed=11)
+        other, _ = env.reset(seed=12)
+        assert np.allclose(first, again) and not np.allclose(first, other)
+    finally:
+        env.close()
+
+
+def test_goal_parameters_are_taken_from_reset_options():
+    env = make_skill_env("move")
+    try:
+        target = np.array([0.5, 0.1, 0.12])
+        env.reset(seed=0, options={"target_position_m": target})
+        assert np.allclose(env.goal["target_position_m"], target)
+    finally:
+        env.close()
+    env = make_skill_env("rotate")
+    try:
+        env.reset(seed=0, options={"angle_rad": 1.2})
+        assert env.goal["angle_rad"] == 1.2
+    finally:
+        env.close()
+
+
+def test_force_penalty_switch_changes_only_the_force_term():
+    with_fp, without_fp = make_skill_env("move", True), make_skill_env("move", False)
+    try:
+        assert with_fp.config.force_penalty and not without_fp.config.force_penalty
+        with_fp.reset(seed=5)
+        without_fp.reset(seed=5)
+        _, r_with, *_ = with_fp.step(np.zeros(4))
+        _, r_without, *_ = without_fp.step(np.zeros(4))
+        assert with_fp.grasped()  # the held block presses on both pads, so F_p is active
+        assert r_with < r_without
+    finally:
+        with_fp.close()
+        without_fp.close()
+
+
+def test_unknown_skill_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown skill 'fly'"):
+        make_skill_env("fly")
+    with pytest.raises(ValueError, match="unknown skill"):
+        load_skill_config("fly")
+
+
+def test_knowledge_base_has_every_skill_with_force_descriptions():
+    library = load_skill_library()
+    assert set(library) == set(SKILLS) | {"open"}
+    assert "normal contact forces" in library["grasp"].description
+    for entry in library.values():
+        assert entry.preconditions and entry.postconditions and isinstance(entry.parameters, dict)
+    assert all(library[s].learned for s in SKILLS) and not library["open"].learned
+
+
+def test_malformed_knowledge_base_names_the_problem(tmp_path):
+    path = tmp_path / "skills.yaml"
+    path.write_text("version: 1\nskills:\n  - name: Grasp\n    id: grasp\n")
+    with pytest.raises(ConfigError, match=r"skills\[0\]: missing field"):
+        load_skill_library(path)
+
+
+def test_open_primitive_releases_the_held_object():
+    env = make_skill_env("move")
+    try:
+        env.reset(seed=2)
+        assert env.grasped()
+        open_primitive(env.world)
+        env.read_forces()
+        assert not any(env.pads_in_contact())
+        assert env.world.robot.gripper_width_m() > 0.08
+    finally:
+        env.close()

@@ -1,0 +1,44 @@
+"""Each learned skill trains for a few hundred SAC steps, saves, reloads and evaluates; bad checkpoints fail clearly."""
+
+import json
+
+import pytest
+
+from vtdp_ros.skills.checkpoints import CheckpointError, checkpoint_path, load_policy
+from vtdp_ros.skills.evaluate import evaluate_skill
+from vtdp_ros.skills.train import train_skill
+
+SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+EVAL_KEYS = {"skill", "variant", "episodes", "success_rate", "mean_contact_force_n", "p95_contact_force_n",
+             "max_contact_force_n"}
+
+
+@pytest.mark.parametrize("skill", SKILLS)
+def test_train_then_load_and_evaluate(skill, tmp_path):
+    path = train_skill(skill, steps=200, models_dir=tmp_path, progress_bar=False,
+                       sac_overrides={"learning_starts": 100, "batch_size": 32})
+    assert path == checkpoint_path(skill, True, tmp_path) and path.is_file()
+    run = path.parent
+    assert (run / "config.json").is_file() and (run / "progress.csv").is_file()
+    assert json.loads((run / "config.json").read_text())["skill"] == skill
+    assert load_policy(skill, True, tmp_path).num_timesteps == 200
+    # Resume continues from the saved step count.
+    train_skill(skill, steps=260, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
+    assert load_policy(skill, True, tmp_path).num_timesteps == 260
+    figures = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False)
+    assert set(figures) >= EVAL_KEYS and figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
+    assert figures["variant"] == "force_penalty"
+    assert (run / "eval.json").is_file()
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="no checkpoint for skill 'grasp'.*vtdp skills train --skill grasp"):
+        load_policy("grasp", True, tmp_path)
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    path = checkpoint_path("move", False, tmp_path)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"this is not a zip archive")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_policy("move", False, tmp_path)

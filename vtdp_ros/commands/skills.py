@@ -1,0 +1,64 @@
+"""`vtdp skills {train,eval,report}`: SAC-trained force-aware atomic skills."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+LEARNED_SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("skills", help="train / evaluate / report the atomic skills")
+    sub = parser.add_subparsers(dest="skills_command", required=True)
+    for name in ("train", "eval"):
+        command = sub.add_parser(name)
+        command.add_argument("--skill", required=True, choices=LEARNED_SKILLS)
+        command.add_argument("--no-force-penalty", action="store_true", help="the ablation without F_p")
+        command.add_argument("--models-dir", type=Path, default=None)
+        command.add_argument("--seed", type=int, default=0)
+    train = sub.choices["train"]
+    train.add_argument("--steps", type=int, default=None, help="total environment steps (default: config)")
+    train.add_argument("--no-resume", action="store_true", help="start from scratch even if a checkpoint exists")
+    train.set_defaults(func=_train)
+    evaluate = sub.choices["eval"]
+    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--json", action="store_true")
+    evaluate.add_argument("--checkpoint", type=Path, default=None, help="evaluate this file instead")
+    evaluate.set_defaults(func=_eval)
+    report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
+    report.add_argument("--models-dir", type=Path, default=None)
+    report.add_argument("--out", type=Path, default=Path("docs/skills"))
+    report.add_argument("--episodes", type=int, default=100)
+    report.set_defaults(func=_report)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from vtdp_ros.skills.train import train_skill
+
+    path = train_skill(args.skill, steps=args.steps, force_penalty=not args.no_force_penalty, seed=args.seed,
+                       models_dir=args.models_dir, resume=not args.no_resume)
+    print(f"saved {path}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from vtdp_ros.skills.evaluate import evaluate_skill
+
+    figures = evaluate_skill(args.skill, force_penalty=not args.no_force_penalty, episodes=args.episodes,
+                             models_dir=args.models_dir, checkpoint=args.checkpoint, seed=args.seed)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for key, value in figures.items():
+            print(f"{key:<22} {value}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from vtdp_ros.skills.report import write_report
+
+    for path in write_report(args.out, models_dir=args.models_dir, episodes=args.episodes):
+        print(f"wrote {path}")
+    return 0

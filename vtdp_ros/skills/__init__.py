@@ -1,0 +1,1 @@
+"""Force-aware atomic skills: SAC training, evaluation, checkpoints, report (ROS-free core)."""

@@ -1,0 +1,105 @@
+"""`vtdp skills report`: markdown table of eval figures, force box plots (F_p vs no F_p), learning curves."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from vtdp_ros.skills.checkpoints import checkpoint_path, run_dir
+
+SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+PAPER_SUCCESS = {"grasp": 0.98, "rotate": 0.96, "move": 0.89, "lateral_move": 0.92, "horizontal_pull": 0.95}
+
+
+def _eval_figures(skill: str, force_penalty: bool, models_dir: Path | None, episodes: int) -> dict | None:
+    out = run_dir(skill, force_penalty, models_dir)
+    if not checkpoint_path(skill, force_penalty, models_dir).exists():
+        return None
+    if not (out / "eval.json").exists():
+        from vtdp_ros.skills.evaluate import evaluate_skill
+
+        evaluate_skill(skill, force_penalty, episodes, models_dir)
+    figures = json.loads((out / "eval.json").read_text())
+    figures["forces"] = np.load(out / "eval_contact_forces_n.npy")
+    return figures
+
+
+def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 100) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows, box_data = [], []
+    for skill in SKILLS:
+        with_fp = _eval_figures(skill, True, models_dir, episodes)
+        without_fp = _eval_figures(skill, False, models_dir, episodes)
+        for figures in (with_fp, without_fp):
+            if figures is not None:
+                rows.append(figures)
+        box_data.append((skill, with_fp, without_fp))
+    lines = ["| skill | variant | episodes | success rate | paper | mean force (N) | p95 force (N) | max force (N) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['skill']} | {r['variant']} | {r['episodes']} | {r['success_rate']:.2f} | "
+                     f"{PAPER_SUCCESS[r['skill']]:.2f} | {r['mean_contact_force_n']:.3f} | "
+                     f"{r['p95_contact_force_n']:.3f} | {r['max_contact_force_n']:.3f} |")
+    lines.append("")
+    lines.append("Force reduction with F_p (mean contact force, vs the no-F_p ablation):")
+    for skill, with_fp, without_fp in box_data:
+        if with_fp and without_fp and without_fp["mean_contact_force_n"] > 0:
+            reduction = 1 - with_fp["mean_contact_force_n"] / without_fp["mean_contact_force_n"]
+            lines.append(f"- {skill}: {reduction * 100:.0f}% lower")
+    table_path = out_dir / "skills_eval.md"
+    table_path.write_text("\n".join(lines) + "\n")
+
+    fig, axes = plt.subplots(1, len(SKILLS), figsize=(3.2 * len(SKILLS), 3.6), constrained_layout=True)
+    for axis, (skill, with_fp, without_fp) in zip(axes, box_data, strict=True):
+        data, labels, colours = [], [], []
+        for figures, label, colour in ((without_fp, "w/o F_p", "tab:blue"), (with_fp, "with F_p", "tab:red")):
+            if figures is not None and len(figures["forces"]):
+                data.append(figures["forces"])
+                labels.append(label)
+                colours.append(colour)
+        if data:
+            boxes = axis.boxplot(data, tick_labels=labels, patch_artist=True, showfliers=False)
+            for patch, colour in zip(boxes["boxes"], colours, strict=True):
+                patch.set_facecolor(colour)
+                patch.set_alpha(0.6)
+        axis.set_title(skill)
+        axis.set_ylabel("contact force per pad (N)")
+    fig.suptitle("Contact force during skill execution (contact periods only)")
+    box_path = out_dir / "contact_force_boxplots.png"
+    fig.savefig(box_path, dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, len(SKILLS), figsize=(3.2 * len(SKILLS), 5.5), constrained_layout=True, sharex="col")
+    for column, skill in enumerate(SKILLS):
+        for force_penalty, colour, label in ((True, "tab:red", "with F_p"), (False, "tab:blue", "w/o F_p")):
+            path = run_dir(skill, force_penalty, models_dir) / "episodes.csv"
+            if not path.exists():
+                continue
+            with path.open() as handle:
+                records = list(csv.DictReader(handle))
+            if not records:
+                continue
+            steps = np.array([float(r["timesteps"]) for r in records])
+            returns = np.array([float(r["episode_return"]) for r in records])
+            success = np.array([float(r["success"]) for r in records])
+            window = max(1, len(records) // 30)
+            kernel = np.ones(window) / window
+            axes[0, column].plot(steps[window - 1:], np.convolve(returns, kernel, "valid"), colour, label=label)
+            axes[1, column].plot(steps[window - 1:], np.convolve(success, kernel, "valid"), colour, label=label)
+        axes[0, column].set_title(skill)
+        axes[1, column].set_xlabel("environment steps")
+    axes[0, 0].set_ylabel("episode return")
+    axes[1, 0].set_ylabel("training success rate")
+    axes[0, 0].legend()
+    curves_path = out_dir / "learning_curves.png"
+    fig.savefig(curves_path, dpi=110)
+    plt.close(fig)
+    return [table_path, box_path, curves_path]

@@ -1,0 +1,126 @@
+"""SAC training of one atomic skill, top to bottom: env -> SAC -> checkpoints + logs (resumable).
+
+Outputs in models/skills/<skill>/<variant>/: policy.zip (latest), checkpoints/step_<N>.zip,
+replay_buffer.pkl (for resume, not committed), progress.csv (SB3 logger), episodes.csv (one row per
+training episode: return, success, mean contact force), config.json (the exact training set-up).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sim_bridge.skill_envs import make_skill_env
+from vtdp_ros.skills.checkpoints import run_dir
+
+
+def _episode_logger_callback(path: Path, total_steps: int, progress_bar: bool):
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class EpisodeLogger(BaseCallback):
+        """Writes one CSV row per finished episode and drives a tqdm bar over environment steps."""
+
+        def _on_training_start(self) -> None:
+            new_file = not path.exists()
+            self.file = path.open("a", newline="")
+            self.writer = csv.writer(self.file)
+            if new_file:
+                self.writer.writerow(["timesteps", "episode_return", "episode_length", "success",
+                                      "mean_contact_force_n", "wall_time_s"])
+            self.episode_return, self.episode_length, self.start = 0.0, 0, time.time()
+            self.bar = tqdm(total=total_steps, initial=self.num_timesteps, unit="step", disable=not progress_bar,
+                            desc="SAC", smoothing=0.05)
+
+        def _on_step(self) -> bool:
+            self.bar.update(1)
+            self.episode_return += float(self.locals["rewards"][0])
+            self.episode_length += 1
+            if self.locals["dones"][0]:
+                info = self.locals["infos"][0]
+                env = self.training_env.envs[0].unwrapped
+                forces = getattr(env, "last_episode_contact_forces_n", [])
+                self.writer.writerow([self.num_timesteps, round(self.episode_return, 4), self.episode_length,
+                                      int(bool(info.get("is_success", False))),
+                                      round(float(np.mean(forces)), 4) if forces else 0.0,
+                                      round(time.time() - self.start, 1)])
+                self.file.flush()
+                self.bar.set_postfix(ret=f"{self.episode_return:.1f}")
+                self.episode_return, self.episode_length = 0.0, 0
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+            self.file.close()
+
+    return EpisodeLogger()
+
+
+class _RememberContactForces:
+    """Gymnasium wrapper-free hook: keep the finished episode's contact forces before reset clears them."""
+
+    def __init__(self, env) -> None:
+        original_reset = env.reset
+
+        def reset(*args, **kwargs):
+            env.last_episode_contact_forces_n = list(env.episode_contact_forces_n)
+            return original_reset(*args, **kwargs)
+
+        env.last_episode_contact_forces_n = []
+        env.reset = reset
+
+
+def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
+                models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
+                sac_overrides: dict | None = None) -> Path:
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.monitor import Monitor
+
+    torch.set_num_threads(1)  # two trainings side by side on 2 cores beat one with 2 threads
+    out = run_dir(skill, force_penalty, models_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_skill_env(skill, force_penalty=force_penalty)
+    _RememberContactForces(env)
+    config = env.config
+    total_steps = int(steps if steps is not None else config.total_steps)
+    monitored = Monitor(env)
+    policy_path, buffer_path = out / "policy.zip", out / "replay_buffer.pkl"
+    sac = {**config.sac, **(sac_overrides or {})}
+    net_arch = sac.pop("net_arch")
+    if resume and policy_path.exists():
+        model = SAC.load(str(policy_path), env=monitored, device="cpu")
+        if buffer_path.exists():
+            model.load_replay_buffer(str(buffer_path))
+        print(f"resuming {skill} ({out.name}) from {model.num_timesteps} steps")
+    else:
+        model = SAC("MlpPolicy", monitored, policy_kwargs={"net_arch": net_arch}, seed=seed, device="cpu",
+                    verbose=0, **sac)
+    remaining = max(0, total_steps - model.num_timesteps)
+    (out / "config.json").write_text(json.dumps({
+        "skill": skill, "force_penalty": force_penalty, "seed": seed, "total_steps": total_steps,
+        "sac": config.sac, "reward": config.reward, "randomization": config.randomization,
+        "skill_config": {k: v for k, v in dataclasses.asdict(config).items()
+                         if k in ("max_steps", "action_axes", "extra", "contact_threshold_n")},
+        "observation_dim": int(env.observation_space.shape[0]),
+    }, indent=2, default=float))
+    model.set_logger(configure(str(out), ["csv", "tensorboard"]))
+    callbacks = CallbackList([
+        CheckpointCallback(save_freq=config.checkpoint_every_steps, save_path=str(out / "checkpoints"),
+                           name_prefix="step"),
+        _episode_logger_callback(out / "episodes.csv", total_steps, progress_bar),
+    ])
+    try:
+        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False, log_interval=10)
+    finally:
+        model.save(str(policy_path))
+        model.save_replay_buffer(str(buffer_path))
+        env.close()
+    return policy_path
