@@ -117,8 +117,10 @@ def msg_to_fields(
     out = np.empty((structured.shape[0], len(names)), dtype=dtype)
     for column, name in enumerate(names):
         out[:, column] = structured[name]
-    if out.dtype.kind == "f":
-        finite = np.isfinite(out).all(axis=1)
+    if out.dtype.kind == "f" and not np.isfinite(out).all():  # flat check first: fast when clean
+        finite = np.ones(out.shape[0], dtype=bool)
+        for column in range(out.shape[1]):
+            finite &= np.isfinite(out[:, column])
         if not finite.all():
             bad = int((~finite).sum())
             if msg.is_dense:

@@ -135,7 +135,7 @@ CAMERA_EXTRINSICS = TopicSpec(
 )
 
 # Universal_Robots_ROS2_Driver
-JOINT_STATES = TopicSpec("/joint_states", _JOINTS, "state", BASE_FRAME, "UR joints, rad, rad/s")
+JOINT_STATES = TopicSpec("/joint_states", _JOINTS, "state", "", "UR joints, rad, rad/s")
 TCP_POSE = TopicSpec("/tcp_pose_broadcaster/pose", _POSE, "state", BASE_FRAME, "TCP pose in base")
 FT_WRENCH = TopicSpec("/force_torque_sensor_broadcaster/wrench", _WRENCH, "state", TOOL0_FRAME, "F/T at tool0")
 TWIST_CMD = TopicSpec(
@@ -273,11 +273,20 @@ def _contract() -> dict[str, TopicSpec]:
 
 # Stable keys for config files (config names topics by key, never by string): e.g. "camera_points".
 CONTRACT: dict[str, TopicSpec] = _contract()
+_PAD_POSES = [pad_topics(side).pose for side in PAD_SIDES]
 GROUPS: dict[str, list[TopicSpec]] = {
+    # publisher groups of the simulated cell
     "sim_robot": SIM_ROBOT_TOPICS,
     "sim_tactile": sim_tactile_topics(),
     "sim_camera": SIM_CAMERA_TOPICS,
     "merger": MERGER_TOPICS,
+    # hardware drivers (what real_graph.py checks)
+    "ur_driver": [JOINT_STATES, TCP_POSE, FT_WRENCH],
+    "gripper": [GRIPPER_STATE],
+    "realsense": [CAMERA_DEPTH, CAMERA_DEPTH_INFO, CAMERA_COLOR, CAMERA_COLOR_INFO, CAMERA_POINTS],
+    "gelsight": [s for s in sim_tactile_topics() if s not in _PAD_POSES],
+    "pad_poses": _PAD_POSES,
+    # others
     "semantic": [TASK_REQUEST, EPISODE_EVENTS, SKILL_PLAN, SKILL_STATUS],
     "commands": [TWIST_CMD, GRIPPER_CMD],
 }

@@ -167,3 +167,15 @@ def test_contract_is_complete_and_unique() -> None:
     assert topics.topic_by_name("/gelsight/right/points").frame_id == "gelsight_right_pad"
     with pytest.raises(KeyError):
         topics.topic_by_name("/nope")
+
+
+def test_header_from_cdr_matches_full_deserialization() -> None:
+    from rclpy.serialization import serialize_message
+
+    from msgs_py import pointcloud2
+    from msgs_py.stamps import header_from_cdr
+
+    msg = pointcloud2.xyz_to_msg(np.ones((10, 3)), "camera_depth_optical_frame", 12_345_678_901)
+    assert header_from_cdr(serialize_message(msg)) == (12_345_678_901, "camera_depth_optical_frame")
+    with pytest.raises(MessageFormatError, match="header"):
+        header_from_cdr(b"\x00\x01\x00\x00")

@@ -19,8 +19,15 @@ def pose_to_matrix(position: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
 
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 transform to (N, 3) points (float32 in, float32 out)."""
-    rotation = transform[:3, :3].astype(np.float32)
-    return points.astype(np.float32, copy=False) @ rotation.T + transform[:3, 3].astype(np.float32)
+    r, t = transform[:3, :3], transform[:3, 3]
+    pts = points.astype(np.float32, copy=False)
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    out = np.empty((pts.shape[0], 3), dtype=np.float32)
+    for row in range(3):  # column-wise multiply-adds: far faster than (N,3)@(3,3) matmul here
+        out[:, row] = (
+            x * np.float32(r[row, 0]) + y * np.float32(r[row, 1]) + z * np.float32(r[row, 2]) + np.float32(t[row])
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -41,9 +48,13 @@ class CropRegion:
 
 def crop(points: np.ndarray, region: CropRegion, tcp_position_m: np.ndarray | None) -> np.ndarray:
     """Points inside the object box or within ``gripper_radius_m`` of the TCP."""
-    keep = ((points >= region.box_min_m) & (points <= region.box_max_m)).all(axis=1)
+    keep = np.ones(points.shape[0], dtype=bool)
+    for k in range(3):  # per column: (N,3).all(axis=1) reductions are slow for 3 columns
+        column = points[:, k]
+        keep &= (column >= region.box_min_m[k]) & (column <= region.box_max_m[k])
     if tcp_position_m is not None and region.gripper_radius_m > 0:
-        d2 = ((points - np.asarray(tcp_position_m, np.float32)) ** 2).sum(axis=1)
+        tcp = np.asarray(tcp_position_m, np.float32)
+        d2 = (points[:, 0] - tcp[0]) ** 2 + (points[:, 1] - tcp[1]) ** 2 + (points[:, 2] - tcp[2]) ** 2
         keep |= d2 <= region.gripper_radius_m**2
     return points[keep]
 

@@ -17,12 +17,13 @@ class InputState:
 
 
 class StaleWatchdog:
-    """Tracks arrival times (monotonic seconds) per input; an input that has never arrived is stale
-    only after ``timeout_s`` from :meth:`start`."""
+    """Tracks arrival times (monotonic seconds) per input. An input goes stale ``timeout_s`` after its
+    last arrival; one that never arrived, ``startup_grace_s`` after ``start_s``."""
 
-    def __init__(self, timeouts_s: dict[str, float], start_s: float) -> None:
+    def __init__(self, timeouts_s: dict[str, float], start_s: float, startup_grace_s: float = 0.0) -> None:
         self.inputs = {name: InputState(name, timeout) for name, timeout in timeouts_s.items()}
         self.start_s = start_s
+        self.startup_grace_s = startup_grace_s
 
     def feed(self, name: str, now_s: float) -> None:
         state = self.inputs[name]
@@ -33,8 +34,10 @@ class StaleWatchdog:
         """Update every input's stale flag; returns (name, stale) for inputs whose flag changed."""
         changed = []
         for state in self.inputs.values():
-            reference = state.last_s if state.last_s is not None else self.start_s
-            stale = state.timeout_s > 0 and now_s - reference > state.timeout_s
+            if state.last_s is None:
+                stale = state.timeout_s > 0 and now_s - self.start_s > max(state.timeout_s, self.startup_grace_s)
+            else:
+                stale = state.timeout_s > 0 and now_s - state.last_s > state.timeout_s
             if stale != state.stale:
                 state.stale = stale
                 changed.append((state.name, stale))

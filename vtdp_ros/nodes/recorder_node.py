@@ -32,6 +32,8 @@ class RecorderNode(Node):
         self.bag: EpisodeBag | None = None
         self._pending: tuple[str, semantic.EpisodeEvent] | None = None
         self._close_timer = None
+        self._latched_names = {s.name for s in self.specs if s.qos == "latched"}
+        self._latched: dict[str, bytes] = {}
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
         subscription(self, T.EPISODE_EVENTS, self._on_event)
         for spec in self.specs:
@@ -40,6 +42,8 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(self.specs)} topics per episode into {self.out_dir}")
 
     def _on_raw(self, topic: str, data: bytes) -> None:
+        if topic in self._latched_names:
+            self._latched[topic] = data  # re-written at the start of every episode
         if self.bag is not None:
             self.bag.write(topic, now_ns(self), data)
 
@@ -67,6 +71,8 @@ class RecorderNode(Node):
         except (ValueError, FileExistsError) as error:
             self.get_logger().error(f"cannot record episode {event.episode_id!r}: {error}")
             return
+        for topic, data in self._latched.items():
+            self.bag.write(topic, now_ns(self), data)
         info = {"path": str(self.bag.partial_path)}
         self._announce("recorder_opened", event, info)
 

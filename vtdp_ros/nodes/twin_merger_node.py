@@ -37,6 +37,8 @@ class TwinMergerNode(Node):
                 "nan_policy": "drop",
                 "safety_config": "config/safety.yaml",
                 "diagnostics_period_s": 0.5,
+                "camera_pose_base": [0.0],
+                "startup_grace_s": 10.0,
             },
         )
         region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
@@ -46,9 +48,12 @@ class TwinMergerNode(Node):
             )
         )
         self.nan_policy = str(p["nan_policy"])
+        if len(p["camera_pose_base"]) == 7:  # calibration from config instead of the extrinsics topic
+            self.core.set_camera_pose(p["camera_pose_base"][:3], p["camera_pose_base"][3:])
         stale_s = load_safety(p["safety_config"]).stale_sensor_ms / 1000.0
-        self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, time.monotonic())
+        self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, time.monotonic(), float(p["startup_grace_s"]))
         self.rejected: dict[str, int] = {}
+        self.rejected_fields: dict[str, int] = {}
         self.last_error = ""
         self.published = {"visual": 0, "tactile": 0}
         self._visual_pub = publisher(self, T.POLICY_VISUAL)
@@ -70,6 +75,7 @@ class TwinMergerNode(Node):
                 handler(msg)
             except MessageFormatError as error:
                 self.rejected[name] = self.rejected.get(name, 0) + 1
+                self.rejected_fields[error.field] = self.rejected_fields.get(error.field, 0) + 1
                 self.last_error = f"{name}: {error}"
                 self.get_logger().warning(f"rejected {name} message: {error}")
                 self._publish_diagnostics()
@@ -115,8 +121,10 @@ class TwinMergerNode(Node):
     def _check_watchdog(self) -> None:
         changed = self.watchdog.check(time.monotonic())
         for name, stale in changed:
-            log = self.get_logger().error if stale else self.get_logger().info
-            log(f"input '{name}' {'STALE' if stale else 'back'}")
+            if stale:
+                self.get_logger().error(f"input '{name}' STALE")
+            else:
+                self.get_logger().info(f"input '{name}' back")
         if changed:
             self._publish_diagnostics()
 
@@ -138,6 +146,7 @@ class TwinMergerNode(Node):
                 )
             )
         values = {f"rejected_{k}": v for k, v in self.rejected.items()}
+        values.update({f"rejected_field_{k}": v for k, v in self.rejected_fields.items()})
         values.update({f"published_{k}": v for k, v in self.published.items()})
         statuses.append(("inputs", "warn" if self.rejected else "ok", self.last_error or "ok", values))
         self._diag_pub.publish(diagnostics(self, now_ns(self), statuses))

@@ -1,0 +1,34 @@
+# The real cell: drivers (Universal_Robots_ROS2_Driver, realsense-ros, GelSight Mini node) run
+# outside; we start the twin merger and the recorder and check that every driver topic is alive.
+name: real
+ros_env:
+  ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST   # set SUBNET here if the drivers run on another host
+timing:
+  startup_timeout_s: 20
+  shutdown_grace_s: 5
+  death_report_grace_s: 1.0
+processes:
+  - {name: twin_merger, node: twin_merger_node, required: true}
+  - {name: recorder, node: recorder_node, required: true}
+# pad_poses: pad frames in base, from a kinematics publisher (FK of /joint_states + gripper width)
+driver_groups: [ur_driver, gripper, realsense, gelsight, pad_poses]
+expect_groups: []
+parameters:
+  launcher: {require_messages: true}
+  twin_merger:
+    # hand-eye calibration of the D415 depth optical frame in base: x, y, z, qx, qy, qz, qw
+    camera_pose_base: [1.05, 0.0, 0.62, 0.0, 0.0, 0.0, 1.0]
+    crop_box_min_m: [0.15, -0.4, 0.005]
+    crop_box_max_m: [0.85, 0.4, 0.45]
+    gripper_radius_m: 0.12
+    n_visual: 256
+    n_tactile: 128
+    prefilter_max_points: 4096
+    voxel_m: 0.005
+    nan_policy: drop
+    safety_config: config/safety.yaml
+    diagnostics_period_s: 0.5
+  recorder:
+    out_dir: episodes
+    end_grace_s: 0.5
+    topics: [group:sim_robot, group:sim_tactile, group:sim_camera, group:merger, group:commands]

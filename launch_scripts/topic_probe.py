@@ -1,0 +1,52 @@
+"""A small rclpy node that checks that contract topics are alive (publisher present, message seen)."""
+
+from __future__ import annotations
+
+from vtdp_ros.graph.ros_env import configure_ros_env
+
+configure_ros_env()
+
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+from msgs_py.topics import TopicSpec, qos_profile  # noqa: E402
+
+
+class TopicProbe:
+    """Subscribes (best-effort compatible QoS of the contract) to every spec and records arrivals."""
+
+    def __init__(self, specs: list[TopicSpec], require_messages: bool = True) -> None:
+        self.specs = list(dict.fromkeys(specs))
+        self.require_messages = require_messages
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("graph_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.seen: dict[str, int] = {s.name: 0 for s in self.specs}
+        for spec in self.specs:
+            self.node.create_subscription(
+                spec.msg_class, spec.name, lambda _m, n=spec.name: self._seen(n), qos_profile(spec.qos), raw=True
+            )
+
+    def _seen(self, name: str) -> None:
+        self.seen[name] += 1
+
+    def spin_once(self, timeout_s: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def alive(self, spec: TopicSpec) -> bool:
+        if self.node.count_publishers(spec.name) == 0:
+            return False
+        return self.seen[spec.name] > 0 or not self.require_messages
+
+    def missing(self) -> list[TopicSpec]:
+        return [s for s in self.specs if not self.alive(s)]
+
+    def all_alive(self) -> bool:
+        return not self.missing()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

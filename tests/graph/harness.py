@@ -1,0 +1,110 @@
+"""Test harness for the real graph: a launcher subprocess with line capture, and an rclpy probe node."""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from msgs_py.topics import TopicSpec, qos_profile
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class Launcher:
+    """launch_scripts/sim_graph.py in its own process group; stdout lines are collected."""
+
+    def __init__(self, group: Any, config: str, overrides: list[str] | None = None) -> None:
+        argv = [sys.executable, "-u", str(REPO / "launch_scripts" / "sim_graph.py"), "--config", config]
+        for item in overrides or []:
+            argv += ["--set", item]
+        self.proc: subprocess.Popen = group.start(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._queue: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+            self._queue.put(line.rstrip())
+
+    def wait_line(self, pattern: str, timeout_s: float) -> re.Match | None:
+        """First captured line matching ``pattern`` (regex), waiting up to ``timeout_s``."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        for line in list(self.lines):
+            if match := regex.search(line):
+                return match
+        while time.monotonic() < deadline:
+            try:
+                line = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if match := regex.search(line):
+                return match
+        return None
+
+    def pid_of(self, process: str) -> int:
+        match = self.wait_line(rf"\[graph\] STARTED {process} pid=(\d+)", 10)
+        assert match, f"launcher never started {process}: {self.lines[-20:]}"
+        return int(match.group(1))
+
+    def kill_process(self, process: str) -> None:
+        os.killpg(self.pid_of(process), signal.SIGKILL)
+
+
+class Probe:
+    """An rclpy node in the test process recording typed messages per topic."""
+
+    def __init__(self, name: str = "test_probe") -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.messages: dict[str, list[Any]] = defaultdict(list)
+        self.arrivals: dict[str, list[float]] = defaultdict(list)
+
+    def listen(self, spec: TopicSpec, qos: str | None = None, keep: bool = True) -> None:
+        def callback(msg: Any) -> None:
+            self.arrivals[spec.name].append(time.monotonic())
+            if keep:
+                self.messages[spec.name].append(msg)
+
+        self.node.create_subscription(spec.msg_class, spec.name, callback, qos_profile(qos or spec.qos))
+
+    def publisher(self, spec: TopicSpec) -> Any:
+        return self.node.create_publisher(spec.msg_class, spec.name, qos_profile(spec.qos))
+
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def spin_for(self, duration_s: float) -> None:
+        self.spin_until(lambda: False, duration_s)
+
+    def clear(self) -> None:
+        self.messages.clear()
+        self.arrivals.clear()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
