@@ -11,7 +11,8 @@ defaults:
     time_penalty: 0.02
     distance_scale_per_m: 8.0
     contact: 0.25
-    force_weight_per_n: 0.06
+    force_free_n: 1.5                 # a gentle hold costs nothing; force above it does
+    force_weight_per_n: 0.1
     force_limit_n: 6.0
     force_over_limit_weight_per_n: 0.3
     success: 10.0

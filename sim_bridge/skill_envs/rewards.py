@@ -41,17 +41,18 @@ def contact_reward(left_in_contact: bool, right_in_contact: bool, weight: float)
     return weight if (left_in_contact and right_in_contact) else 0.0
 
 
-def force_penalty(normal_forces_n: list[float], shear_forces_n: list[float], weight_per_n: float,
+def force_penalty(normal_forces_n: list[float], shear_forces_n: list[float], free_n: float, weight_per_n: float,
                   limit_n: float, over_limit_weight_per_n: float, enabled: bool = True) -> float:
-    """F_p: linear cost of contact force (mean over the pads) plus a steeper cost above a limit.
+    """F_p: cost of excessive contact force, from the mean over the pads of |(normal, shear)|.
 
-    `enabled=False` is the no-F_p ablation: the term is removed from the reward.
+    Force up to `free_n` (what a gentle, secure hold needs) is free; above it the cost is linear, and
+    steeper again above `limit_n`. `enabled=False` is the no-F_p ablation: the term is removed.
     """
     if not enabled:
         return 0.0
     magnitudes = [float(np.hypot(n, s)) for n, s in zip(normal_forces_n, shear_forces_n, strict=True)]
     mean_n = float(np.mean(magnitudes)) if magnitudes else 0.0
-    return -weight_per_n * mean_n - over_limit_weight_per_n * max(0.0, mean_n - limit_n)
+    return -weight_per_n * max(0.0, mean_n - free_n) - over_limit_weight_per_n * max(0.0, mean_n - limit_n)
 
 
 def success_bonus(success: bool, weight: float) -> float:

@@ -40,14 +40,14 @@ def test_contact_reward_requires_both_pads():
     assert rewards.contact_reward(False, False, 0.25) == 0.0
 
 
-def test_force_penalty_grows_with_force_and_is_removed_by_the_ablation_switch():
-    low = rewards.force_penalty([1.0, 1.0], [0.0, 0.0], 0.06, 6.0, 0.3)
-    high = rewards.force_penalty([5.0, 5.0], [0.0, 0.0], 0.06, 6.0, 0.3)
-    over = rewards.force_penalty([10.0, 10.0], [0.0, 0.0], 0.06, 6.0, 0.3)
-    assert low == pytest.approx(-0.06) and high == pytest.approx(-0.3)
-    assert over == pytest.approx(-0.6 - 0.3 * 4.0)
-    assert rewards.force_penalty([3.0, 4.0], [4.0, 3.0], 0.1, 100.0, 0.0) == pytest.approx(-0.5)  # |(n, s)| = 5
-    assert rewards.force_penalty([10.0, 10.0], [0.0, 0.0], 0.06, 6.0, 0.3, enabled=False) == 0.0
+def test_force_penalty_grows_with_excess_force_and_is_removed_by_the_ablation_switch():
+    gentle = rewards.force_penalty([1.0, 1.0], [0.0, 0.0], 1.5, 0.1, 6.0, 0.3)
+    firm = rewards.force_penalty([5.0, 5.0], [0.0, 0.0], 1.5, 0.1, 6.0, 0.3)
+    over = rewards.force_penalty([10.0, 10.0], [0.0, 0.0], 1.5, 0.1, 6.0, 0.3)
+    assert gentle == 0.0 and firm == pytest.approx(-0.35)
+    assert over == pytest.approx(-0.85 - 0.3 * 4.0)
+    assert rewards.force_penalty([3.0, 4.0], [4.0, 3.0], 0.0, 0.1, 100.0, 0.0) == pytest.approx(-0.5)  # |(n, s)| = 5
+    assert rewards.force_penalty([10.0, 10.0], [0.0, 0.0], 1.5, 0.1, 6.0, 0.3, enabled=False) == 0.0
 
 
 def test_success_bonus_and_failure_penalty():
