@@ -108,3 +108,29 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def set_remote_parameters(probe: Probe, node_name: str, values: dict[str, Any], timeout_s: float = 10.0) -> bool:
+    """Set parameters of another node through its rcl_interfaces/SetParameters service."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = probe.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+    if not client.wait_for_service(timeout_sec=timeout_s):
+        return False
+    request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+    future = client.call_async(request)
+    probe.spin_until(future.done, timeout_s)
+    return future.done() and all(r.successful for r in future.result().results)
+
+
+def call_trigger(probe: Probe, service: str, timeout_s: float = 20.0) -> Any:
+    """Call a std_srvs/Trigger service; returns the response (None on timeout)."""
+    from std_srvs.srv import Trigger
+
+    client = probe.node.create_client(Trigger, service)
+    if not client.wait_for_service(timeout_sec=timeout_s):
+        return None
+    future = client.call_async(Trigger.Request())
+    probe.spin_until(future.done, timeout_s)
+    return future.result() if future.done() else None

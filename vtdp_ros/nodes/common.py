@@ -12,6 +12,7 @@ configure_ros_env()
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
@@ -63,6 +64,11 @@ def diagnostics(node: Node, stamp_ns: int, statuses: Sequence[tuple[str, str, st
             )
         )
     return msg
+
+
+def steady_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock: it keeps firing when sim time stands still (use_sim_time)."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def diagnostics_publisher(node: Node) -> Any:

@@ -17,7 +17,7 @@ from msgs_py import semantic
 from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from vtdp_ros.graph.bagging import EpisodeBag
-from vtdp_ros.nodes.common import declare, now_ns, publisher, subscription
+from vtdp_ros.nodes.common import declare, now_ns, publisher, steady_timer, subscription
 
 DEFAULT_TOPICS = ["group:sim_robot", "group:sim_tactile", "group:sim_camera", "group:merger", "group:commands"]
 
@@ -63,7 +63,7 @@ class RecorderNode(Node):
             and self._close_timer is None
         ):
             self._pending = (event.event, event)
-            self._close_timer = self.create_timer(self.end_grace_s, self._finalize_now)
+            self._close_timer = steady_timer(self, self.end_grace_s, self._finalize_now)
 
     def _open(self, event: semantic.EpisodeEvent) -> None:
         try:

@@ -16,7 +16,15 @@ from vtdp_ros.graph.cloud_ops import CropRegion
 from vtdp_ros.graph.config import load_safety
 from vtdp_ros.graph.merger import MergerSettings, TwinMerger
 from vtdp_ros.graph.watchdog import StaleWatchdog
-from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, subscription
+from vtdp_ros.nodes.common import (
+    declare,
+    diagnostics,
+    diagnostics_publisher,
+    now_ns,
+    publisher,
+    steady_timer,
+    subscription,
+)
 
 INPUTS = ("camera", "tactile", "tcp")
 
@@ -66,8 +74,8 @@ class TwinMergerNode(Node):
             pads = T.pad_topics(side)
             subscription(self, pads.points, self._guard(f"{side}_points", lambda m, s=side: self._on_pad(s, m)))
             subscription(self, pads.pose, self._guard(f"{side}_pose", lambda m, s=side: self._on_pad_pose(s, m)))
-        self.create_timer(float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
-        self.create_timer(0.05, self._check_watchdog)
+        steady_timer(self, float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
+        steady_timer(self, 0.05, self._check_watchdog)
 
     def _guard(self, name: str, handler):  # noqa: ANN001, ANN202
         def callback(msg) -> None:  # noqa: ANN001
