@@ -276,20 +276,23 @@ class LidBoxSpec:
     wall_m: float = 0.008
     lid_thickness_m: float = 0.008
     body_mass_kg: float = 0.8
-    lid_mass_kg: float = 0.15
-    handle_size_m: tuple[float, float, float] = (0.02, 0.02, 0.035)  # knob on the lid: x, y (pinched), z
-    handle_inset_m: float = 0.025        # handle centre from the lid's front edge
-    hinge_friction_nm: float = 0.15
+    lid_mass_kg: float = 0.10
+    handle_size_m: tuple[float, float, float] = (0.022, 0.022, 0.035)  # knob on the lid: x, y (pinched), z
+    handle_inset_m: float = 0.025        # handle centre from the lid's free (back) edge
+    hinge_friction_nm: float = 0.05
     hinge_damping_nms: float = 0.05
     lid_max_rad: float = 2.0             # hinge stop (~115 deg): an opened lid rests against it
     fixed_base: bool = True              # a heavy box: pulling the lid must not drag it
     friction: float = 0.8
+    handle_friction: float = 1.2         # rubber-coated knob
 
 
 @dataclass
 class LidBox:
-    """Box with its hinge along the box's y axis at the back (+x) top edge; the lid opens upwards from
-    the front (the side facing the robot when yaw = 0). The handle link frame is the knob's centre."""
+    """Box with its hinge along the box's y axis at the front (-x, facing the robot when yaw = 0) top edge
+    and the handle knob near the back edge: the lid opens upwards and towards the robot, so the wrist turns
+    with it on the robot's side (a back hinge would leave the arm reaching over the rising lid). The handle
+    link frame is the knob's centre; the lid link frame is the hinge (its -y axis is the joint axis)."""
 
     body_id: int
     lid_joint: int
@@ -307,7 +310,7 @@ class LidBox:
         return body_pose(world, self.body_id)
 
     def hinge_pose(self, world: SimWorld) -> np.ndarray:
-        """Hinge frame (y = hinge axis) = lid link frame."""
+        """Hinge frame = lid link frame; the joint axis is its -y axis."""
         return link_pose(world, self.body_id, self.lid_link)
 
     def inner_bounds_local_m(self) -> tuple[np.ndarray, np.ndarray]:
@@ -326,16 +329,16 @@ def lid_box_urdf(spec: LidBoxSpec) -> str:
             Box((w, sy, sz - w), (-sx / 2 + w / 2, 0, w + (sz - w) / 2), rgba=colour),
             Box((sx - 2 * w, w, sz - w), (0, sy / 2 - w / 2, w + (sz - w) / 2), rgba=colour),
             Box((sx - 2 * w, w, sz - w), (0, -sy / 2 + w / 2, w + (sz - w) / 2), rgba=colour)]
-    # Lid frame = hinge: at the back top edge; the lid extends towards -x. Positive rotation about +y lifts
-    # the front edge.
-    lid = [Box((sx, sy, lt), (-sx / 2, 0, lt / 2), rgba=(0.72, 0.55, 0.32, 1.0))]
+    # Lid frame = hinge: at the front top edge; the lid extends towards +x. The joint axis is -y so that a
+    # positive angle lifts the back edge.
+    lid = [Box((sx, sy, lt), (sx / 2, 0, lt / 2), rgba=(0.72, 0.55, 0.32, 1.0))]
     hx, hy, hz = spec.handle_size_m
     handle_mass = 0.01
     xml = (link_xml("box_body", body, spec.body_mass_kg) + link_xml("lid", lid, spec.lid_mass_kg)
-           + joint_xml("lid_hinge", "revolute", "box_body", "lid", (sx / 2, 0, sz), (0, 1, 0), 0.0, spec.lid_max_rad,
-                       damping=spec.hinge_damping_nms, friction=spec.hinge_friction_nm)
+           + joint_xml("lid_hinge", "revolute", "box_body", "lid", (-sx / 2, 0, sz), (0, -1, 0), 0.0,
+                       spec.lid_max_rad, damping=spec.hinge_damping_nms, friction=spec.hinge_friction_nm)
            + link_xml("lid_handle", [Box((hx, hy, hz), rgba=(0.15, 0.15, 0.15, 1.0))], handle_mass)
-           + joint_xml("lid-handle", "fixed", "lid", "lid_handle", (-sx + spec.handle_inset_m, 0, lt + hz / 2)))
+           + joint_xml("lid-handle", "fixed", "lid", "lid_handle", (sx - spec.handle_inset_m, 0, lt + hz / 2)))
     return xml
 
 
@@ -346,6 +349,7 @@ def add_lid_box(world: SimWorld, spec: LidBoxSpec, position_m: tuple[float, floa
                            fixed=spec.fixed_base)
     links, joints = _link_indices(world.client, body)
     _set_friction(world.client, body, spec.friction)
+    _set_friction(world.client, body, spec.handle_friction, [links["lid_handle"]])
     box = LidBox(body, joints["lid_hinge"], links["lid"], links["lid_handle"], spec)
     _set_joint_resistance(world.client, body, box.lid_joint, spec.hinge_friction_nm, spec.hinge_damping_nms)
     set_joint_position(world, body, box.lid_joint, lid_angle_rad)
@@ -362,8 +366,11 @@ class CabinetSpec:
     drawer_clearance_m: float = 0.004
     drawer_mass_kg: float = 0.5
     cabinet_mass_kg: float = 6.0
-    handle_size_m: tuple[float, float, float] = (0.035, 0.02, 0.02)  # x (protrusion), y (pinched), z
-    handle_standoff_m: float = 0.012     # gap between the front panel and the knob (a real handle's post)
+    # Mushroom pull: a stem protruding from the front panel (pinched across y) ending in a wider cap, so a
+    # pinch on the stem also hooks behind the cap when pulling (form closure, like a fingertip on a knob).
+    handle_size_m: tuple[float, float, float] = (0.036, 0.02, 0.02)  # stem: x (protrusion), y (pinched), z
+    handle_cap_size_m: tuple[float, float, float] = (0.008, 0.036, 0.024)
+    handle_friction: float = 1.2
     slide_friction_n: float = 3.0
     slide_damping_ns_m: float = 8.0
     travel_m: float = 0.16               # drawer stop
@@ -435,10 +442,11 @@ def cabinet_urdf(spec: CabinetSpec) -> str:
               Box((depth, t, h), (front_x + depth / 2, width / 2 - t / 2, z0 + h / 2), rgba=dcol),
               Box((depth, t, h), (front_x + depth / 2, -width / 2 + t / 2, z0 + h / 2), rgba=dcol)]
     hx, hy, hz = spec.handle_size_m
-    post = Box((spec.handle_standoff_m, hy * 0.6, hz * 0.6), (hx / 2 + spec.handle_standoff_m / 2, 0, 0),
-               rgba=(0.2, 0.2, 0.2, 1.0))
-    handle = [Box((hx, hy, hz), rgba=(0.15, 0.15, 0.15, 1.0)), post]
-    handle_xyz = (front_x - spec.handle_standoff_m - hx / 2, 0.0, z0 + front_h / 2)
+    cx = spec.handle_cap_size_m[0]
+    # Handle frame = centre of the stem, where the pads pinch; the cap lies beyond it along -x.
+    handle = [Box((hx, hy, hz), rgba=(0.15, 0.15, 0.15, 1.0)),
+              Box(tuple(spec.handle_cap_size_m), (-hx / 2 - cx / 2, 0, 0), rgba=(0.1, 0.1, 0.1, 1.0))]
+    handle_xyz = (front_x - hx / 2, 0.0, z0 + front_h / 2)
     return (link_xml("cabinet", carcass, spec.cabinet_mass_kg) + link_xml("drawer", drawer, spec.drawer_mass_kg)
             + joint_xml("drawer_slide", "prismatic", "cabinet", "drawer", (0, 0, 0), (-1, 0, 0), 0.0, spec.travel_m,
                         damping=spec.slide_damping_ns_m, friction=spec.slide_friction_n)
@@ -453,6 +461,7 @@ def add_drawer_cabinet(world: SimWorld, spec: CabinetSpec, position_m: tuple[flo
                            fixed=spec.fixed_base)
     links, joints = _link_indices(world.client, body)
     _set_friction(world.client, body, spec.friction)
+    _set_friction(world.client, body, spec.handle_friction, [links["drawer_handle"]])
     cabinet = DrawerCabinet(body, joints["drawer_slide"], links["drawer"], links["drawer_handle"], spec)
     _set_joint_resistance(world.client, body, cabinet.drawer_joint, spec.slide_friction_n, spec.slide_damping_ns_m)
     set_joint_position(world, body, cabinet.drawer_joint, opening_m)

@@ -9,8 +9,9 @@ cabinet:
     drawer_height_m: 0.075
     drawer_clearance_m: 0.004
     cabinet_mass_kg: 6.0
-    handle_size_m: [0.035, 0.02, 0.02]   # knob: 2 cm across the pinch
-    handle_standoff_m: 0.012
+    handle_size_m: [0.036, 0.02, 0.02]   # pull stem: 2 cm across the pinch (pads are 18.6 x 14.3 mm)
+    handle_cap_size_m: [0.008, 0.036, 0.024]  # cap at the stem's end: a pinch on the stem hooks behind it
+    handle_friction: 1.2
     slide_damping_ns_m: 8.0
     travel_m: 0.16
     fixed_base: true

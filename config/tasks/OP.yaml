@@ -8,15 +8,16 @@ box:
     wall_m: 0.008
     lid_thickness_m: 0.008
     body_mass_kg: 0.8
-    handle_size_m: [0.02, 0.02, 0.035]   # knob: 2 cm across the pinch (pads are 18.6 x 14.3 mm)
+    handle_size_m: [0.022, 0.022, 0.035]  # knob: 2.2 cm across the pinch (pads are 18.6 x 14.3 mm)
+    handle_friction: 1.2                  # rubber-coated knob
     handle_inset_m: 0.025
     hinge_damping_nms: 0.05
     lid_max_rad: 2.0              # hinge stop ~115 deg: an opened lid rests against it
     fixed_base: true
     friction: 0.8
-  lid_mass_kg: [0.10, 0.20]
-  hinge_friction_nm: [0.08, 0.2]  # lifting the knob takes ~1.5-3 N
-  placement: {x_m: [0.50, 0.56], y_m: [-0.16, -0.10], yaw_rad: [-0.15, 0.15]}
+  lid_mass_kg: [0.07, 0.12]       # 5-8 mm wooden lid
+  hinge_friction_nm: [0.03, 0.08] # with the lid's weight, lifting the knob takes ~0.6-1.3 N
+  placement: {x_m: [0.44, 0.50], y_m: [-0.16, -0.10], yaw_rad: [-0.15, 0.15]}
 object:
   size_m: [0.04, 0.04, 0.05]
   size_scale: [0.9, 1.1]

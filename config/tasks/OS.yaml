@@ -5,7 +5,7 @@ max_steps: 400                    # 20 s at 20 Hz
 block:
   size_m: [0.05, 0.05, 0.05]      # nominal edge lengths; scaled by size_scale ("a random block")
   size_scale: [0.85, 1.1]         # 4.25 .. 5.5 cm: always inside the 8.5 cm gripper opening
-  mass_kg: [0.08, 0.25]           # wooden to dense plastic toy block
+  mass_kg: [0.05, 0.18]           # wooden (~75 g for 5 cm) to dense plastic toy block
   friction: [0.5, 1.0]
   placement: {x_m: [0.38, 0.52], y_m: [-0.20, -0.08], yaw_rad: [-0.6, 0.6]}
   rgba: [0.85, 0.2, 0.2, 1.0]

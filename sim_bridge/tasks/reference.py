@@ -1,0 +1,347 @@
+"""Scripted, privileged reference solutions of the four tasks.
+
+These exist ONLY to prove that each task is solvable in the simulated cell and to serve as a test
+oracle (`vtdp tasks check`). They read the simulator's ground truth (object poses, joint positions),
+which no deployable policy has; they are not skills and must never be used as a source of training
+demonstrations (the demonstrations come from the VLM-planned RL skills).
+
+They drive the robot through the same 7-D relative TCP command as everything else (`world.step`),
+so the per-step bounds, the compliant gripper and the contact physics all apply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+from scipy.spatial.transform import Rotation
+
+from sim_bridge.tasks.base import Task, yaw_rad
+from sim_bridge.transforms import invert, pose_to_matrix
+from sim_bridge.world import SimWorld
+
+DOWN = np.diag([1.0, -1.0, -1.0])   # TCP orientation at home: tool z down, tool x = +x, tool y = -y
+GRIP_FORCE_N = 8.0                  # per finger, for handles: firm but gentle (the drive saturates at 25 N)
+# With the soft gel contacts the grip holds only about a third of what Coulomb friction would predict
+# (measured: 0.24 kg at mu 0.57 slips under 7 N per pad), hence the large safety factor.
+GRIP_SAFETY = 8.0
+GRIP_FORCE_RANGE_N = (6.0, 20.0)
+OPEN_WIDTH_M = 0.085
+DEBUG = False
+
+
+class BudgetExceeded(RuntimeError):
+    """The script used up the task's max_steps."""
+
+
+def _rot_z(angle_rad: float) -> np.ndarray:
+    return Rotation.from_euler("z", angle_rad).as_matrix()
+
+
+def down_pose(position_m: np.ndarray, gripper_yaw_rad: float = 0.0) -> np.ndarray:
+    """TCP pose pointing straight down, rotated about world z by gripper_yaw_rad."""
+    transform = np.eye(4)
+    transform[:3, :3] = _rot_z(gripper_yaw_rad) @ DOWN
+    transform[:3, 3] = position_m
+    return transform
+
+
+def wrap_symmetric(angle_rad: float, period_rad: float) -> float:
+    """Angle folded into [-period/2, period/2): a box looks the same every 90 deg, a 12-gon every 30."""
+    return float((angle_rad + period_rad / 2) % period_rad - period_rad / 2)
+
+
+@dataclass
+class Servo:
+    """Relative-command servo towards absolute TCP poses, counting control steps against a budget."""
+
+    world: SimWorld
+    budget: int
+    steps: int = 0
+    max_translation_m: float = 0.01
+    max_rotation_rad: float = 0.05
+    max_gripper_delta_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        control = self.world.config.robot.control
+        self.max_translation_m = control.max_translation_m
+        self.max_rotation_rad = control.max_rotation_rad
+        self.max_gripper_delta_m = control.max_gripper_delta_m
+        self.width_m = self.world.robot.target_gripper_width_m()
+
+    def commanded(self) -> np.ndarray:
+        # The robot integrates relative commands onto its commanded pose (re-anchored to the measured one
+        # when blocked); servoing that pose, not the lagging measured one, avoids winding up an error.
+        target = getattr(self.world.robot, "_target_tcp", None)
+        return target.copy() if target is not None else self.world.robot.tcp_matrix()
+
+    def step(self, target: np.ndarray | None = None, width_m: float | None = None,
+             speed_scale: float = 1.0) -> None:
+        if self.steps >= self.budget:
+            raise BudgetExceeded(f"reference used all {self.budget} steps")
+        action = np.zeros(7)
+        if target is not None:
+            delta = invert(self.commanded()) @ target
+            translation = delta[:3, 3]
+            limit = self.max_translation_m * speed_scale
+            norm = np.linalg.norm(translation)
+            action[:3] = translation if norm <= limit else translation * limit / norm
+            rotvec = Rotation.from_matrix(delta[:3, :3]).as_rotvec()
+            angle = np.linalg.norm(rotvec)
+            rot_limit = self.max_rotation_rad * speed_scale
+            action[3:6] = rotvec if angle <= rot_limit else rotvec * rot_limit / angle
+        if width_m is not None:
+            self.width_m = width_m
+        current_width = self.world.robot.target_gripper_width_m()
+        action[6] = np.clip(self.width_m - current_width, -self.max_gripper_delta_m, self.max_gripper_delta_m)
+        self.world.step(action)
+        self.steps += 1
+
+    def move(self, target: np.ndarray, width_m: float | None = None, tolerance_m: float = 0.003,
+             tolerance_rad: float = 0.03, max_steps: int = 150, speed_scale: float = 1.0) -> bool:
+        """Servo until the measured TCP is within tolerance of target (or max_steps pass)."""
+        for _ in range(max_steps):
+            self.step(target, width_m, speed_scale)
+            measured = self.world.robot.tcp_matrix()
+            error = invert(measured) @ target
+            if (np.linalg.norm(error[:3, 3]) < tolerance_m
+                    and np.linalg.norm(Rotation.from_matrix(error[:3, :3]).as_rotvec()) < tolerance_rad
+                    and abs(self.world.robot.target_gripper_width_m() - self.width_m) < 1e-6):
+                return True
+        return False
+
+    def gripper(self, width_m: float, settle_steps: int = 6) -> None:
+        """Change the gripper width in place, then let the fingers settle."""
+        hold = self.commanded()
+        while abs(self.world.robot.target_gripper_width_m() - width_m) > 1e-6:
+            self.step(hold, width_m)
+        for _ in range(settle_steps):
+            self.step(hold, width_m)
+
+    def hold(self, steps: int) -> None:
+        for _ in range(steps):
+            self.step(None)
+
+
+def grip_force_n(world: SimWorld, body: int) -> float:
+    """Per-finger force that holds `body` (privileged: reads its true mass and friction)."""
+    dynamics = p.getDynamicsInfo(body, -1, physicsClientId=world.client)
+    mass_kg, friction = dynamics[0], dynamics[1]
+    pad_friction = world.config.sensors.gelsight_mini.friction
+    weight_n = mass_kg * world.config.sensors.world.gravity_m_s2
+    return float(np.clip(GRIP_SAFETY * weight_n / (2 * friction * pad_friction), *GRIP_FORCE_RANGE_N))
+
+
+def squeeze_width_m(object_width_m: float, world: SimWorld, force_n: float = GRIP_FORCE_N) -> float:
+    """Commanded width that squeezes an object of this width with ~force_n per finger (compliant drive)."""
+    gripper = world.config.robot.gripper
+    return float(max(gripper.width_min_m, object_width_m - 2.0 * force_n / gripper.finger_stiffness_n_m))
+
+
+def pick(servo: Servo, position_m: np.ndarray, yaw: float, object_width_m: float, grasp_z_m: float,
+         lift_z_m: float, force_n: float = GRIP_FORCE_N, approach_m: float = 0.06) -> None:
+    """Top-down pick: above, descend open, squeeze, lift straight up."""
+    above = down_pose(np.array([position_m[0], position_m[1], grasp_z_m + approach_m]), yaw)
+    servo.move(above, OPEN_WIDTH_M)
+    servo.move(down_pose(np.array([position_m[0], position_m[1], grasp_z_m]), yaw), OPEN_WIDTH_M,
+               tolerance_m=0.002)
+    servo.gripper(squeeze_width_m(object_width_m, servo.world, force_n))
+    servo.move(down_pose(np.array([position_m[0], position_m[1], lift_z_m]), yaw), tolerance_m=0.01)
+
+
+def release_and_retreat(servo: Servo, up_m: float = 0.08) -> None:
+    servo.gripper(OPEN_WIDTH_M, settle_steps=4)
+    retreat = servo.commanded()
+    retreat[2, 3] += up_m
+    servo.move(retreat, tolerance_m=0.01, max_steps=30)
+
+
+def object_grasp_z_m(position_m: np.ndarray, height_m: float) -> float:
+    """TCP height for a top-down grasp: pads centred on the object, fingertips clear of the table."""
+    finger_below_tcp_m = 0.015
+    return float(max(position_m[2] + 0.1 * height_m, finger_below_tcp_m + 0.004))
+
+
+# ---- the four scripts ---------------------------------------------------------------------------------
+def solve_os(task: Task, servo: Servo) -> None:
+    state = task.privileged_state()
+    block, size = state["block_position_m"], state["block_size_m"]
+    yaw = wrap_symmetric(yaw_rad(state["block_quat_xyzw"]), np.pi / 2)
+    platform_top = state["platform_position_m"][2] + state["platform_size_m"][2] / 2
+    transit_z = platform_top + size[2] + 0.06
+    pick(servo, block, yaw, float(size[1]), object_grasp_z_m(block, size[2]), transit_z,
+         grip_force_n(servo.world, task.block.body_id))
+    # Keep the grasp offset: the block sits where it was pinched, not necessarily centred on the TCP.
+    offset_z = task.privileged_state()["block_position_m"][2] - servo.world.robot.tcp_matrix()[2, 3]
+    target = state["platform_position_m"].copy()
+    servo.move(down_pose(np.array([target[0], target[1], transit_z]), yaw), tolerance_m=0.005)
+    place_z = platform_top + size[2] / 2 + 0.004 - offset_z
+    servo.move(down_pose(np.array([target[0], target[1], place_z]), yaw), tolerance_m=0.003, speed_scale=0.5)
+    release_and_retreat(servo)
+
+
+def solve_op(task: Task, servo: Servo) -> None:
+    world = task.world
+    box = task.box
+    handle = box.handle_pose(world)
+    base = box.base_pose(world)
+    box_yaw = float(np.arctan2(base[1, 0], base[0, 0]))
+    grasp = down_pose(handle[:3, 3] + np.array([0, 0, 0.004]), box_yaw)
+    above = grasp.copy()
+    above[2, 3] += 0.06
+    servo.move(above, OPEN_WIDTH_M)
+    servo.move(grasp, OPEN_WIDTH_M, tolerance_m=0.002)
+    servo.gripper(squeeze_width_m(box.spec.handle_size_m[1], world))
+    # Follow the handle's arc about the hinge: the grip turns about the pinch axis with the lid.
+    hinge = box.hinge_pose(world)
+    axis = np.asarray(p.getJointInfo(box.body_id, box.lid_joint, physicsClientId=world.client)[13])
+    grip_in_hinge = invert(hinge) @ servo.commanded()
+    # The pinch creeps along the fingers at large wrist angles, so the lid lags the commanded arc a little:
+    # command beyond the goal and stop once the lid itself is far enough open.
+    goal_rad = task.config.success.lid_open_rad + 0.15
+    angle = box.lid_angle_rad(world)
+    rotation = np.eye(4)
+    while box.lid_angle_rad(world) < goal_rad and angle < goal_rad + 0.5:
+        angle += 0.02 if angle < 0.8 else 0.01   # slower where the wrist turns past ~45 deg
+        rotation[:3, :3] = Rotation.from_rotvec(axis * angle).as_matrix()
+        servo.step(hinge @ rotation @ grip_in_hinge)
+        if DEBUG and servo.steps % 10 == 0:
+            print("arc", servo.steps, round(angle, 3), round(box.lid_angle_rad(world), 3),
+                  [round(r.normal_force_n, 1) for r in world.read_tactile()])
+    # Release, back off along the tool axis (away from the handle), then come up and about.
+    servo.gripper(OPEN_WIDTH_M, settle_steps=3)
+    back = servo.commanded() @ _translation(np.array([0.0, 0.0, -0.06]))
+    servo.move(back, tolerance_m=0.01, max_steps=30)
+    up = down_pose(back[:3, 3] + np.array([-0.05, 0.0, 0.05]), 0.0)
+    servo.move(up, tolerance_m=0.01, tolerance_rad=0.1)
+    state = task.privileged_state()
+    obj, size = state["object_position_m"], state["object_size_m"]
+    yaw = wrap_symmetric(yaw_rad(state["object_quat_xyzw"]), np.pi / 2)
+    rim_z = state["box_position_m"][2] + state["box_inner_high_m"][2]
+    transit_z = rim_z + size[2] + 0.05
+    pick(servo, obj, yaw, float(size[1]), object_grasp_z_m(obj, size[2]), transit_z,
+         grip_force_n(world, task.object.body_id))
+    offset_z = task.privileged_state()["object_position_m"][2] - world.robot.tcp_matrix()[2, 3]
+    # Aim a little behind the cavity's centre, away from the opened lid standing over the front wall.
+    centre_local = (state["box_inner_low_m"] + state["box_inner_high_m"]) / 2 + np.array([0.01, 0.0, 0.0])
+    centre = box.base_pose(world) @ np.append(centre_local, 1.0)
+    servo.move(down_pose(np.array([centre[0], centre[1], transit_z]), box_yaw), tolerance_m=0.005)
+    floor_z = state["box_position_m"][2] + state["box_inner_low_m"][2]
+    servo.move(down_pose(np.array([centre[0], centre[1], floor_z + size[2] / 2 + 0.01 - offset_z]), box_yaw),
+               tolerance_m=0.004, speed_scale=0.5)
+    release_and_retreat(servo)
+
+
+def solve_cp(task: Task, servo: Servo) -> None:
+    world = task.world
+    cabinet = task.cabinet
+    handle = cabinet.handle_pose(world)
+    base = cabinet.base_pose(world)
+    cab_yaw = float(np.arctan2(base[1, 0], base[0, 0]))
+    grasp = down_pose(handle[:3, 3], cab_yaw)
+    above = grasp.copy()
+    above[2, 3] += 0.06
+    servo.move(above, OPEN_WIDTH_M)
+    servo.move(grasp, OPEN_WIDTH_M, tolerance_m=0.002)
+    servo.gripper(squeeze_width_m(cabinet.spec.handle_size_m[1], world))
+    # Pull straight out along the cabinet's -x (the drawer axis), a little beyond the goal opening.
+    pull_m = task.config.success.drawer_open_m + 0.03 - cabinet.opening_m(world)
+    outward = -base[:3, 0]
+    pulled = grasp.copy()
+    pulled[:3, 3] += outward * pull_m
+    servo.move(pulled, tolerance_m=0.004, max_steps=80, speed_scale=0.6)
+    servo.gripper(OPEN_WIDTH_M, settle_steps=3)
+    up = servo.commanded()
+    up[2, 3] += 0.08
+    servo.move(up, tolerance_m=0.01, max_steps=30)
+    state = task.privileged_state()
+    obj, size = state["object_position_m"], state["object_size_m"]
+    yaw = wrap_symmetric(yaw_rad(state["object_quat_xyzw"]), np.pi / 2)
+    top_z = base[2, 3] + cabinet.spec.outer_size_m[2]
+    transit_z = top_z + size[2] + 0.05
+    pick(servo, obj, yaw, float(size[1]), object_grasp_z_m(obj, size[2]), transit_z,
+         grip_force_n(world, task.object.body_id))
+    offset_z = task.privileged_state()["object_position_m"][2] - world.robot.tcp_matrix()[2, 3]
+    # Target: the middle of the part of the drawer that is out of the carcass.
+    state = task.privileged_state()
+    drawer = pose_to_matrix(state["drawer_position_m"], state["drawer_quat_xyzw"])
+    low, high = state["drawer_inner_low_m"], state["drawer_inner_high_m"]
+    front_face_x = -cabinet.spec.outer_size_m[0] / 2 - state["drawer_opening_m"]  # carcass front, drawer frame
+    x_local = (low[0] + front_face_x) / 2
+    target = drawer @ np.array([x_local, (low[1] + high[1]) / 2, 0.0, 1.0])
+    servo.move(down_pose(np.array([target[0], target[1], transit_z]), cab_yaw), tolerance_m=0.005)
+    floor_z = drawer[2, 3] + low[2]
+    servo.move(down_pose(np.array([target[0], target[1], floor_z + size[2] / 2 + 0.01 - offset_z]), cab_yaw),
+               tolerance_m=0.004, speed_scale=0.5)
+    release_and_retreat(servo)
+
+
+def solve_pb(task: Task, servo: Servo) -> None:
+    world = task.world
+    state = task.privileged_state()
+    cup = state["cup_position_m"]
+    outer_r, height = state["cup_outer_radius_m"], state["cup_height_m"]
+    yaw = wrap_symmetric(yaw_rad(state["cup_quat_xyzw"]), 2 * np.pi / task.cup.spec.segments)
+    grasp_z = cup[2] + 0.6 * height
+    bowl, rim_z = state["bowl_position_m"], state["bowl_rim_z_m"]
+    lift_z = rim_z + 0.6 * height + 0.06
+    # The cup's dynamics hold the cup alone; add the ball's weight to the budget.
+    pick(servo, cup, yaw, 2 * outer_r, grasp_z, lift_z, grip_force_n(world, task.cup.cup_id) + 2.0)
+    # Where the cup mouth is relative to the TCP: pour so that the mouth ends up over the bowl centre.
+    tcp = world.robot.tcp_matrix()
+    cup_now = task.cup.pose(world)
+    mouth_in_tcp = invert(tcp) @ cup_now @ np.array([0.0, 0.0, height, 1.0])
+    tilt = np.eye(4)
+    tilt[:3, :3] = Rotation.from_euler("y", -2.0).as_matrix()  # about the pinch axis; mouth swings to +x
+    tilted = tcp @ tilt
+    mouth_world = tilted[:3, :3] @ mouth_in_tcp[:3]
+    pour_mouth = np.array([bowl[0], bowl[1], rim_z + 0.04])
+    pour = tilted.copy()
+    pour[:3, 3] = pour_mouth - mouth_world
+    pre = tcp.copy()
+    pre[:3, 3] = [pour[0, 3], pour[1, 3], max(lift_z, pour[2, 3])]
+    servo.move(pre, tolerance_m=0.006)
+    servo.move(pour, tolerance_m=0.006, tolerance_rad=0.05, max_steps=80, speed_scale=0.8)
+    for _ in range(60):
+        servo.step(pour)
+        if task.success():
+            return
+
+
+SOLVERS = {"OS": solve_os, "OP": solve_op, "CP": solve_cp, "PB": solve_pb}
+
+
+def _translation(offset_m: np.ndarray) -> np.ndarray:
+    transform = np.eye(4)
+    transform[:3, 3] = offset_m
+    return transform
+
+
+@dataclass
+class ReferenceResult:
+    task: str
+    seed: int
+    success: bool
+    steps: int
+    error: str = ""
+
+
+def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int = 20) -> ReferenceResult:
+    """Reset `world` to (task, seed), run the task's reference script, judge success.
+
+    Success counts if the task's predicate holds at any step after the script (or during the pour)
+    within the task's max_steps."""
+    world.reset(task=task_name, seed=seed)
+    task = world.task
+    servo = Servo(world, task.max_steps)
+    error = ""
+    try:
+        SOLVERS[task_name](task, servo)
+        for _ in range(settle_steps):
+            if task.success():
+                break
+            servo.step(None)
+    except BudgetExceeded as exc:
+        error = str(exc)
+    return ReferenceResult(task_name, seed, bool(task.success()), servo.steps, error)
