@@ -26,8 +26,15 @@ REPO = Path(__file__).resolve().parents[2]
 class Launcher:
     """launch_scripts/sim_graph.py in its own process group; stdout lines are collected."""
 
-    def __init__(self, group: Any, config: str, overrides: list[str] | None = None) -> None:
-        argv = [sys.executable, "-u", str(REPO / "launch_scripts" / "sim_graph.py"), "--config", config]
+    def __init__(
+        self,
+        group: Any,
+        config: str,
+        overrides: list[str] | None = None,
+        script: str = "sim_graph.py",
+        extra_args: list[str] | None = None,
+    ) -> None:
+        argv = [sys.executable, "-u", str(REPO / "launch_scripts" / script), "--config", config, *(extra_args or [])]
         for item in overrides or []:
             argv += ["--set", item]
         self.proc: subprocess.Popen = group.start(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
