@@ -17,7 +17,9 @@ box:
     friction: 0.8
   lid_mass_kg: [0.07, 0.12]       # 5-8 mm wooden lid
   hinge_friction_nm: [0.03, 0.08] # with the lid's weight, lifting the knob takes ~0.6-1.3 N
-  placement: {x_m: [0.44, 0.50], y_m: [-0.16, -0.10], yaw_rad: [-0.15, 0.15]}
+  # Turned towards the robot a little: opening the lid tilts the wrist towards the lid's front, which must not
+  # point radially away from the base (the UR wrist singularity, wrist 2 = 0).
+  placement: {x_m: [0.42, 0.48], y_m: [-0.20, -0.15], yaw_rad: [0.15, 0.40]}
 object:
   size_m: [0.04, 0.04, 0.05]
   size_scale: [0.9, 1.1]

@@ -219,7 +219,9 @@ def solve_op(task: Task, servo: Servo) -> None:
     obj, size = state["object_position_m"], state["object_size_m"]
     yaw = wrap_symmetric(yaw_rad(state["object_quat_xyzw"]), np.pi / 2)
     rim_z = state["box_position_m"][2] + state["box_inner_high_m"][2]
-    transit_z = rim_z + size[2] + 0.05
+    # Travel above the opened lid (standing up to a lid length over the rim), never through it.
+    transit_z = rim_z + box.spec.outer_size_m[0] + size[2] + 0.02
+    servo.move(down_pose(np.array([obj[0], obj[1], transit_z]), yaw), tolerance_m=0.01)
     pick(servo, obj, yaw, float(size[1]), object_grasp_z_m(obj, size[2]), transit_z,
          grip_force_n(world, task.object.body_id))
     offset_z = task.privileged_state()["object_position_m"][2] - world.robot.tcp_matrix()[2, 3]
