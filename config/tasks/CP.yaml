@@ -18,13 +18,13 @@ cabinet:
     friction: 0.8
   slide_friction_n: [2.0, 4.0]    # Coulomb friction of the runners
   drawer_mass_kg: [0.4, 0.7]
-  placement: {x_m: [0.60, 0.66], y_m: [0.08, 0.14], yaw_rad: [-0.12, 0.12]}
+  placement: {x_m: [0.60, 0.66], y_m: [0.10, 0.16], yaw_rad: [-0.12, 0.12]}
 object:
   size_m: [0.04, 0.04, 0.05]
   size_scale: [0.9, 1.1]
   mass_kg: [0.05, 0.15]
   friction: [0.5, 1.0]
-  placement: {x_m: [0.36, 0.46], y_m: [-0.20, -0.10], yaw_rad: [-0.5, 0.5]}
+  placement: {x_m: [0.36, 0.46], y_m: [-0.22, -0.14], yaw_rad: [-0.5, 0.5]}  # clear of the pulled-out drawer
   rgba: [0.9, 0.75, 0.1, 1.0]
 success:
   lift_height_m: 0.02

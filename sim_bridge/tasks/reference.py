@@ -141,13 +141,22 @@ def squeeze_width_m(object_width_m: float, world: SimWorld, force_n: float = GRI
 
 def pick(servo: Servo, position_m: np.ndarray, yaw: float, object_width_m: float, grasp_z_m: float,
          lift_z_m: float, force_n: float = GRIP_FORCE_N, approach_m: float = 0.06) -> None:
-    """Top-down pick: above, descend open, squeeze, lift straight up."""
+    """Top-down pick: rise, travel at lift height, descend open, squeeze, lift straight up."""
+    travel(servo, position_m, lift_z_m, yaw)
     above = down_pose(np.array([position_m[0], position_m[1], grasp_z_m + approach_m]), yaw)
     servo.move(above, OPEN_WIDTH_M)
     servo.move(down_pose(np.array([position_m[0], position_m[1], grasp_z_m]), yaw), OPEN_WIDTH_M,
                tolerance_m=0.002)
     servo.gripper(squeeze_width_m(object_width_m, servo.world, force_n))
     servo.move(down_pose(np.array([position_m[0], position_m[1], lift_z_m]), yaw), tolerance_m=0.01)
+
+
+def travel(servo: Servo, position_m: np.ndarray, transit_z_m: float, yaw: float) -> None:
+    """Rise vertically to transit height, then move across at that height (never sweep low obstacles)."""
+    here = servo.world.robot.tcp_matrix()[:3, 3]
+    if here[2] < transit_z_m - 0.01:
+        servo.move(down_pose(np.array([here[0], here[1], transit_z_m]), yaw), tolerance_m=0.01, tolerance_rad=0.1)
+    servo.move(down_pose(np.array([position_m[0], position_m[1], transit_z_m]), yaw), tolerance_m=0.008)
 
 
 def release_and_retreat(servo: Servo, up_m: float = 0.08) -> None:
@@ -175,7 +184,7 @@ def solve_os(task: Task, servo: Servo) -> None:
     # Keep the grasp offset: the block sits where it was pinched, not necessarily centred on the TCP.
     offset_z = task.privileged_state()["block_position_m"][2] - servo.world.robot.tcp_matrix()[2, 3]
     target = state["platform_position_m"].copy()
-    servo.move(down_pose(np.array([target[0], target[1], transit_z]), yaw), tolerance_m=0.005)
+    travel(servo, target, transit_z, yaw)
     place_z = platform_top + size[2] / 2 + 0.004 - offset_z
     servo.move(down_pose(np.array([target[0], target[1], place_z]), yaw), tolerance_m=0.003, speed_scale=0.5)
     release_and_retreat(servo)
@@ -228,7 +237,7 @@ def solve_op(task: Task, servo: Servo) -> None:
     # Aim a little behind the cavity's centre, away from the opened lid standing over the front wall.
     centre_local = (state["box_inner_low_m"] + state["box_inner_high_m"]) / 2 + np.array([0.01, 0.0, 0.0])
     centre = box.base_pose(world) @ np.append(centre_local, 1.0)
-    servo.move(down_pose(np.array([centre[0], centre[1], transit_z]), box_yaw), tolerance_m=0.005)
+    travel(servo, centre, transit_z, box_yaw)
     floor_z = state["box_position_m"][2] + state["box_inner_low_m"][2]
     servo.move(down_pose(np.array([centre[0], centre[1], floor_z + size[2] / 2 + 0.01 - offset_z]), box_yaw),
                tolerance_m=0.004, speed_scale=0.5)
@@ -269,10 +278,11 @@ def solve_cp(task: Task, servo: Servo) -> None:
     state = task.privileged_state()
     drawer = pose_to_matrix(state["drawer_position_m"], state["drawer_quat_xyzw"])
     low, high = state["drawer_inner_low_m"], state["drawer_inner_high_m"]
-    front_face_x = -cabinet.spec.outer_size_m[0] / 2 - state["drawer_opening_m"]  # carcass front, drawer frame
+    # The carcass front face, in the drawer frame (which has moved out by the opening along cabinet -x).
+    front_face_x = -cabinet.spec.outer_size_m[0] / 2 + state["drawer_opening_m"]
     x_local = (low[0] + front_face_x) / 2
     target = drawer @ np.array([x_local, (low[1] + high[1]) / 2, 0.0, 1.0])
-    servo.move(down_pose(np.array([target[0], target[1], transit_z]), cab_yaw), tolerance_m=0.005)
+    travel(servo, target, transit_z, cab_yaw)
     floor_z = drawer[2, 3] + low[2]
     servo.move(down_pose(np.array([target[0], target[1], floor_z + size[2] / 2 + 0.01 - offset_z]), cab_yaw),
                tolerance_m=0.004, speed_scale=0.5)
