@@ -3,7 +3,7 @@
 defaults:
   sac: {learning_rate: 0.0003, buffer_size: 100000, batch_size: 128, net_arch: [128, 128], gamma: 0.95,
         tau: 0.01, learning_starts: 1000, train_freq: 1, gradient_steps: 1, ent_coef: auto}
-  total_steps: 40000
+  total_steps: 50000
   checkpoint_every_steps: 10000
   eval_episodes: 100
   contact_threshold_n: 0.05          # a pad is "in contact" above this normal force
