@@ -11,6 +11,7 @@ so the per-step bounds, the compliant gripper and the contact physics all apply.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +60,7 @@ class Servo:
     world: SimWorld
     budget: int
     steps: int = 0
+    observer: Callable[[], None] | None = None   # called after every control step (tests, tracing)
     max_translation_m: float = 0.01
     max_rotation_rad: float = 0.05
     max_gripper_delta_m: float = 0.005
@@ -97,6 +99,8 @@ class Servo:
         action[6] = np.clip(self.width_m - current_width, -self.max_gripper_delta_m, self.max_gripper_delta_m)
         self.world.step(action)
         self.steps += 1
+        if self.observer is not None:
+            self.observer()
 
     def move(self, target: np.ndarray, width_m: float | None = None, tolerance_m: float = 0.003,
              tolerance_rad: float = 0.03, max_steps: int = 150, speed_scale: float = 1.0) -> bool:
@@ -339,14 +343,15 @@ class ReferenceResult:
     error: str = ""
 
 
-def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int = 20) -> ReferenceResult:
+def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int = 20,
+                  observer: Callable[[Task], None] | None = None) -> ReferenceResult:
     """Reset `world` to (task, seed), run the task's reference script, judge success.
 
     Success counts if the task's predicate holds at any step after the script (or during the pour)
     within the task's max_steps."""
     world.reset(task=task_name, seed=seed)
     task = world.task
-    servo = Servo(world, task.max_steps)
+    servo = Servo(world, task.max_steps, observer=None if observer is None else (lambda: observer(task)))
     error = ""
     try:
         SOLVERS[task_name](task, servo)

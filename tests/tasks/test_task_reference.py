@@ -14,11 +14,18 @@ def world():
 
 
 @pytest.mark.parametrize("name", TASK_NAMES)
-def test_reference_solves_the_task(world, name):
-    result = run_reference(world, name, seed=0)
+def test_reference_solves_the_task_through_every_subgoal(world, name):
+    reached: set[str] = set()
+
+    def observe(task):
+        reached.update(k for k, v in task.subgoals().items() if v)
+
+    result = run_reference(world, name, seed=0, observer=observe)
     assert result.success, result
     assert result.steps <= world.task.max_steps
     assert world.task.success()
+    # Every sub-goal the executor judges transitions by is actually passed through on the way.
+    assert reached >= set(world.task.subgoals()) - {"ball_in_cup"}, set(world.task.subgoals()) - reached
 
 
 def test_tasks_cli_check_prints_the_json_figures(capsys):
