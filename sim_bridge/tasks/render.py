@@ -31,16 +31,22 @@ def render_view(world: SimWorld, view: str = "overview", width: int = 960, heigh
 
 
 def render_task(task_name: str, out_path: Path, seed: int = 0, view: str = "overview", width: int = 960,
-                height: int = 640, caption: bool = True) -> Path:
-    """Reset a fresh world to (task, seed) and write the scene as a PNG (with the instruction as caption)."""
+                height: int = 640, caption: bool = True, solved: bool = False) -> Path:
+    """Reset a fresh world to (task, seed) and write the scene as a PNG (with the instruction as caption).
+
+    solved=True renders the end state of the privileged reference solution instead of the initial scene."""
     import cv2
 
     with SimWorld(seed=seed) as world:
         world.reset(task=task_name, seed=seed)
+        if solved:
+            from sim_bridge.tasks.reference import run_reference
+
+            run_reference(world, task_name, seed)
         rgb = render_view(world, view, width, height)
         bgr = np.ascontiguousarray(rgb[:, :, ::-1])
         if caption:
-            text = f"{task_name}: {world.task.instruction}"
+            text = f"{task_name}: {world.task.instruction}" + (" (reference end state)" if solved else "")
             cv2.rectangle(bgr, (0, 0), (width, 34), (255, 255, 255), thickness=-1)
             cv2.putText(bgr, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (20, 20, 20), 2, cv2.LINE_AA)
     out_path = Path(out_path)

@@ -32,6 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--width", type=int, default=960)
     render.add_argument("--height", type=int, default=640)
     render.add_argument("--no-caption", action="store_true")
+    render.add_argument("--solved", action="store_true", help="render the reference solution's end state")
     render.set_defaults(func=_render)
     listing = sub.add_parser("list", help="task names and instructions")
     listing.set_defaults(func=_list)
@@ -70,7 +71,7 @@ def _render(args: argparse.Namespace) -> int:
     from sim_bridge.tasks.render import render_task
 
     path = render_task(args.task, args.out, seed=args.seed, view=args.view, width=args.width, height=args.height,
-                       caption=not args.no_caption)
+                       caption=not args.no_caption, solved=args.solved)
     print(path)
     return 0
 
