@@ -29,7 +29,6 @@ GRIP_FORCE_N = 8.0                  # per finger, for handles: firm but gentle (
 GRIP_SAFETY = 8.0
 GRIP_FORCE_RANGE_N = (6.0, 20.0)
 OPEN_WIDTH_M = 0.085
-DEBUG = False
 
 
 class BudgetExceeded(RuntimeError):
@@ -219,9 +218,6 @@ def solve_op(task: Task, servo: Servo) -> None:
         angle += 0.02 if angle < 0.8 else 0.01   # slower where the wrist turns past ~45 deg
         rotation[:3, :3] = Rotation.from_rotvec(axis * angle).as_matrix()
         servo.step(hinge @ rotation @ grip_in_hinge)
-        if DEBUG and servo.steps % 10 == 0:
-            print("arc", servo.steps, round(angle, 3), round(box.lid_angle_rad(world), 3),
-                  [round(r.normal_force_n, 1) for r in world.read_tactile()])
     # Release, back off along the tool axis (away from the handle), then come up and about.
     servo.gripper(OPEN_WIDTH_M, settle_steps=3)
     back = servo.commanded() @ _translation(np.array([0.0, 0.0, -0.06]))
