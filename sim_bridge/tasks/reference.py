@@ -209,8 +209,8 @@ def solve_op(task: Task, servo: Servo) -> None:
     hinge = box.hinge_pose(world)
     axis = np.asarray(p.getJointInfo(box.body_id, box.lid_joint, physicsClientId=world.client)[13])
     grip_in_hinge = invert(hinge) @ servo.commanded()
-    # The pinch creeps along the fingers at large wrist angles, so the lid lags the commanded arc a little:
-    # command beyond the goal and stop once the lid itself is far enough open.
+    # The compliant pinch lets the lid lag the commanded arc a little: command beyond the goal and stop once
+    # the lid itself is far enough open (its hinge friction then holds it there).
     goal_rad = task.config.success.lid_open_rad + 0.15
     angle = box.lid_angle_rad(world)
     rotation = np.eye(4)
