@@ -180,6 +180,10 @@ class UR5TactileGripper:
         self._drive(q_target, self._target_width_m)
         return result
 
+    def target_tcp_matrix(self) -> np.ndarray:
+        """The commanded TCP pose (what the last command asked for; the measured one may lag)."""
+        return self._target_tcp.copy()
+
     def set_tcp_target(self, target_tcp: np.ndarray) -> None:
         """Replace the commanded TCP pose (used by resets and scripted references)."""
         self._target_tcp = target_tcp.copy()

@@ -171,8 +171,9 @@ class SkillEnv(gym.Env):
         weights = self.config.reward
         reward = (rewards.time_penalty(weights["time_penalty"]) + progress
                   + rewards.force_penalty(self.pad_normal_forces(), self.pad_shear_forces(),
-                                          weights["force_free_n"], weights["force_weight_per_n"], weights["force_limit_n"],
-                                          weights["force_over_limit_weight_per_n"], self.config.force_penalty)
+                                          weights["force_free_n"], weights["force_weight_per_n"],
+                                          weights["force_limit_n"], weights["force_over_limit_weight_per_n"],
+                                          self.config.force_penalty)
                   + rewards.success_bonus(success, weights["success"])
                   + rewards.failure_penalty(failed, weights["failure"]))
         terminated = success or failed

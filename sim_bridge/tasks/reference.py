@@ -74,8 +74,7 @@ class Servo:
     def commanded(self) -> np.ndarray:
         # The robot integrates relative commands onto its commanded pose (re-anchored to the measured one
         # when blocked); servoing that pose, not the lagging measured one, avoids winding up an error.
-        target = getattr(self.world.robot, "_target_tcp", None)
-        return target.copy() if target is not None else self.world.robot.tcp_matrix()
+        return self.world.robot.target_tcp_matrix()
 
     def step(self, target: np.ndarray | None = None, width_m: float | None = None,
              speed_scale: float = 1.0) -> None:
