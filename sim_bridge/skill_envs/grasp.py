@@ -58,5 +58,7 @@ class GraspEnv(SkillEnv):
                     + rewards.height_reward(lift_m, self.goal["target_lift_m"], weights["height"], grasped)
                     + rewards.contact_reward(*in_contact, weights["contact"]))
         achieved = grasped and lift_m >= self.goal["target_lift_m"]
-        knocked_away = float(np.linalg.norm(position[:2] - self.block_start[:2])) > 0.08 or position[2] < -0.05
+        # Carrying the grasped block sideways is fine; pushing it away without holding it is a failure.
+        knocked_away = (not grasped and float(np.linalg.norm(position[:2] - self.block_start[:2])) > 0.08) \
+            or position[2] < -0.05
         return progress, achieved, knocked_away
