@@ -23,6 +23,7 @@ parameters:
     gripper_radius_m: 0.12
     n_visual: 256
     n_tactile: 128
+    pad_pose_by_stamp: false                 # pad poses come from kinematics with their own stamps
     prefilter_max_points: 4096
     voxel_m: 0.005
     nan_policy: drop

@@ -15,10 +15,13 @@ expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: false}        # nothing flows until the first command: publishers suffice
   sim_robot: {mode: lockstep, safety_config: config/safety.yaml, task: "", seed: 0}
+  # sensors sample at their own rates in sim time, inside each control step (240 Hz physics:
+  # camera every 8 physics steps = 30 Hz; pads every 10 = 24 Hz for a declared 25 Hz)
   sim_tactile: {rate_hz: 25.0}
   sim_depth_camera: {rate_hz: 30.0, publish_images: true}
   twin_merger:
     use_sim_time: true
+    latest_only: false                       # process every camera frame: recorded outputs are deterministic
     crop_box_min_m: [0.15, -0.4, 0.005]
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12
@@ -32,5 +35,5 @@ parameters:
   recorder:
     use_sim_time: true
     out_dir: episodes
-    end_grace_s: 0.5
+    end_grace_s: 0.5                         # close once no episode message arrived for this long
     topics: [group:sim_robot, group:sim_tactile, group:sim_camera, group:merger, group:commands, skill_plan, skill_status]

@@ -84,6 +84,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.messages: dict[str, list[Any]] = defaultdict(list)
         self.arrivals: dict[str, list[float]] = defaultdict(list)
+        self.headers: dict[str, list[tuple[int, str]]] = defaultdict(list)
 
     def listen(self, spec: TopicSpec, qos: str | None = None, keep: bool = True) -> None:
         def callback(msg: Any) -> None:
@@ -93,8 +94,27 @@ class Probe:
 
         self.node.create_subscription(spec.msg_class, spec.name, callback, qos_profile(qos or spec.qos))
 
-    def publisher(self, spec: TopicSpec) -> Any:
-        return self.node.create_publisher(spec.msg_class, spec.name, qos_profile(spec.qos))
+    def collect_headers(self, spec: TopicSpec, qos: str = "record") -> Any:
+        """Keep (stamp_ns, frame_id) of every message (raw; only the header is parsed) in ``headers``."""
+        from msgs_py.stamps import header_from_cdr
+
+        def callback(data: bytes) -> None:
+            self.headers[spec.name].append(header_from_cdr(data))
+
+        return self.node.create_subscription(spec.msg_class, spec.name, callback, qos_profile(qos), raw=True)
+
+    def wait_matched(self, subscriptions: list[Any], timeout_s: float = 20.0) -> bool:
+        """Until every subscription sees a publisher (then a moment for the publishers' side)."""
+        done = self.spin_until(lambda: all(s.get_publisher_count() > 0 for s in subscriptions), timeout_s)
+        self.spin_for(0.5)
+        return done
+
+    def publisher(self, spec: TopicSpec, wait_for_subscribers_s: float = 10.0) -> Any:
+        """Publisher; waits until a subscriber has matched, so the first message is not lost."""
+        pub = self.node.create_publisher(spec.msg_class, spec.name, qos_profile(spec.qos))
+        self.spin_until(lambda: pub.get_subscription_count() > 0, wait_for_subscribers_s)
+        self.spin_for(0.2)  # matching is seen on this side first; give the other side a moment
+        return pub
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s

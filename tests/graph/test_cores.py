@@ -189,12 +189,43 @@ def test_merger_core_visual_and_tactile() -> None:
     merger.set_camera_pose(np.zeros(3), np.array([0, 0, 0, 1.0]))
     visual = merger.visual(points)
     assert visual.shape == (16, 3) and (visual[:, 2] >= 0.01).all()
-    merger.set_pad_pose("left", np.array([0, 0.02, 0.1]), np.array([0, 0, 0, 1.0]))
-    merger.set_pad_pose("right", np.array([0, -0.02, 0.1]), np.array([0, 0, 0, 1.0]))
+    left, right = (
+        (np.array([0, 0.02, 0.1]), np.array([0, 0, 0, 1.0])),
+        (np.array([0, -0.02, 0.1]), np.array([0, 0, 0, 1.0])),
+    )
     assert merger.add_pad_points("left", 5, np.array([[0.0, 0.0, -0.001]])) is None  # waits for the other pad
-    tactile = merger.add_pad_points("right", 5, np.zeros((0, 3)))
+    assert merger.add_pad_points("right", 5, np.zeros((0, 3))) is None  # ... and for the poses of stamp 5
+    assert merger.set_pad_pose("left", *left, stamp_ns=5) is None
+    assert merger.add_pad_points("left", 6, np.zeros((0, 3))) is None  # interleaved next frame
+    tactile = merger.set_pad_pose("right", *right, stamp_ns=5)
     assert tactile.shape == (8, 3)
     np.testing.assert_allclose(tactile, [[0.0, 0.02, 0.099]] * 8, atol=1e-6)
+    latest = TwinMerger(settings_, pose_by_stamp=False)  # hardware: pad poses from kinematics, own stamps
+    latest.set_pad_pose("left", *left)
+    latest.set_pad_pose("right", *right)
+    latest.add_pad_points("left", 9, np.zeros((0, 3)))
+    assert latest.add_pad_points("right", 9, np.zeros((0, 3))).shape == (8, 3)
+
+
+def test_merger_pairs_pads_under_any_interleaving() -> None:
+    import random
+
+    merger = TwinMerger(MergerSettings(cloud_ops.CropRegion.from_lists([-1, -1, 0], [1, 1, 1], 0.1), 16, 8, 100, 0.0))
+    order = [(stream, t) for stream in ("lp", "lq", "rp", "rq") for t in range(40)]
+    rng = random.Random(0)
+    heads = {stream: 0 for stream in ("lp", "lq", "rp", "rq")}
+    merged = []
+    for _ in order:  # random interleaving that keeps each topic's own order
+        stream = rng.choice([s for s, i in heads.items() if i < 40])
+        t, heads[stream] = heads[stream], heads[stream] + 1
+        side = "left" if stream[0] == "l" else "right"
+        if stream[1] == "p":
+            out = merger.add_pad_points(side, t, np.zeros((1, 3)))
+        else:
+            out = merger.set_pad_pose(side, np.zeros(3), np.array([0, 0, 0, 1.0]), t)
+        if out is not None:
+            merged.append(t)
+    assert merged == list(range(40))
 
 
 def test_episode_bag_is_renamed_only_when_finished(tmp_path: Path) -> None:
@@ -218,6 +249,22 @@ def test_episode_bag_is_renamed_only_when_finished(tmp_path: Path) -> None:
         EpisodeBag(tmp_path, "ep1", topics)
     with pytest.raises(ValueError, match="episode_id"):
         EpisodeBag(tmp_path, "../x", topics)
+
+
+def test_episode_window_membership_preroll_and_gaps() -> None:
+    from vtdp_ros.graph.bagging import EpisodeWindow
+
+    window = EpisodeWindow(preroll_s=1.0)
+    assert not window.offer("/a", 100, 1, b"old", 1)  # long before the start: dropped from the pre-roll
+    assert not window.offer("/a", 2_000_000_000, 2, b"early", 2)  # delivered before the start event
+    assert window.start(1_900_000_000) == [("/a", 2, b"early")]
+    assert window.offer("/a", 2_100_000_000, 3, b"x", 4)
+    assert window.missing() == {"/a": 1}  # sequence 3 still in flight
+    assert window.offer("/a", 2_050_000_000, 4, b"late", 3) and window.missing() == {}
+    assert not window.offer("/a", 1_000_000_000, 5, b"stale", 0)  # published before the start
+    window.end(2_200_000_000)
+    assert not window.offer("/a", 2_300_000_000, 6, b"after", 5)
+    assert window.dropped_before == {"/a": 1} and window.dropped_after == {"/a": 1}
 
 
 def test_ros_env_defaults_and_domain_leases(monkeypatch: pytest.MonkeyPatch) -> None:

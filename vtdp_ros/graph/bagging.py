@@ -8,7 +8,7 @@ leaves only a ``.partial`` directory behind; a finished episode is never touched
 from __future__ import annotations
 
 import re
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -79,3 +79,83 @@ def read_counts(bag_path: str | Path) -> dict[str, int]:
         for connection, _, _ in reader.messages():
             counts[connection.topic] += 1
     return dict(counts)
+
+
+class EpisodeWindow:
+    """Which messages belong to an episode: those *published* between the start and end events.
+
+    Membership goes by the publisher's source timestamp (same host clock as the events' source
+    timestamps), not by when the recorder gets round to a message, so a recorder that lags behind
+    neither leaks the previous episode's tail into a bag nor loses the first messages of one that
+    were delivered ahead of the start event: a pre-roll buffer of ``preroll_s`` keeps recent
+    messages until it is known whether they belong to the next episode.
+    """
+
+    def __init__(self, preroll_s: float) -> None:
+        self.preroll_ns = int(preroll_s * 1e9)
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self._buffer: deque[tuple[int, str, int, bytes, int | None]] = deque()
+        self._sequences: dict[str, list[int]] = {}  # per topic: publication sequence numbers in the window
+        self.dropped_before: Counter[str] = Counter()  # open window, published before its start
+        self.dropped_after: Counter[str] = Counter()  # published after its end
+
+    @property
+    def open(self) -> bool:
+        return self.start_ns is not None
+
+    def start(self, start_ns: int) -> list[tuple[str, int, bytes]]:
+        """Open a window; returns buffered (topic, log_ns, data) published at or after ``start_ns``."""
+        self.start_ns, self.end_ns = start_ns, None
+        self._sequences.clear()
+        self.dropped_before.clear()
+        self.dropped_after.clear()
+        early = [item for item in self._buffer if item[0] >= start_ns]
+        self._buffer.clear()
+        for _, topic, _, _, sequence in early:
+            if sequence is not None:
+                self._sequences.setdefault(topic, []).append(int(sequence))
+        return [(topic, log_ns, data) for _, topic, log_ns, data, _ in early]
+
+    def end(self, end_ns: int) -> None:
+        self.end_ns = end_ns
+
+    def missing(self) -> dict[str, int]:
+        """Per topic, samples between the first and last received of the window not received yet
+        (single publisher per topic assumed; with several, sequence numbers interleave: 0 then)."""
+        out = {}
+        for topic, seqs in self._sequences.items():
+            unique = set(seqs)
+            if len(unique) != len(seqs):  # more than one publisher: no gap accounting
+                continue
+            gap = max(unique) - min(unique) + 1 - len(unique)
+            if gap:
+                out[topic] = gap
+        return out
+
+    def close(self) -> None:
+        self.start_ns = self.end_ns = None
+        self._sequences.clear()
+        self.dropped_before.clear()
+        self.dropped_after.clear()
+
+    def offer(self, topic: str, source_ns: int, log_ns: int, data: bytes, sequence: int | None = None) -> bool:
+        """True when the message belongs to the open episode (write it); otherwise it is buffered.
+
+        ``sequence`` (the publisher's sequence number) lets :meth:`missing` see samples that the
+        middleware has yet to deliver (reliable repairs of lost datagrams arrive late)."""
+        if (
+            self.start_ns is not None
+            and source_ns >= self.start_ns
+            and (self.end_ns is None or source_ns <= self.end_ns)
+        ):
+            if sequence is not None:
+                self._sequences.setdefault(topic, []).append(int(sequence))
+            return True
+        if self.start_ns is not None:
+            (self.dropped_before if source_ns < self.start_ns else self.dropped_after)[topic] += 1
+        else:
+            self._buffer.append((source_ns, topic, log_ns, data, sequence))
+            while self._buffer and self._buffer[0][0] < source_ns - self.preroll_ns:
+                self._buffer.popleft()
+        return False

@@ -7,6 +7,7 @@ control step per control period with the newest command, or a hold when it is st
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -76,21 +77,38 @@ class SimCellCore:
     def feed_realtime(self, linear_mps: np.ndarray, angular_radps: np.ndarray, now_s: float) -> None:
         self.watchdog.feed(self.twist_to_action6(linear_mps, angular_radps), now_s)
 
-    def step_command(self, linear_mps: np.ndarray, angular_radps: np.ndarray) -> StepReport:
-        """Lockstep: one control step for this command."""
-        return self._step(self.twist_to_action6(linear_mps, angular_radps), [])
+    def step_command(
+        self,
+        linear_mps: np.ndarray,
+        angular_radps: np.ndarray,
+        on_substep: Callable[[float], None] | None = None,
+    ) -> StepReport:
+        """Lockstep: one control step for this command.
+
+        With ``on_substep`` the step's physics runs one physics step at a time and the callback gets
+        the sim time after each, so sensors can sample at their own rates inside a control step.
+        """
+        return self._step(self.twist_to_action6(linear_mps, angular_radps), [], on_substep)
 
     def step_realtime(self, now_s: float) -> StepReport:
         """Real-time: one control step with the newest command, or a hold if it is stale."""
         action6, stale = self.watchdog.current(now_s)
         return self._step(action6, ["stale_command_hold"] if stale else [])
 
-    def _step(self, action6: np.ndarray, flags: list[str]) -> StepReport:
+    def _step(
+        self, action6: np.ndarray, flags: list[str], on_substep: Callable[[float], None] | None = None
+    ) -> StepReport:
         robot = self.world.robot
         ac = gripper_target_to_delta(self.gripper_target_m, robot.target_gripper_width_m())
         requested = np.concatenate([action6, [ac]])
         filtered = filter_action(requested, self.limits, self.control_dt_s, self.contacts())
-        result = self.world.step(filtered.action)
+        if on_substep is None:
+            result = self.world.step(filtered.action)
+        else:  # SimWorld.step split open: the same command, then its physics steps one by one
+            result = robot.apply_action(filtered.action, self.control_dt_s)
+            for _ in range(int(self.world.substeps)):
+                self.world.step_physics(1)
+                on_substep(float(self.world.sim_time_s))
         self.steps += 1
         flags = flags + filtered.flags + [f"clipped_{a}" for a in result.clipped_axes]
         return StepReport(float(self.world.sim_time_s), requested, np.asarray(result.executed_action), flags)

@@ -27,9 +27,16 @@ LEVELS = {
 }
 
 
-def publisher(node: Node, spec: TopicSpec, qos: str | None = None) -> Any:
-    """Publisher with the contract's type and QoS."""
-    return node.create_publisher(spec.msg_class, spec.name, qos_profile(qos or spec.qos))
+def publisher(node: Node, spec: TopicSpec, qos: str | None = None, deep: bool = False) -> Any:
+    """Publisher with the contract's type and QoS.
+
+    ``deep`` (lockstep): stream topics keep a deep reliable history, so a slow reader (recorder,
+    evaluator) still gets every sample instead of losing those overwritten in a depth-5 history.
+    """
+    name = qos or spec.qos
+    if deep and name in ("sensor", "state"):
+        name = "record"
+    return node.create_publisher(spec.msg_class, spec.name, qos_profile(name))
 
 
 def subscription(

@@ -1,14 +1,19 @@
 """recorder_node: one rosbag2 (MCAP) per episode, written with rosbags.
 
 Episode events (/vtdp/episode_events): ``start`` opens ``<out_dir>/.partial/<episode_id>``;
-``end`` keeps recording for ``end_grace_s`` (messages in flight), closes and renames the bag to
-``<out_dir>/<episode_id>`` atomically; ``abort`` closes it and leaves it under .partial/. The
-recorder acknowledges with ``recorder_opened`` / ``recorder_closed`` events (closed carries the path
-and per-topic counts). Messages are recorded raw (CDR bytes, no deserialization).
+``end`` keeps recording until the episode's messages have drained (no message published before the
+end event for ``end_grace_s``; at most ``max_drain_s``), then closes and renames the bag to
+``<out_dir>/<episode_id>`` atomically; ``abort`` closes it and leaves it under .partial/. An episode
+holds the messages published between its start and end events (publisher source timestamps, see
+EpisodeWindow). The recorder acknowledges with ``recorder_opened`` / ``recorder_closed`` events
+(closed carries the path and per-topic counts). Messages are recorded raw (CDR bytes, not
+decoded); the log time is the message's header stamp (sim time in lockstep), else the node clock.
 """
 
 from __future__ import annotations
 
+import time
+from functools import partial
 from pathlib import Path
 
 from rclpy.node import Node
@@ -16,7 +21,8 @@ from rclpy.node import Node
 from msgs_py import semantic
 from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
-from vtdp_ros.graph.bagging import EpisodeBag
+from msgs_py.stamps import header_from_cdr
+from vtdp_ros.graph.bagging import EpisodeBag, EpisodeWindow
 from vtdp_ros.nodes.common import declare, now_ns, publisher, steady_timer, subscription
 
 DEFAULT_TOPICS = ["group:sim_robot", "group:sim_tactile", "group:sim_camera", "group:merger", "group:commands"]
@@ -25,11 +31,26 @@ DEFAULT_TOPICS = ["group:sim_robot", "group:sim_tactile", "group:sim_camera", "g
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
-        p = declare(self, {"out_dir": "episodes", "topics": DEFAULT_TOPICS, "end_grace_s": 0.5})
+        p = declare(
+            self,
+            {
+                "out_dir": "episodes",
+                "topics": DEFAULT_TOPICS,
+                "end_grace_s": 0.5,
+                "preroll_s": 1.0,
+                "max_drain_s": 30.0,
+            },
+        )
         self.out_dir = Path(p["out_dir"]).resolve()
         self.end_grace_s = float(p["end_grace_s"])
         self.specs = [s for s in T.resolve_topics(list(p["topics"])) if s.name != T.EPISODE_EVENTS.name]
         self.bag: EpisodeBag | None = None
+        self.window = EpisodeWindow(float(p["preroll_s"]))
+        self.max_drain_s = float(p["max_drain_s"])
+        self._end_seen_s = self._last_relevant_s = 0.0
+        self._headerless = {
+            s.name for s in self.specs if s.msg_type in ("std_msgs/msg/String", "rosgraph_msgs/msg/Clock")
+        }
         self._pending: tuple[str, semantic.EpisodeEvent] | None = None
         self._close_timer = None
         self._latched_names = {s.name for s in self.specs if s.qos == "latched"}
@@ -38,16 +59,20 @@ class RecorderNode(Node):
         subscription(self, T.EPISODE_EVENTS, self._on_event)
         for spec in self.specs:
             qos = spec.qos if spec.qos == "latched" else "record"
-            subscription(self, spec, lambda data, name=spec.name: self._on_raw(name, data), qos=qos, raw=True)
+            subscription(self, spec, partial(self._on_raw, spec.name), qos=qos, raw=True)
         self.get_logger().info(f"recording {len(self.specs)} topics per episode into {self.out_dir}")
 
-    def _on_raw(self, topic: str, data: bytes) -> None:
+    def _on_raw(self, topic: str, data: bytes, info: dict) -> None:
         if topic in self._latched_names:
             self._latched[topic] = data  # re-written at the start of every episode
-        if self.bag is not None:
-            self.bag.write(topic, now_ns(self), data)
+        log_ns = now_ns(self) if topic in self._headerless else header_from_cdr(data)[0]
+        sequence = info.get("publication_sequence_number")
+        if self.window.offer(topic, int(info["source_timestamp"]), log_ns, data, sequence) and self.bag is not None:
+            self.bag.write(topic, log_ns, data)
+        if self.window.end_ns is None or int(info["source_timestamp"]) <= self.window.end_ns:
+            self._last_relevant_s = time.monotonic()  # still working through messages up to the end
 
-    def _on_event(self, msg) -> None:  # noqa: ANN001
+    def _on_event(self, msg, info: dict) -> None:  # noqa: ANN001
         try:
             event = semantic.decode(msg, expected=semantic.EpisodeEvent)
         except MessageFormatError as error:
@@ -55,7 +80,7 @@ class RecorderNode(Node):
             return
         if event.event == "start":
             self._finalize_now()  # an unfinished previous episode is abandoned
-            self._open(event)
+            self._open(event, int(info["source_timestamp"]))
         elif (
             event.event in ("end", "abort")
             and self.bag is not None
@@ -63,16 +88,29 @@ class RecorderNode(Node):
             and self._close_timer is None
         ):
             self._pending = (event.event, event)
-            self._close_timer = steady_timer(self, self.end_grace_s, self._finalize_now)
+            self.window.end(int(info["source_timestamp"]))
+            self._end_seen_s = time.monotonic()
+            self._close_timer = steady_timer(self, 0.05, self._maybe_finalize)
 
-    def _open(self, event: semantic.EpisodeEvent) -> None:
+    def _maybe_finalize(self) -> None:
+        """Close once the episode has drained: for ``end_grace_s`` no message published before the end
+        event was processed (a lagging recorder still works through its queues) and no sequence gaps
+        (samples the middleware is still repairing); or after ``max_drain_s``."""
+        now = time.monotonic()
+        quiet = now - max(self._end_seen_s, self._last_relevant_s) >= self.end_grace_s
+        if (quiet and not self.window.missing()) or now - self._end_seen_s > self.max_drain_s:
+            self._finalize_now()
+
+    def _open(self, event: semantic.EpisodeEvent, start_ns: int) -> None:
         try:
             self.bag = EpisodeBag(self.out_dir, event.episode_id, {s.name: s.msg_type for s in self.specs})
         except (ValueError, FileExistsError) as error:
             self.get_logger().error(f"cannot record episode {event.episode_id!r}: {error}")
             return
         for topic, data in self._latched.items():
-            self.bag.write(topic, now_ns(self), data)
+            self.bag.write(topic, header_from_cdr(data)[0], data)
+        for topic, log_ns, data in self.window.start(start_ns):
+            self.bag.write(topic, log_ns, data)
         info = {"path": str(self.bag.partial_path)}
         self._announce("recorder_opened", event, info)
 
@@ -83,11 +121,19 @@ class RecorderNode(Node):
         if self.bag is None:
             return
         bag, self.bag = self.bag, None
+        dropped = {
+            "before_start": dict(self.window.dropped_before),
+            "after_end": dict(self.window.dropped_after),
+            "never_delivered": self.window.missing(),
+        }
+        self.window.close()
         kind, event = self._pending or ("abort", semantic.EpisodeEvent("abort", bag.episode_id))
         self._pending = None
         path = bag.finish() if kind == "end" else bag.abandon()
         self._announce(
-            "recorder_closed", event, {"path": str(path), "finished": kind == "end", "counts": dict(bag.counts)}
+            "recorder_closed",
+            event,
+            {"path": str(path), "finished": kind == "end", "counts": dict(bag.counts), "dropped": dropped},
         )
 
     def _announce(self, kind: str, event: semantic.EpisodeEvent, info: dict) -> None:

@@ -26,7 +26,7 @@ class SimDepthCameraNode(Node):
         self.publish_images = bool(p["publish_images"])
         self.schedule = SensorSchedule(float(p["rate_hz"]))
         specs = (T.CAMERA_DEPTH, T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR, T.CAMERA_COLOR_INFO, T.CAMERA_POINTS)
-        self._pubs = {s.name: publisher(self, s) for s in specs}
+        self._pubs = {s.name: publisher(self, s, deep=robot.lockstep) for s in specs}
         self._extrinsics_pub = publisher(self, T.CAMERA_EXTRINSICS)
         self._extrinsics_sent: np.ndarray | None = None
         self.frames = 0
@@ -51,6 +51,10 @@ class SimDepthCameraNode(Node):
         cloud = pointcloud2.xyz_fields_to_msg(
             frame.points_camera, {"rgb": pointcloud2.pack_rgb(rgb)}, T.CAMERA_DEPTH_FRAME, stamp
         )
+        if self._extrinsics_sent is None or not np.array_equal(self._extrinsics_sent, frame.T_base_camera):
+            quat = Rotation.from_matrix(frame.T_base_camera[:3, :3]).as_quat()
+            self._extrinsics_pub.publish(geometry.pose_to_msg(frame.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
+            self._extrinsics_sent = frame.T_base_camera.copy()
         self._pubs[T.CAMERA_POINTS.name].publish(cloud)
         if self.publish_images:
             self._pubs[T.CAMERA_DEPTH.name].publish(
@@ -62,10 +66,6 @@ class SimDepthCameraNode(Node):
             (T.CAMERA_COLOR_INFO, T.CAMERA_COLOR_FRAME),
         ):
             self._pubs[spec.name].publish(images.camera_info_from_intrinsics(intrinsics, frame_id, stamp))
-        if self._extrinsics_sent is None or not np.array_equal(self._extrinsics_sent, frame.T_base_camera):
-            quat = Rotation.from_matrix(frame.T_base_camera[:3, :3]).as_quat()
-            self._extrinsics_pub.publish(geometry.pose_to_msg(frame.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
-            self._extrinsics_sent = frame.T_base_camera.copy()
         self.frames += 1
 
 

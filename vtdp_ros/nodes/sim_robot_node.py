@@ -36,8 +36,9 @@ class SimRobotNode(Node):
         self.core = SimCellCore(world, load_safety(p["safety_config"]), p["mode"])
         self.lockstep = self.core.mode == "lockstep"
         self.listeners: list[StepListener] = []
-        self._pubs = {s.name: publisher(self, s) for s in (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE)}
-        self._clock_pub = publisher(self, T.CLOCK)
+        specs = (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE)
+        self._pubs = {s.name: publisher(self, s, deep=self.lockstep) for s in specs}
+        self._clock_pub = publisher(self, T.CLOCK, qos="record" if self.lockstep else None)
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
         self._diag_pub = diagnostics_publisher(self)
         self.rejected = 0
@@ -62,7 +63,7 @@ class SimRobotNode(Node):
             self._reject(error)
             return
         if self.lockstep:
-            self._after_step(self.core.step_command(linear, angular))
+            self._after_step(self.core.step_command(linear, angular, on_substep=self._on_substep))
         else:
             self.core.feed_realtime(linear, angular, time.monotonic())
 
@@ -82,10 +83,15 @@ class SimRobotNode(Node):
         self._after_step(self.core.step_realtime(time.monotonic()))
 
     # ---- publishing ---------------------------------------------------------------------------
+    def _on_substep(self, sim_time_s: float) -> None:
+        for listener in self.listeners:  # sensors publish when due in sim time
+            listener(sim_time_s, False)
+
     def _after_step(self, report: StepReport | None, force: bool = False) -> None:
         self.publish_state()
-        for listener in self.listeners:
-            listener(self.core.world.sim_time_s, force)
+        if force:
+            for listener in self.listeners:
+                listener(self.core.world.sim_time_s, True)
         flags = set(report.flags) if report else set()
         if flags != self._last_flags:
             self._last_flags = flags

@@ -24,7 +24,10 @@ class SimTactileNode(Node):
         self._pubs = {}
         for side in T.PAD_SIDES:
             pads = T.pad_topics(side)
-            self._pubs[side] = {k: publisher(self, getattr(pads, k)) for k in ("points", "depth", "contact", "pose")}
+            self._pubs[side] = {
+                k: publisher(self, getattr(pads, k), deep=robot.lockstep)
+                for k in ("points", "depth", "contact", "pose")
+            }
         if robot.lockstep:
             robot.listeners.append(self._on_sim_step)
         else:

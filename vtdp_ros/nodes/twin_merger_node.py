@@ -4,8 +4,6 @@ on /diagnostics."""
 
 from __future__ import annotations
 
-import time
-
 from rclpy.node import Node
 
 from msgs_py import geometry, pointcloud2
@@ -47,6 +45,8 @@ class TwinMergerNode(Node):
                 "diagnostics_period_s": 0.5,
                 "camera_pose_base": [0.0],
                 "startup_grace_s": 10.0,
+                "latest_only": True,
+                "pad_pose_by_stamp": True,
             },
         )
         region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
@@ -59,23 +59,41 @@ class TwinMergerNode(Node):
         if len(p["camera_pose_base"]) == 7:  # calibration from config instead of the extrinsics topic
             self.core.set_camera_pose(p["camera_pose_base"][:3], p["camera_pose_base"][3:])
         stale_s = load_safety(p["safety_config"]).stale_sensor_ms / 1000.0
-        self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, time.monotonic(), float(p["startup_grace_s"]))
+        self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, self._now_s(), float(p["startup_grace_s"]))
         self.rejected: dict[str, int] = {}
         self.rejected_fields: dict[str, int] = {}
         self.last_error = ""
         self.published = {"visual": 0, "tactile": 0}
-        self._visual_pub = publisher(self, T.POLICY_VISUAL)
-        self._tactile_pub = publisher(self, T.POLICY_TACTILE)
+        self._waiting_cloud = None
+        deep = not p["latest_only"]
+        self._visual_pub = publisher(self, T.POLICY_VISUAL, deep=deep)
+        self._tactile_pub = publisher(self, T.POLICY_TACTILE, deep=deep)
         self._diag_pub = diagnostics_publisher(self)
-        subscription(self, T.CAMERA_POINTS, self._on_camera, qos="sensor_latest")
+        # real-time: work on the newest frame only; lockstep: every frame (deterministic outputs)
+        subscription(self, T.CAMERA_POINTS, self._on_camera, qos="sensor_latest" if p["latest_only"] else "record")
         subscription(self, T.CAMERA_EXTRINSICS, self._guard("camera_extrinsics", self._on_extrinsics))
         subscription(self, T.TCP_POSE, self._guard("tcp", self._on_tcp))
         for side in T.PAD_SIDES:
             pads = T.pad_topics(side)
-            subscription(self, pads.points, self._guard(f"{side}_points", lambda m, s=side: self._on_pad(s, m)))
-            subscription(self, pads.pose, self._guard(f"{side}_pose", lambda m, s=side: self._on_pad_pose(s, m)))
+            subscription(
+                self,
+                pads.points,
+                self._guard(f"{side}_points", lambda m, s=side: self._on_pad(s, m)),
+                qos=None if p["latest_only"] else "record",
+            )
+            subscription(
+                self,
+                pads.pose,
+                self._guard(f"{side}_pose", lambda m, s=side: self._on_pad_pose(s, m)),
+                qos=None if p["latest_only"] else "record",
+            )
         steady_timer(self, float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
         steady_timer(self, 0.05, self._check_watchdog)
+
+    def _now_s(self) -> float:
+        """Node clock: wall time in real-time mode, sim time under use_sim_time (lockstep), so a
+        paused lockstep simulation is not 'stale' while sensor gaps in sim time are."""
+        return self.get_clock().now().nanoseconds / 1e9
 
     def _guard(self, name: str, handler):  # noqa: ANN001, ANN202
         def callback(msg) -> None:  # noqa: ANN001
@@ -96,9 +114,10 @@ class TwinMergerNode(Node):
     def _camera(self, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.CAMERA_DEPTH_FRAME)
         xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
-        self.watchdog.feed("camera", time.monotonic())
+        self.watchdog.feed("camera", self._now_s())
         stamp = time_to_ns(msg.header.stamp)
         cloud = self.core.visual(xyz, seed=stamp % (2**32))
+        self._waiting_cloud = msg if cloud is None else None  # no extrinsic yet: redo when it arrives
         if cloud is not None:
             self._visual_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
             self.published["visual"] += 1
@@ -106,28 +125,33 @@ class TwinMergerNode(Node):
     def _on_extrinsics(self, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
         self.core.set_camera_pose(*geometry.msg_to_pose(msg))
+        if self._waiting_cloud is not None:
+            self._camera(self._waiting_cloud)
 
     def _on_tcp(self, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
         self.core.set_tcp(geometry.msg_to_pose(msg)[0])
-        self.watchdog.feed("tcp", time.monotonic())
+        self.watchdog.feed("tcp", self._now_s())
 
     def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
-        self.core.set_pad_pose(side, *geometry.msg_to_pose(msg))
+        self._publish_tactile(
+            self.core.set_pad_pose(side, *geometry.msg_to_pose(msg), time_to_ns(msg.header.stamp)), msg
+        )
 
     def _on_pad(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.pad_frame(side))
         points = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
-        self.watchdog.feed("tactile", time.monotonic())
-        stamp = time_to_ns(msg.header.stamp)
-        cloud = self.core.add_pad_points(side, stamp, points)
+        self.watchdog.feed("tactile", self._now_s())
+        self._publish_tactile(self.core.add_pad_points(side, time_to_ns(msg.header.stamp), points), msg)
+
+    def _publish_tactile(self, cloud, source) -> None:  # noqa: ANN001
         if cloud is not None:
-            self._tactile_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
+            self._tactile_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, time_to_ns(source.header.stamp)))
             self.published["tactile"] += 1
 
     def _check_watchdog(self) -> None:
-        changed = self.watchdog.check(time.monotonic())
+        changed = self.watchdog.check(self._now_s())
         for name, stale in changed:
             if stale:
                 self.get_logger().error(f"input '{name}' STALE")
@@ -140,7 +164,7 @@ class TwinMergerNode(Node):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        now = time.monotonic()
+        now = self._now_s()
         statuses = []
         for name in INPUTS:
             age = self.watchdog.age_s(name, now)

@@ -1,0 +1,133 @@
+"""The real-time sim graph over real DDS (config/graphs/sim.yaml, started by launch_scripts/sim_graph.py):
+every contract topic publishes with its declared type and frame; malformed clouds are rejected
+without crashing the merger; killing the camera process trips the merger's watchdog and the launcher
+reports it. (Real-time rates are measured by `vtdp bench graph`; the sim-time rates are asserted in
+test_sim_graph_lockstep.py, where they do not depend on the machine's load.)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import ProcessGroup
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.serialization import deserialize_message
+
+from graph.graph_expect import PUBLISHED_GROUPS, SIM
+from graph.harness import Launcher, Probe
+from msgs_py import pointcloud2
+from msgs_py import topics as T
+from msgs_py.stamps import header_from_cdr
+
+
+# ---- real-time graph ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def realtime(ros_domain: int) -> Iterator[tuple[Launcher, Probe]]:
+    group = ProcessGroup()
+    probe = Probe("rt_probe")
+    try:
+        launcher = Launcher(group, SIM)
+        assert launcher.wait_line(r"\[graph\] READY", 90), launcher.lines[-30:]
+        yield launcher, probe
+    finally:
+        probe.close()
+        group.kill_all()
+
+
+def test_contract_topics_publish_with_declared_type_and_frame(realtime: tuple[Launcher, Probe]) -> None:
+    _, probe = realtime
+    specs = [s for g in PUBLISHED_GROUPS for s in T.GROUPS[g]]
+    raw: dict[str, list[bytes]] = {s.name: [] for s in specs}
+    for spec in specs:
+        probe.node.create_subscription(
+            spec.msg_class, spec.name, lambda data, n=spec.name: raw[n].append(data), T.qos_profile(spec.qos), raw=True
+        )
+    probe.spin_until(lambda: all(len(v) >= 3 or k == T.CAMERA_EXTRINSICS.name and v for k, v in raw.items()), 15)
+    problems = []
+    for spec in specs:
+        samples = raw[spec.name]
+        if not samples:
+            problems.append(f"{spec.name}: no messages")
+            continue
+        types = {info.topic_type for info in probe.node.get_publishers_info_by_topic(spec.name)}
+        if types != {spec.msg_type}:
+            problems.append(f"{spec.name}: publisher types {types}, contract {spec.msg_type}")
+        deserialize_message(samples[0], spec.msg_class)  # the bytes really are that type
+        if spec.msg_type != "rosgraph_msgs/msg/Clock":
+            frames = {header_from_cdr(data)[1] for data in samples}
+            if frames != {spec.frame_id}:
+                problems.append(f"{spec.name}: frames {frames}, contract '{spec.frame_id}'")
+    assert not problems, "\n".join(problems)
+
+
+def _merger_values(probe: Probe) -> dict[str, str]:
+    values: dict[str, str] = {}
+    for array in probe.messages[T.DIAGNOSTICS.name]:
+        for status in array.status:
+            if status.name == "twin_merger: inputs":
+                values = {kv.key: kv.value for kv in status.values}
+    return values
+
+
+def _bad_clouds() -> dict[str, object]:
+    good = pointcloud2.xyz_to_msg(np.full((50, 3), 0.5), T.CAMERA_DEPTH_FRAME)
+    wrong_step = pointcloud2.xyz_to_msg(np.full((50, 3), 0.5), T.CAMERA_DEPTH_FRAME)
+    wrong_step.point_step = 8
+    no_z = pointcloud2.xyz_to_msg(np.full((50, 3), 0.5), T.CAMERA_DEPTH_FRAME)
+    no_z.fields = list(no_z.fields)[:2]
+    nan_points = np.full((50, 3), 0.5)
+    nan_points[3, 1] = np.nan
+    dense_nan = pointcloud2.xyz_to_msg(nan_points, T.CAMERA_DEPTH_FRAME)
+    dense_nan.is_dense = True
+    wrong_frame = pointcloud2.xyz_to_msg(np.full((50, 3), 0.5), "map")
+    assert good.is_dense
+    return {"point_step": wrong_step, "fields": no_z, "is_dense": dense_nan, "header.frame_id": wrong_frame}
+
+
+def test_malformed_clouds_are_rejected_without_crashing_the_merger(realtime: tuple[Launcher, Probe]) -> None:
+    launcher, probe = realtime
+    probe.listen(T.DIAGNOSTICS)
+    probe.listen(T.POLICY_VISUAL, keep=False)
+    publisher = probe.publisher(T.CAMERA_POINTS)
+    bad = _bad_clouds()
+
+    def all_rejected() -> bool:
+        values = _merger_values(probe)
+        return all(int(values.get(f"rejected_field_{field}", 0)) > 0 for field in bad)
+
+    deadline = time.monotonic() + 20
+    while not all_rejected() and time.monotonic() < deadline:
+        for msg in bad.values():
+            publisher.publish(msg)
+            probe.spin_for(0.03)
+    values = _merger_values(probe)
+    assert all_rejected(), values
+    before = len(probe.arrivals[T.POLICY_VISUAL.name])
+    assert probe.spin_until(lambda: len(probe.arrivals[T.POLICY_VISUAL.name]) > before + 5, 10)
+    assert not any("DIED" in line for line in launcher.lines), launcher.lines
+
+
+def test_killing_the_camera_process_trips_the_watchdog_and_the_launcher_reports_it(
+    realtime: tuple[Launcher, Probe],
+) -> None:
+    launcher, probe = realtime
+    probe.listen(T.DIAGNOSTICS)
+
+    def camera_stale() -> bool:
+        return any(
+            status.name == "twin_merger: input camera" and status.level == DiagnosticStatus.STALE
+            for array in probe.messages[T.DIAGNOSTICS.name]
+            for status in array.status
+        )
+
+    assert probe.spin_until(lambda: len(probe.messages[T.DIAGNOSTICS.name]) > 0, 10)
+    assert not camera_stale()
+    launcher.kill_process("sim_cell")  # the process that hosts sim_depth_camera_node (one shared world)
+    assert probe.spin_until(camera_stale, 10), "merger never reported the camera input STALE"
+    died = launcher.wait_line(r"\[graph\] DIED (\S+) exit=(-?\d+)", 10)
+    assert died and died.group(1) == "sim_cell" and died.group(2) == "-9", launcher.lines[-20:]
+    assert launcher.proc.wait(timeout=30) == 1
+    assert launcher.wait_line(r"\[graph\] SHUTDOWN required process died", 5)
