@@ -35,5 +35,8 @@ parameters:
   recorder:
     use_sim_time: true
     out_dir: episodes
-    end_grace_s: 0.5                         # close once no episode message arrived for this long
+    # close once no episode message arrived for this long; >= Fast DDS's reliable heartbeat period
+    # (3 s), so samples lost at the very end of an episode (nothing follows them in lockstep to reveal
+    # the gap) are repaired before the bag closes
+    end_grace_s: 3.5
     topics: [group:sim_robot, group:sim_tactile, group:sim_camera, group:merger, group:commands, skill_plan, skill_status]

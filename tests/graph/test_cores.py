@@ -265,6 +265,11 @@ def test_episode_window_membership_preroll_and_gaps() -> None:
     window.end(2_200_000_000)
     assert not window.offer("/a", 2_300_000_000, 6, b"after", 5)
     assert window.dropped_before == {"/a": 1} and window.dropped_after == {"/a": 1}
+    window.close()
+    assert not window.offer("/b", 3_000_000_000, 7, b"before", 10)
+    window.start(3_100_000_000)
+    assert window.offer("/b", 3_300_000_000, 8, b"third", 13)
+    assert window.missing() == {"/b": 2}  # 11 and 12, published after the start, still in flight
 
 
 def test_ros_env_defaults_and_domain_leases(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -147,7 +147,7 @@ def test_recorded_episode_reads_back_with_every_topic_and_count(lockstep: tuple[
     _wait_merger(probe)
     last_ns = time_to_ns(probe.messages[T.TCP_POSE.name][-1].header.stamp)
     events.publish(semantic.encode(semantic.EpisodeEvent("end", "episode_0001", success=True)))
-    assert probe.spin_until(lambda: event("recorder_closed") is not None, 30)
+    assert probe.spin_until(lambda: event("recorder_closed") is not None, 60)
     closed = event("recorder_closed")
     assert closed is not None and closed.info["finished"]
     bag = Path(closed.info["path"])

@@ -97,6 +97,7 @@ class EpisodeWindow:
         self.end_ns: int | None = None
         self._buffer: deque[tuple[int, str, int, bytes, int | None]] = deque()
         self._sequences: dict[str, list[int]] = {}  # per topic: publication sequence numbers in the window
+        self._last_before: dict[str, int] = {}  # per topic: newest sequence number published before it
         self.dropped_before: Counter[str] = Counter()  # open window, published before its start
         self.dropped_after: Counter[str] = Counter()  # published after its end
 
@@ -128,7 +129,11 @@ class EpisodeWindow:
             unique = set(seqs)
             if len(unique) != len(seqs):  # more than one publisher: no gap accounting
                 continue
-            gap = max(unique) - min(unique) + 1 - len(unique)
+            low = min(unique)
+            before = self._last_before.get(topic)
+            if before is not None and before < low:
+                low = before + 1  # samples right after the start that have not arrived yet
+            gap = max(unique) - low + 1 - len(unique)
             if gap:
                 out[topic] = gap
         return out
@@ -152,6 +157,8 @@ class EpisodeWindow:
             if sequence is not None:
                 self._sequences.setdefault(topic, []).append(int(sequence))
             return True
+        if sequence is not None and (self.start_ns is None or source_ns < self.start_ns):
+            self._last_before[topic] = max(int(sequence), self._last_before.get(topic, -1))
         if self.start_ns is not None:
             (self.dropped_before if source_ns < self.start_ns else self.dropped_after)[topic] += 1
         else:
