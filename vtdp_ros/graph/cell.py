@@ -7,6 +7,7 @@ control step per control period with the newest command, or a hold when it is st
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -66,6 +67,8 @@ class SimCellCore:
         self.gripper_target_m: float | None = None
         self._tactile_cache: tuple[float, list] | None = None
         self.steps = 0
+        # one world, several callers (real-time: the camera renders in its own executor thread)
+        self.lock = threading.RLock()
 
     # ---- commands ----------------------------------------------------------------------------
     def twist_to_action6(self, linear_mps: np.ndarray, angular_radps: np.ndarray) -> np.ndarray:
@@ -98,6 +101,12 @@ class SimCellCore:
     def _step(
         self, action6: np.ndarray, flags: list[str], on_substep: Callable[[float], None] | None = None
     ) -> StepReport:
+        with self.lock:
+            return self._step_locked(action6, flags, on_substep)
+
+    def _step_locked(
+        self, action6: np.ndarray, flags: list[str], on_substep: Callable[[float], None] | None
+    ) -> StepReport:
         robot = self.world.robot
         ac = gripper_target_to_delta(self.gripper_target_m, robot.target_gripper_width_m())
         requested = np.concatenate([action6, [ac]])
@@ -116,10 +125,16 @@ class SimCellCore:
     # ---- sensors -------------------------------------------------------------------------------
     def tactile(self) -> list:
         """Tactile readings at the current sim time (read once per step, shared by all users)."""
-        now = float(self.world.sim_time_s)
-        if self._tactile_cache is None or self._tactile_cache[0] != now:
-            self._tactile_cache = (now, self.world.read_tactile())
-        return self._tactile_cache[1]
+        with self.lock:
+            now = float(self.world.sim_time_s)
+            if self._tactile_cache is None or self._tactile_cache[0] != now:
+                self._tactile_cache = (now, self.world.read_tactile())
+            return self._tactile_cache[1]
+
+    def capture_camera(self):  # noqa: ANN201 - sim_bridge CameraFrame
+        """One D415 frame of the current world state."""
+        with self.lock:
+            return self.world.capture_camera()
 
     def contacts(self) -> list[PadContact]:
         _, tcp_quat = self.world.robot.tcp_pose()
@@ -129,6 +144,10 @@ class SimCellCore:
         ]
 
     def robot_state(self) -> RobotState:
+        with self.lock:
+            return self._robot_state_locked()
+
+    def _robot_state_locked(self) -> RobotState:
         robot = self.world.robot
         position, quat = robot.tcp_pose()
         force, torque = robot.wrench_at_tool0()
@@ -145,7 +164,8 @@ class SimCellCore:
         )
 
     def reset(self, task: str | None, seed: int) -> None:
-        self.world.reset(task=task or None, seed=int(seed))
+        with self.lock:
+            self.world.reset(task=task or None, seed=int(seed))
         self.gripper_target_m = None
         self.watchdog = CommandWatchdog(self.limits.stale_command_ms)
         self._tactile_cache = None

@@ -13,7 +13,7 @@ configure_ros_env()
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 from msgs_py.stamps import make_header  # noqa: E402
@@ -82,9 +82,9 @@ def diagnostics_publisher(node: Node) -> Any:
     return publisher(node, DIAGNOSTICS)
 
 
-def spin_nodes(nodes: Sequence[Node]) -> int:
-    """Spin nodes in one single-threaded executor until Ctrl-C / SIGTERM; clean shutdown."""
-    executor = SingleThreadedExecutor()
+def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
+    """Spin nodes in one executor (``threads`` > 1: multi-threaded) until Ctrl-C / SIGTERM; clean shutdown."""
+    executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
     for node in nodes:
         executor.add_node(node)
     try:
@@ -103,7 +103,7 @@ def spin_nodes(nodes: Sequence[Node]) -> int:
     return 0
 
 
-def run_main(factory: Callable[[], Sequence[Node]], argv: list[str] | None = None) -> int:
+def run_main(factory: Callable[[], Sequence[Node]], argv: list[str] | None = None, threads: int = 1) -> int:
     """Console-script body: env, rclpy.init with ROS args, build nodes, spin."""
     configure_ros_env()
     rclpy.init(args=sys.argv if argv is None else argv)
@@ -112,4 +112,4 @@ def run_main(factory: Callable[[], Sequence[Node]], argv: list[str] | None = Non
     except Exception:
         rclpy.try_shutdown()
         raise
-    return spin_nodes(nodes)
+    return spin_nodes(nodes, threads(nodes) if callable(threads) else threads)

@@ -18,7 +18,9 @@ def build() -> list[Node]:
 def main(argv: list[str] | None = None) -> int:
     from vtdp_ros.nodes.common import run_main
 
-    return run_main(build, argv)
+    # One executor thread. (Two, with the camera in its own callback group, measured worse here:
+    # camera 19 Hz vs 25 Hz, latency p50 39 ms vs 26 ms; the world lock in SimCellCore allows it.)
+    return run_main(build, argv, threads=1)
 
 
 if __name__ == "__main__":

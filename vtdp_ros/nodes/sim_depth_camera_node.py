@@ -7,6 +7,7 @@ Shares the SimWorld of sim_robot_node (sim_cell_node). Stamped at capture time.
 from __future__ import annotations
 
 import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 
@@ -33,7 +34,10 @@ class SimDepthCameraNode(Node):
         if robot.lockstep:
             robot.listeners.append(self._on_sim_step)
         else:
-            self.create_timer(1.0 / float(p["rate_hz"]), self.publish_once)
+            # own callback group: under a multi-threaded executor it may run beside robot and tactile
+            self.create_timer(
+                1.0 / float(p["rate_hz"]), self.publish_once, callback_group=MutuallyExclusiveCallbackGroup()
+            )
 
     def _on_sim_step(self, sim_time_s: float, force: bool) -> None:
         if force:
@@ -42,7 +46,7 @@ class SimDepthCameraNode(Node):
             self.publish_once()
 
     def publish_once(self) -> None:
-        frame = self.robot.core.world.capture_camera()
+        frame = self.robot.core.capture_camera()
         stamp = self.robot.stamp_ns()
         k = frame.intrinsics
         intrinsics = images.Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
