@@ -3,7 +3,8 @@
 Starts launch_scripts/sim_graph.py (config/graphs/sim.yaml) under a ROS_DOMAIN_ID leased for this
 run with loopback-only discovery, waits for READY, then listens (raw, header-only parsing) for
 ``--duration-s``: latency = arrival of /vtdp/policy/visual_points - its header stamp (the camera
-frame's capture stamp, wall clock in real-time mode); rates from the publishers' stamps.
+frame's capture stamp, wall clock in real-time mode); rates from the publishers' stamps (camera_info
+and the pad contact wrench, published with the same stamps as the clouds).
 """
 
 from __future__ import annotations
@@ -96,8 +97,11 @@ def run(args: argparse.Namespace) -> dict:
 
         qos = T.qos_profile("sensor_latest")
         node.create_subscription(T.POLICY_VISUAL.msg_class, T.POLICY_VISUAL.name, on_merged, qos, raw=True)
-        node.create_subscription(T.CAMERA_POINTS.msg_class, T.CAMERA_POINTS.name, stamp_into("camera"), qos, raw=True)
-        left = T.pad_topics("left").points
+        # rates from the small topics published in the same callbacks as the clouds (same stamps):
+        # subscribing to the 1.4 MB cloud itself would load the machine being measured
+        info = T.CAMERA_DEPTH_INFO
+        node.create_subscription(info.msg_class, info.name, stamp_into("camera"), qos, raw=True)
+        left = T.pad_topics("left").contact
         node.create_subscription(left.msg_class, left.name, stamp_into("tactile"), qos, raw=True)
         for phase, duration in (("warmup", float(args.warmup_s)), ("measure", float(args.duration_s))):
             measuring["on"] = phase == "measure"
