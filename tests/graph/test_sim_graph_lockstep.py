@@ -41,17 +41,21 @@ def lockstep(ros_domain: int, tmp_path_factory: pytest.TempPathFactory) -> Itera
         subs = [probe.collect_headers(spec) for spec in stream_specs]
         probe.listen(T.CLOCK, qos="record")
         assert probe.wait_matched(subs)
-        for task in ("OS", ""):  # a task scene (Object Stack) first, then the empty cell for the tests
-            assert set_remote_parameters(probe, T.SIM_ROBOT_NODE, {"task": task, "seed": 1})
-            response = call_trigger(probe, T.SIM_RESET.name)
-            assert response is not None and response.success, response
-            done = semantic.decode(response.message, expected=semantic.EpisodeEvent)
-            assert (done.event, done.task, done.seed) == ("reset_done", task, 1)
+        _reset(probe, "", 1)
         assert probe.spin_until(lambda: len(probe.messages[T.TCP_POSE.name]) > 0, 10)
         yield launcher, probe, out_dir
     finally:
         probe.close()
         group.kill_all()
+
+
+def _reset(probe: Probe, task: str, seed: int) -> None:
+    """Reset the cell through the sim_robot parameters and the /sim/reset Trigger service."""
+    assert set_remote_parameters(probe, T.SIM_ROBOT_NODE, {"task": task, "seed": seed})
+    response = call_trigger(probe, T.SIM_RESET.name)
+    assert response is not None and response.success, response
+    done = semantic.decode(response.message, expected=semantic.EpisodeEvent)
+    assert (done.event, done.task, done.seed) == ("reset_done", task, seed)
 
 
 def _step(probe: Probe, twist_pub: object, linear_mps: list[float]) -> None:
@@ -89,15 +93,21 @@ def test_sensors_publish_at_declared_rates_in_sim_time(lockstep: tuple[Launcher,
 
 
 def _wait_merger(probe: Probe) -> None:
-    """Lockstep publishes nothing between steps: wait until the merger's newest outputs carry the
-    stamps of the newest camera frame and pad frame."""
+    """Lockstep publishes nothing between steps: wait until the last frames of the last step (camera
+    and pads, sampled within one sensor period before the state's stamp) and the merger's outputs
+    for exactly those frames have arrived."""
+    last_ns = time_to_ns(probe.messages[T.TCP_POSE.name][-1].header.stamp)
+    rates = declared_rates_hz(LOCKSTEP)
     pairs = ((T.POLICY_VISUAL, T.CAMERA_POINTS), (T.POLICY_TACTILE, T.pad_topics("left").points))
 
     def caught_up() -> bool:
-        return all(
-            probe.headers[out.name] and probe.headers[out.name][-1][0] == probe.headers[src.name][-1][0]
-            for out, src in pairs
-        )
+        for out, src in pairs:
+            frames, outputs = probe.headers[src.name], probe.headers[out.name]
+            if not frames or frames[-1][0] <= last_ns - 1e9 / rates[src.name] - 1e6:
+                return False  # the step's last sensor frame has not reached the probe yet
+            if not outputs or outputs[-1][0] != frames[-1][0]:
+                return False
+        return True
 
     assert probe.spin_until(caught_up, 30), {s.name: probe.headers[s.name][-3:] for pair in pairs for s in pair}
     probe.spin_for(0.2)
@@ -190,3 +200,12 @@ def test_recorded_episode_reads_back_with_every_topic_and_count(lockstep: tuple[
     assert counts[T.JOINT_STATES.name] == steps
     assert stamps[T.POLICY_VISUAL.name] == stamps[T.CAMERA_POINTS.name]
     assert stamps[T.POLICY_TACTILE.name] == stamps[T.pad_topics("left").points.name]
+
+
+def test_reset_to_a_task_builds_its_scene(lockstep: tuple[Launcher, Probe, Path]) -> None:
+    """Last in this module: a reset restarts sim time, which the tests above must not see."""
+    _, probe, _ = lockstep
+    seen = len(probe.headers[T.CAMERA_POINTS.name])
+    _reset(probe, "OS", 2)  # Object Stack: block and platform on the table
+    assert probe.spin_until(lambda: len(probe.headers[T.CAMERA_POINTS.name]) > seen, 20)
+    assert probe.spin_until(lambda: len(probe.headers[T.POLICY_VISUAL.name]) > 0, 20)
