@@ -30,7 +30,8 @@ skills:
     # H_r and C_r pay every step while the block is held; with gamma 0.95 holding just below the lift
     # target is worth up to (2.0 + 0.25) / 0.05 = 45, so the success bonus must exceed that, or the policy
     # learns to hover instead of finishing.
-    reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0}
+    # F_p is scaled up with the bonus so that squeezing harder than needed still costs a real share of it.
+    reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0, force_weight_per_n: 0.3}
     randomization:
       object_size_m: [0.03, 0.05]
       object_xy_m: [[0.40, 0.50], [-0.06, 0.06]]
