@@ -202,6 +202,28 @@ def test_recorded_episode_reads_back_with_every_topic_and_count(lockstep: tuple[
     assert stamps[T.POLICY_TACTILE.name] == stamps[T.pad_topics("left").points.name]
 
 
+def test_cell_client_drives_gripper_and_tcp(lockstep: tuple[Launcher, Probe, Path]) -> None:
+    from vtdp_ros.nodes.cell_client import CellClient
+
+    _, probe, _ = lockstep
+    cell = load_cell_config().robot
+    client = CellClient(probe.node, probe.executor, 1.0 / cell.control.control_hz, cell.gripper.tcp_offset_from_tool0_m)
+    assert client.wait_ready()
+    assert client.step(np.zeros(7))
+    assert client.spin_until(lambda: client.state.gripper_width_m is not None, 10)
+    width0, p0 = client.state.gripper_width_m, client.state.tcp_position_m.copy()
+    for _ in range(8):  # close 4 mm per step while moving 2 mm per step along tool x
+        assert client.step(np.array([0.002, 0, 0, 0, 0, 0, -0.004]))
+    for _ in range(8):
+        assert client.step(np.zeros(7))
+    assert client.state.gripper_width_m == pytest.approx(width0 - 8 * 0.004, abs=0.003)
+    moved = client.state.tcp_position_m - p0
+    expected = Rotation.from_quat(client.state.tcp_quat_xyzw).as_matrix() @ np.array([0.016, 0.0, 0.0])
+    assert np.linalg.norm(moved - expected) < 0.003
+    with pytest.raises(ValueError, match="7 finite"):
+        client.step(np.array([np.nan] * 7))
+
+
 def test_reset_to_a_task_builds_its_scene(lockstep: tuple[Launcher, Probe, Path]) -> None:
     """Last in this module: a reset restarts sim time, which the tests above must not see."""
     _, probe, _ = lockstep

@@ -44,7 +44,7 @@ class SimRobotNode(Node):
         self.rejected = 0
         self._last_flags: set[str] = set()
         subscription(self, T.TWIST_CMD, self._on_twist)
-        subscription(self, T.GRIPPER_CMD, self._on_gripper)
+        self._gripper_sub = subscription(self, T.GRIPPER_CMD, self._on_gripper)
         self.create_service(T.SIM_RESET.srv_class, T.SIM_RESET.name, self._on_reset)
         if not self.lockstep:
             self.create_timer(self.core.control_dt_s, self._on_control_timer)
@@ -63,9 +63,18 @@ class SimRobotNode(Node):
             self._reject(error)
             return
         if self.lockstep:
+            self._take_pending_gripper()
             self._after_step(self.core.step_command(linear, angular, on_substep=self._on_substep))
         else:
             self.core.feed_realtime(linear, angular, time.monotonic())
+
+    def _take_pending_gripper(self) -> None:
+        """Lockstep: a gripper target sent just before this step's twist applies to this step, even
+        when the executor picked the twist first."""
+        sub = self._gripper_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._on_gripper(taken[0])
 
     def _on_gripper(self, msg) -> None:  # noqa: ANN001
         try:
