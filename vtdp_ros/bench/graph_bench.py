@@ -13,6 +13,7 @@ import argparse
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -72,6 +73,8 @@ def run(args: argparse.Namespace) -> dict:
     context = rclpy.Context()
     try:
         _wait_ready(launcher, 120)
+        # keep draining the launcher's stdout (its nodes inherit it), so no process blocks on a full pipe
+        threading.Thread(target=lambda: [None for _ in launcher.stdout], daemon=True).start()
         rclpy.init(context=context)
         node = rclpy.create_node("graph_bench", context=context)
         executor = SingleThreadedExecutor(context=context)
