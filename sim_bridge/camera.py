@@ -56,6 +56,15 @@ class CameraFrame:
     segmentation: np.ndarray      # (H, W) int32 geometry index (-1 = none); see D415Sim.geometry_owner
 
 
+def _transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """R p + t, column by column (small (N, 3) @ (3, 3) matmuls are slow with this OpenBLAS)."""
+    r, t = transform[:3, :3], transform[:3, 3]
+    out = np.empty_like(points)
+    for i in range(3):
+        out[:, i] = points[:, 0] * r[i, 0] + points[:, 1] * r[i, 1] + points[:, 2] * r[i, 2] + t[i]
+    return out
+
+
 def look_at_optical_frame(position: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Optical frame (z forward, x right, y down) at `position` looking at `target`, world up = +z."""
     forward = target - position
@@ -159,7 +168,10 @@ class D415Sim:
         else:
             state = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self.client)
             pos, orn = state[0], state[1]
-        return pose_to_matrix(np.asarray(pos), np.asarray(orn))
+        transform = np.eye(4)
+        transform[:3, :3] = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        transform[:3, 3] = pos
+        return transform
 
     # ---- capture -------------------------------------------------------------------------------
     def capture(self) -> CameraFrame:
@@ -174,7 +186,7 @@ class D415Sim:
             if key not in frames:
                 frames[key] = self._link_frame(*key)
             frame = frames[key]
-            vertex_blocks.append(geometry.vertices @ frame[:3, :3].T + frame[:3, 3])
+            vertex_blocks.append(_transform_points(frame, geometry.vertices))
             triangle_blocks.append(geometry.triangles + offset)
             triangle_owner.append(np.full(len(geometry.triangles), index, dtype=np.int32))
             offset += len(geometry.vertices)
@@ -218,13 +230,20 @@ class D415Sim:
         return depth
 
     def _shade(self, segmentation: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        palette = np.array([g.rgb for g in self._geometries] + [[0.0, 0.0, 0.0]])
-        base = palette[segmentation.ravel()]  # index -1 picks the black background row
+        """Flat per-body colour x Lambert term, in float32 (background stays black)."""
+        palette = np.zeros((len(self._geometries) + 1, 3), np.float32)  # last row: background (index -1)
+        if self._geometries:
+            palette[:-1] = np.array([g.rgb for g in self._geometries], np.float32) * 255.0
         light = -self.T_base_camera[:3, 2] + np.array([0.0, 0.0, 1.0])
-        light /= np.linalg.norm(light)
-        lambert = 0.35 + 0.65 * np.abs(normals @ light)
-        rgb = np.clip(base * lambert[:, None], 0, 1).reshape(*segmentation.shape, 3)
-        return (rgb * 255).astype(np.uint8)
+        light = (light / np.linalg.norm(light)).astype(np.float32)
+        n = normals.astype(np.float32, copy=False)
+        # Column-wise dot product: a small (N, 3) @ (3,) matmul is slow with this machine's OpenBLAS.
+        lambert = np.abs(n[:, 0] * light[0] + n[:, 1] * light[1] + n[:, 2] * light[2])
+        lambert *= 0.65
+        lambert += 0.35
+        rgb = palette[segmentation.ravel()]
+        rgb *= lambert[:, None]
+        return rgb.astype(np.uint8).reshape(*segmentation.shape, 3)
 
     def points_in_base(self, frame: CameraFrame) -> np.ndarray:
         return frame.points_camera @ frame.T_base_camera[:3, :3].T + frame.T_base_camera[:3, 3]

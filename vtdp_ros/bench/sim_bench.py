@@ -10,7 +10,6 @@ import argparse
 import time
 
 import numpy as np
-import pybullet as p
 
 from sim_bridge.world import SimWorld
 
@@ -31,7 +30,7 @@ def run(args: argparse.Namespace) -> dict:
     with SimWorld(seed=0) as world:
         tcp = world.robot.tcp_matrix()[:3, 3]
         world.task_bodies.append(world.add_box([0.04, 0.04, 0.04], [tcp[0], tcp[1], 0.02], mass_kg=0.1))
-        physics_s = _timed(lambda: p.stepSimulation(physicsClientId=world.client), 2400)
+        physics_s = _timed(lambda: world.step_physics(1), 2400)
         actions = [np.array([0.002 * np.sin(i / 5), 0.002 * np.cos(i / 5), 0, 0, 0, 0.01, 0]) for i in range(frames)]
         iterator = iter(actions * 3)
         control_s = _timed(lambda: world.step(next(iterator)), frames)
