@@ -17,17 +17,32 @@ from sim_bridge.transforms import quat_to_matrix
 class HeldObjectSkillEnv(SkillEnv):
     lift_before_start_m = 0.0
 
-    def _spawn_held_block(self) -> None:
+    def _spawn_held_block(self, max_attempts: int = 5) -> None:
+        """Randomized block, closed in the gripper (and lifted); re-drawn if it slips out during set-up.
+
+        The squeeze is at least what the block's weight needs with the grip's measured efficiency (the
+        soft gel holds about a third of the Coulomb estimate), so the skill starts from a real grasp.
+        """
         r = self.config.randomization
-        size_m = uniform(self.rng, r["object_size_m"])
-        self.block = objects.add_block(self.world, (size_m, size_m, size_m), uniform(self.rng, r["object_mass_kg"]),
-                                       uniform(self.rng, r["object_friction"]),
-                                       (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]), 0.0))
-        self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
-        self.squeeze_to(size_m - uniform(self.rng, r["initial_squeeze_m"]))
-        for _ in range(int(round(self.lift_before_start_m / 0.01))):
-            self.world.step(np.array([0, 0, -0.01, 0, 0, 0, 0]))  # tool z points down: -az lifts
-        self.world.hold()
+        gravity = self.world.config.sensors.world.gravity_m_s2
+        stiffness = self.world.config.robot.gripper.finger_stiffness_n_m
+        for _ in range(max_attempts):
+            self.world.remove_task_bodies()
+            size_m = uniform(self.rng, r["object_size_m"])
+            mass_kg, friction = uniform(self.rng, r["object_mass_kg"]), uniform(self.rng, r["object_friction"])
+            self.block = objects.add_block(self.world, (size_m, size_m, size_m), mass_kg, friction,
+                                           (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]), 0.0))
+            self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
+            needed_per_pad_n = 3.0 * mass_kg * gravity / (2.0 * friction)
+            min_squeeze_m = 2.0 * needed_per_pad_n / stiffness
+            self.squeeze_to(size_m - max(uniform(self.rng, r["initial_squeeze_m"]), min_squeeze_m))
+            for _ in range(int(round(self.lift_before_start_m / 0.01))):
+                self.world.step(np.array([0, 0, -0.01, 0, 0, 0, 0]))  # tool z points down: -az lifts
+            for _ in range(3):
+                self.world.hold()
+            self.read_forces()
+            if self.grasped():
+                break
         self.no_contact_steps = 0
 
     def _dropped(self) -> bool:
