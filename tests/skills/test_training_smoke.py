@@ -42,3 +42,17 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
     path.write_bytes(b"this is not a zip archive")
     with pytest.raises(CheckpointError, match="corrupt"):
         load_policy("move", False, tmp_path)
+
+
+def test_report_writes_table_box_plots_and_curves(tmp_path):
+    from vtdp_ros.skills.report import write_report
+
+    models = tmp_path / "models"
+    for force_penalty in (True, False):
+        train_skill("grasp", steps=150, force_penalty=force_penalty, models_dir=models, progress_bar=False,
+                    sac_overrides={"learning_starts": 100, "batch_size": 32})
+        evaluate_skill("grasp", force_penalty=force_penalty, episodes=2, models_dir=models, progress_bar=False)
+    table, boxes, curves = write_report(tmp_path / "report", models_dir=models, episodes=2)
+    text = table.read_text()
+    assert "| grasp | force_penalty | 2 |" in text and "| grasp | no_force_penalty | 2 |" in text
+    assert boxes.stat().st_size > 10_000 and curves.stat().st_size > 10_000
