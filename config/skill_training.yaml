@@ -51,6 +51,9 @@ skills:
   rotate:
     max_steps: 50
     action_axes: [arx, ac]
+    # Rotating loads the grip with torque; dropping the object must cost more than any force saved by
+    # loosening the grip, or F_p teaches the policy to let go.
+    reward: {failure: 20.0, success: 20.0}
     success_tolerance_rad: 0.1
     hold_steps: 3
     randomization:
