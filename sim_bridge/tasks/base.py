@@ -15,7 +15,8 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
-from sim_bridge.tasks.config import Placement, Range, TaskConfig
+from sim_bridge import objects
+from sim_bridge.tasks.config import Placement, Range, RigidObjectConfig, TaskConfig
 from sim_bridge.transforms import matrix_to_pose
 
 if TYPE_CHECKING:
@@ -101,6 +102,16 @@ class Task:
     def draw_placement(self, prefix: str, placement: Placement) -> tuple[float, float, float]:
         return (self.draw(f"{prefix}.x_m", placement.x_m), self.draw(f"{prefix}.y_m", placement.y_m),
                 self.draw(f"{prefix}.yaw_rad", placement.yaw_rad))
+
+    def add_placed_object(self, object_config: RigidObjectConfig) -> objects.RigidObject:
+        """Draw the object's size scale, mass, friction and placement (in that order), then add it."""
+        scale = self.draw("object.size_scale", object_config.size_scale)
+        size = tuple(float(s * scale) for s in object_config.size_m)
+        mass = self.draw("object.mass_kg", object_config.mass_kg)
+        friction = self.draw("object.friction", object_config.friction)
+        x, y, yaw = self.draw_placement("object", object_config.placement)
+        return objects.add_block(self.world, size, mass, friction, (x, y), yaw, tuple(object_config.rgba),
+                                 name="object")
 
     def settle(self, steps: int = 10) -> None:
         """Let objects come to rest before the episode starts (holding the robot at home)."""

@@ -45,15 +45,9 @@ class CabinetPlaceTask(Task):
         slide_friction = self.draw("cabinet.slide_friction_n", cfg.cabinet.slide_friction_n)
         drawer_mass = self.draw("cabinet.drawer_mass_kg", cfg.cabinet.drawer_mass_kg)
         cx, cy, cyaw = self.draw_placement("cabinet", cfg.cabinet.placement)
-        scale = self.draw("object.size_scale", cfg.object.size_scale)
-        size = tuple(float(s * scale) for s in cfg.object.size_m)
-        mass = self.draw("object.mass_kg", cfg.object.mass_kg)
-        friction = self.draw("object.friction", cfg.object.friction)
-        ox, oy, oyaw = self.draw_placement("object", cfg.object.placement)
         spec = dataclasses.replace(cfg.cabinet.geometry, slide_friction_n=slide_friction, drawer_mass_kg=drawer_mass)
         self.cabinet = objects.add_drawer_cabinet(self.world, spec, (cx, cy), cyaw)
-        self.object = objects.add_block(self.world, size, mass, friction, (ox, oy), oyaw, tuple(cfg.object.rgba),
-                                        name="object")
+        self.object = self.add_placed_object(cfg.object)
         self.settle()
 
     def privileged_state(self) -> State:

@@ -44,15 +44,9 @@ class OpenPlaceTask(Task):
         lid_mass = self.draw("box.lid_mass_kg", cfg.box.lid_mass_kg)
         hinge_friction = self.draw("box.hinge_friction_nm", cfg.box.hinge_friction_nm)
         bx, by, byaw = self.draw_placement("box", cfg.box.placement)
-        scale = self.draw("object.size_scale", cfg.object.size_scale)
-        size = tuple(float(s * scale) for s in cfg.object.size_m)
-        mass = self.draw("object.mass_kg", cfg.object.mass_kg)
-        friction = self.draw("object.friction", cfg.object.friction)
-        ox, oy, oyaw = self.draw_placement("object", cfg.object.placement)
         spec = dataclasses.replace(cfg.box.geometry, lid_mass_kg=lid_mass, hinge_friction_nm=hinge_friction)
         self.box = objects.add_lid_box(self.world, spec, (bx, by), byaw)
-        self.object = objects.add_block(self.world, size, mass, friction, (ox, oy), oyaw, tuple(cfg.object.rgba),
-                                        name="object")
+        self.object = self.add_placed_object(cfg.object)
         self.settle()
 
     def privileged_state(self) -> State:
