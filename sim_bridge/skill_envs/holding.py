@@ -16,34 +16,47 @@ from sim_bridge.transforms import quat_to_matrix
 
 class HeldObjectSkillEnv(SkillEnv):
     lift_before_start_m = 0.0
+    setup_lift_step_m = 0.005      # a gentle set-up lift; a full-speed jerk slides heavy blocks down the pads
+    max_setup_offset_m = 0.004     # a block further than this from the pads' centre has slid in the grip
 
-    def _spawn_held_block(self, max_attempts: int = 5) -> None:
-        """Randomized block, closed in the gripper (and lifted); re-drawn if it slips out during set-up.
+    def _spawn_held_block(self, max_draws: int = 3, squeeze_attempts: int = 4) -> None:
+        """Randomized block, closed in the gripper (and lifted), seated between the pads.
 
         The squeeze is at least what the block's weight needs with the grip's measured efficiency (the
-        soft gel holds about a third of the Coulomb estimate), so the skill starts from a real grasp.
+        soft gel holds about a third of the Coulomb estimate), so the skill starts from a real grasp. A
+        heavy block can still slide down the pads while it is lifted and end up hanging from their edge,
+        which is a nearly-dropped start, not a grasp: then the same block is set up again with a firmer
+        squeeze, so the mass distribution is not skewed towards light blocks.
         """
         r = self.config.randomization
         gravity = self.world.config.sensors.world.gravity_m_s2
         stiffness = self.world.config.robot.gripper.finger_stiffness_n_m
-        for _ in range(max_attempts):
-            self.world.remove_task_bodies()
+        for _ in range(max_draws):
             size_m = uniform(self.rng, r["object_size_m"])
             mass_kg, friction = uniform(self.rng, r["object_mass_kg"]), uniform(self.rng, r["object_friction"])
-            self.block = objects.add_block(self.world, (size_m, size_m, size_m), mass_kg, friction,
-                                           (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]), 0.0))
-            self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
-            needed_per_pad_n = 3.0 * mass_kg * gravity / (2.0 * friction)
-            min_squeeze_m = 2.0 * needed_per_pad_n / stiffness
-            self.squeeze_to(size_m - max(uniform(self.rng, r["initial_squeeze_m"]), min_squeeze_m))
-            for _ in range(int(round(self.lift_before_start_m / 0.01))):
-                self.world.step(np.array([0, 0, -0.01, 0, 0, 0, 0]))  # tool z points down: -az lifts
-            for _ in range(3):
-                self.world.hold()
-            self.read_forces()
-            if self.grasped():
-                break
-        self.no_contact_steps = 0
+            xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
+            squeeze_m = uniform(self.rng, r["initial_squeeze_m"])
+            for attempt in range(squeeze_attempts):
+                self.world.remove_task_bodies()
+                self.block = objects.add_block(self.world, (size_m, size_m, size_m), mass_kg, friction,
+                                               (*xy_m, 0.0))
+                self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
+                needed_per_pad_n = 3.0 * (1.5 ** attempt) * mass_kg * gravity / (2.0 * friction)
+                min_squeeze_m = 2.0 * needed_per_pad_n / stiffness
+                self.squeeze_to(max(size_m - max(squeeze_m, min_squeeze_m), 0.0))
+                for _ in range(int(round(self.lift_before_start_m / self.setup_lift_step_m))):
+                    self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
+                for _ in range(3):
+                    self.world.hold()
+                self.read_forces()
+                if self.grasped() and self.seated_offset_m() <= self.max_setup_offset_m:
+                    self.no_contact_steps = 0
+                    return
+        self.no_contact_steps = 0  # rare: the last attempt stands; the episode then starts near failure
+
+    def seated_offset_m(self) -> float:
+        """Distance of the held block's centre from the TCP (the pads' centre)."""
+        return float(np.linalg.norm(self.block.position(self.world) - self.world.robot.tcp_matrix()[:3, 3]))
 
     def _dropped(self) -> bool:
         self.no_contact_steps = 0 if any(self.pads_in_contact()) else self.no_contact_steps + 1

@@ -101,3 +101,19 @@ def test_open_primitive_releases_the_held_object():
         assert env.world.robot.gripper_width_m() > 0.08
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("skill", ["rotate", "move"])
+def test_held_object_starts_seated_between_the_pads_even_when_heavy(skill):
+    # A heavy block used to slide down the pads during the set-up lift and start hanging from their edge
+    # (still "in contact", but a nearly-dropped start). Every start must be a real, centred grasp.
+    env = make_skill_env(skill)
+    try:
+        env.config.randomization["object_mass_kg"] = [0.22, 0.25]  # the heaviest end of the training range
+        for seed in range(6):
+            env.reset(seed=seed)
+            assert env.grasped(), f"seed {seed}: block not held at the start"
+            assert env.seated_offset_m() <= env.max_setup_offset_m, (
+                f"seed {seed}: block {env.seated_offset_m() * 1000:.1f} mm from the pads' centre")
+    finally:
+        env.close()
