@@ -1,5 +1,16 @@
 # Atomic skill library: the knowledge base the VLM planner reads (VASK). One entry per skill.
 # Each description states the skill's contact-force character, as the paper's skill library does.
+#
+# Machine-readable planning fields (all optional; vtdp_ros/skills/library.py validates them at load and
+# the planner's symbolic feasibility check in vtdp_ros/planner/plan_validation.py uses them):
+#   gripper_before:   gripper states the skill may start from; default: any state.
+#   gripper_after:    gripper state after the skill; default: unchanged.
+#     States: empty    = gripper open, nothing held (the start of every plan)
+#             holding  = a free object, or a handle/lid knob, held between the pads
+#             clamping = a fixed articulated handle (drawer) clamped after horizontal_pull
+#   required:         parameter names a plan step must give (every one of them); default: none.
+#   required_one_of:  alternative groups of parameter names; a step must give every name of at least
+#                     one group (move: a position or an object); default: no such constraint.
 version: 1
 skills:
   - name: Grasp
@@ -15,6 +26,9 @@ skills:
       target_lift_m: {type: number, default: 0.05, minimum: 0.0, maximum: 0.15, description: "lift height after grasping"}
     preconditions: ["gripper is empty and open", "target object is reachable and free to be lifted"]
     postconditions: ["object held by both pads", "object lifted by target_lift_m"]
+    gripper_before: [empty]
+    gripper_after: holding
+    required: [target_object]
   - name: Rotate
     id: rotate
     learned: true
@@ -26,6 +40,9 @@ skills:
       angle_rad: {type: number, minimum: -1.8, maximum: 1.8, description: "signed rotation about the TCP x axis"}
     preconditions: ["an object is held by both pads", "enough free space around the object to rotate"]
     postconditions: ["object rotated by angle_rad", "object still held"]
+    gripper_before: [holding]
+    gripper_after: holding
+    required: [angle_rad]
   - name: Move
     id: move
     learned: true
@@ -39,6 +56,9 @@ skills:
       target_object: {type: string, description: "name of an object to move above (alternative to a position)"}
     preconditions: ["an object is held by both pads"]
     postconditions: ["held object within 2 cm of the target position", "object still held"]
+    gripper_before: [holding]
+    gripper_after: holding
+    required_one_of: [[target_position_m], [target_object]]
   - name: Lateral move
     id: lateral_move
     learned: true
@@ -52,6 +72,9 @@ skills:
       distance_m: {type: number, minimum: 0.0, maximum: 0.2}
     preconditions: ["an object resting on a surface is held by both pads"]
     postconditions: ["object displaced by distance_m along heading_rad", "object still on the surface"]
+    gripper_before: [holding]
+    gripper_after: holding
+    required: [heading_rad, distance_m]
   - name: Horizontal pull
     id: horizontal_pull
     learned: true
@@ -65,6 +88,9 @@ skills:
       opening_m: {type: number, minimum: 0.0, maximum: 0.16, description: "how far to pull it out"}
     preconditions: ["gripper is open around the handle"]
     postconditions: ["the articulated part opened by opening_m"]
+    gripper_before: [empty]
+    gripper_after: clamping
+    required: [opening_m]
   - name: Open
     id: open
     learned: false           # a primitive: open the gripper and retreat upwards
@@ -76,3 +102,5 @@ skills:
       retreat_m: {type: number, default: 0.05, minimum: 0.0, maximum: 0.15}
     preconditions: ["an object is held or the gripper touches something"]
     postconditions: ["gripper open and clear of the object"]
+    gripper_before: [holding, clamping]
+    gripper_after: empty

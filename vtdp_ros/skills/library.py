@@ -10,6 +10,13 @@ import numpy as np
 
 from sim_bridge.config import ConfigError, config_dir, load_yaml
 
+# The symbolic gripper states the planner simulates through a plan (see config/skills.yaml's header).
+GRIPPER_STATES: dict[str, str] = {
+    "empty": "gripper open, nothing held (every plan starts here)",
+    "holding": "a free object, or a handle/lid knob, held between the pads",
+    "clamping": "a fixed articulated handle (e.g. of a drawer) clamped after a horizontal pull",
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class SkillEntry:
@@ -21,6 +28,11 @@ class SkillEntry:
     parameters: dict[str, Any]
     preconditions: list[str]
     postconditions: list[str]
+    # Planning fields; the defaults (any state, unchanged, nothing required) keep older files loadable.
+    gripper_before: list[str] = dataclasses.field(default_factory=lambda: list(GRIPPER_STATES))
+    gripper_after: str | None = None
+    required: list[str] = dataclasses.field(default_factory=list)
+    required_one_of: list[list[str]] = dataclasses.field(default_factory=list)
 
 
 def load_skill_library(path: Path | None = None) -> dict[str, SkillEntry]:
@@ -31,21 +43,55 @@ def load_skill_library(path: Path | None = None) -> dict[str, SkillEntry]:
         raise ConfigError(f"{path}: 'skills' must be a non-empty list")
     library = {}
     fields = {f.name for f in dataclasses.fields(SkillEntry)}
+    mandatory = {f.name for f in dataclasses.fields(SkillEntry)
+                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
     for index, entry in enumerate(entries):
         where = f"{path.name}: skills[{index}]"
         if not isinstance(entry, dict):
             raise ConfigError(f"{where}: must be a mapping")
-        missing = fields - set(entry)
+        missing = mandatory - set(entry)
         if missing:
             raise ConfigError(f"{where}: missing field(s) {sorted(missing)}")
         unknown = set(entry) - fields
         if unknown:
             raise ConfigError(f"{where}: unknown field(s) {sorted(unknown)}")
         skill = SkillEntry(**entry)
+        _validate_planning_fields(skill, f"{where} ({skill.id})")
         if skill.id in library:
             raise ConfigError(f"{where}: duplicate skill id {skill.id!r}")
         library[skill.id] = skill
     return library
+
+
+def _validate_planning_fields(skill: SkillEntry, where: str) -> None:
+    """Gripper states must be known and required names must be declared parameters."""
+    if not isinstance(skill.parameters, dict):
+        raise ConfigError(f"{where}.parameters: must be a mapping")
+    if not isinstance(skill.gripper_before, list) or not skill.gripper_before:
+        raise ConfigError(f"{where}.gripper_before: must be a non-empty list of gripper states")
+    for state in skill.gripper_before:
+        if state not in GRIPPER_STATES:
+            raise ConfigError(f"{where}.gripper_before: unknown gripper state {state!r} "
+                              f"(known: {list(GRIPPER_STATES)})")
+    if skill.gripper_after is not None and skill.gripper_after not in GRIPPER_STATES:
+        raise ConfigError(f"{where}.gripper_after: unknown gripper state {skill.gripper_after!r} "
+                          f"(known: {list(GRIPPER_STATES)})")
+    if not isinstance(skill.required, list):
+        raise ConfigError(f"{where}.required: must be a list of parameter names")
+    _check_declared(skill.required, skill, f"{where}.required")
+    if not isinstance(skill.required_one_of, list):
+        raise ConfigError(f"{where}.required_one_of: must be a list of lists of parameter names")
+    for group_index, group in enumerate(skill.required_one_of):
+        if not isinstance(group, list) or not group:
+            raise ConfigError(f"{where}.required_one_of[{group_index}]: must be a non-empty list of parameter names")
+        _check_declared(group, skill, f"{where}.required_one_of[{group_index}]")
+
+
+def _check_declared(names: list[Any], skill: SkillEntry, where: str) -> None:
+    for name in names:
+        if name not in skill.parameters:
+            raise ConfigError(f"{where}: {name!r} is not a parameter of the skill "
+                              f"(parameters: {list(skill.parameters)})")
 
 
 def open_primitive(world, retreat_m: float = 0.05, max_steps: int = 30) -> int:
