@@ -13,6 +13,7 @@ NODES = [
     "sim_depth_camera_node",
     "twin_merger_node",
     "recorder_node",
+    "vlm_planner_node",
 ]
 
 setup(

@@ -172,6 +172,17 @@ EPISODE_EVENTS = TopicSpec("/vtdp/episode_events", _STRING, "events", "", "episo
 SKILL_PLAN = TopicSpec("/vtdp/skill_plan", _STRING, "latched", "", "validated skill plan", "skill_plan")
 SKILL_STATUS = TopicSpec("/vtdp/skill_status", _STRING, "events", "", "skill execution status", "skill_status")
 
+# VASK planner (vlm_planner_node): a planning request in; the validated plan goes out on SKILL_PLAN (latched,
+# so a late executor still gets the last plan); progress and failures of planning on PLANNER_STATUS, as
+# SkillStatus with step_index -1 (the plan as a whole). A separate request topic from TASK_REQUEST: the
+# episode driver asks for a plan once the cell has reset, so the planner sees the new scene.
+PLAN_REQUEST = TopicSpec(
+    "/vask/task_request", _STRING, "events", "", "plan a task from its instruction + the newest RGB", "task_request"
+)
+PLANNER_STATUS = TopicSpec(
+    "/vask/planner_status", _STRING, "events", "", "planning running/succeeded/failed (step_index -1)", "skill_status"
+)
+
 # services
 SIM_RESET = ServiceSpec(
     "/sim/reset",
@@ -288,6 +299,7 @@ GROUPS: dict[str, list[TopicSpec]] = {
     "pad_poses": _PAD_POSES,
     # others
     "semantic": [TASK_REQUEST, EPISODE_EVENTS, SKILL_PLAN, SKILL_STATUS],
+    "planner": [PLAN_REQUEST, SKILL_PLAN, PLANNER_STATUS],
     "commands": [TWIST_CMD, GRIPPER_CMD],
 }
 

@@ -10,6 +10,8 @@ timing:
 processes:
   - {name: twin_merger, node: twin_merger_node, required: true}
   - {name: recorder, node: recorder_node, required: true}
+  # VASK planner: idle until a request on /vask/task_request; endpoint from config/vask.yaml
+  - {name: vlm_planner, node: vlm_planner_node, required: false}
 # pad_poses: pad frames in base, from a kinematics publisher (FK of /joint_states + gripper width)
 driver_groups: [ur_driver, gripper, realsense, gelsight, pad_poses]
 expect_groups: []
@@ -33,3 +35,5 @@ parameters:
     out_dir: episodes
     end_grace_s: 0.5
     topics: [group:sim_robot, group:sim_tactile, group:sim_camera, group:merger, group:commands]
+  vlm_planner:
+    image_timeout_s: 2.0                     # newest colour frame at most this old (else wait this long)

@@ -10,6 +10,8 @@ timing:
 processes:
   - {name: sim_cell, node: sim_cell_node, required: true}
   - {name: twin_merger, node: twin_merger_node, required: true}
+  # VASK planner: idle until a request on /vask/task_request; endpoint from config/vask.yaml
+  - {name: vlm_planner, node: vlm_planner_node, required: false}
 expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: true}
@@ -27,3 +29,5 @@ parameters:
     nan_policy: drop                         # non-finite points dropped; a cloud claiming is_dense with NaN is rejected
     safety_config: config/safety.yaml
     diagnostics_period_s: 0.5
+  vlm_planner:
+    image_timeout_s: 2.0                     # newest colour frame at most this old (else wait this long)

@@ -1,0 +1,113 @@
+"""`vtdp vask plan`: plan a benchmark task with the VASK planner from its instruction and an RGB scene image.
+
+Without ``--image`` the task's scene (task, seed) is reset in a fresh simulator and seen through the
+simulated D415 with the textured TinyRenderer view (sim_bridge.tasks.render.render_view, the code path of
+`vtdp tasks render --view d415`). ``--loopback`` answers with the local keyword planner
+(vtdp_ros.planner.loopback_vlm): a rule table standing in for the VLM, not a VLM. No ROS is involved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+TASKS = ["OS", "OP", "CP", "PB"]
+RENDER_SCALE = 2  # the D415 profile (424x240) doubled: the VLM gets more pixels than the depth stream has
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("vask", help="plan a task as a sequence of atomic skills with a VLM (VASK)")
+    sub = parser.add_subparsers(dest="vask_command", required=True)
+    plan = sub.add_parser("plan", help="plan a task from its instruction and the scene's RGB image")
+    plan.add_argument("--task", required=True, choices=TASKS)
+    plan.add_argument("--instruction", default="", help="default: the task's config instruction")
+    plan.add_argument("--seed", type=int, default=0, help="scene seed for the rendered image")
+    plan.add_argument("--image", type=Path, default=None, help="an RGB scene image (PNG) instead of the simulator")
+    plan.add_argument("--loopback", action="store_true",
+                      help="answer with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
+    plan.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
+    plan.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    plan.add_argument("--json", action="store_true", help="print one JSON object")
+    plan.set_defaults(func=_plan)
+
+
+def scene_rgb(task: str, seed: int):  # noqa: ANN201 - numpy array
+    """The task's initial scene through the simulated D415 (textured TinyRenderer view), RGB uint8."""
+    from sim_bridge.tasks.render import render_view
+    from sim_bridge.world import SimWorld
+
+    with SimWorld(seed=seed) as world:
+        world.reset(task=task, seed=seed)
+        intrinsics = world.camera.intrinsics
+        return render_view(world, "d415", intrinsics.width * RENDER_SCALE, intrinsics.height * RENDER_SCALE)
+
+
+def read_rgb(path: Path):  # noqa: ANN201 - numpy array
+    import cv2
+
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"image: cannot read {path} as an image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
+    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
+    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError, VLMError
+    from vtdp_ros.skills.library import load_skill_library
+
+    instruction = task_instruction(args.task, args.instruction)
+    rgb = read_rgb(args.image) if args.image is not None else scene_rgb(args.task, args.seed)
+    config, library = load_vask_config(), load_skill_library()
+    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
+    try:
+        changes = {"base_url": server.base_url, "model": server.model} if server else {}
+        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
+        config = with_endpoint(config, **changes)
+        client = ChatCompletionsClient.from_endpoint(config.vlm)
+        try:
+            result = plan_task(instruction, rgb, client, library, config, task=args.task)
+        except PlanningFailedError as error:
+            url, cause = f"{config.vlm.base_url}/chat/completions", error.__cause__
+            if isinstance(cause, VLMError):
+                what = "cannot reach the VLM at" if isinstance(cause, VLMConnectionError) else "the VLM failed at"
+                print(f"vtdp vask plan: error: {what} {url}: {cause}\n"
+                      "  Start an OpenAI-compatible vision server there, point vlm.base_url in config/vask.yaml "
+                      "(or --base-url) at one, or add --loopback to plan with the local keyword planner "
+                      "(a rule table, not a VLM).", file=sys.stderr)
+            else:
+                print(f"vtdp vask plan: error: no valid plan for task {args.task} from {url}: {error}",
+                      file=sys.stderr)
+            return 2
+    finally:
+        if server is not None:
+            server.close()
+    report = _report(args.task, result, config.vlm.base_url, config.vlm.model, server is not None)
+    print(json.dumps(report) if args.json else _text(report))
+    return 0
+
+
+def _report(task: str, result: Any, base_url: str, model: str, loopback: bool) -> dict[str, Any]:
+    plan = result.plan
+    return {"task": task, "instruction": plan.instruction, "plan_id": plan.plan_id, "attempts": result.attempts,
+            "steps": [{"skill": s.skill, "params": s.params, "description": s.description} for s in plan.steps],
+            "reasoning": result.reasoning, "vlm": {"base_url": base_url, "model": model, "loopback": loopback}}
+
+
+def _text(report: dict[str, Any]) -> str:
+    vlm = report["vlm"]
+    source = (f"{vlm['model']} at {vlm['base_url']}" + (" (loopback keyword planner: a rule table, not a VLM)"
+                                                        if vlm["loopback"] else ""))
+    lines = [f"task {report['task']}: {report['instruction']}", f"planner: {source}",
+             f"plan {report['plan_id']} ({report['attempts']} attempt(s)):"]
+    for index, step in enumerate(report["steps"], 1):
+        lines.append(f"  {index}. {step['skill']:<16} {json.dumps(step['params'])}  {step['description']}")
+    if report["reasoning"]:
+        lines.append(f"reasoning: {report['reasoning']}")
+    return "\n".join(lines)
