@@ -14,16 +14,6 @@ from vtdp_ros.skills.library import load_skill_library
 TASKS = ["OS", "OP", "CP", "PB"]
 
 
-@pytest.fixture(scope="module")
-def config():
-    return load_vask_config()
-
-
-@pytest.fixture(scope="module")
-def library():
-    return load_skill_library()
-
-
 def test_config_loads_with_the_endpoint_defaults(config):
     assert config.vlm.base_url == "http://127.0.0.1:8000/v1"
     assert config.vlm.api_key_env == "VTDP_VLM_API_KEY"

@@ -6,17 +6,11 @@ import pytest
 
 from msgs_py.semantic import SkillPlan
 from vtdp_ros.planner.plan_validation import PlanValidationError, parse_plan
-from vtdp_ros.skills.library import load_skill_library
 
 INSTRUCTION = "Grasp the block and stack it onto the platform"
 STACK = [{"skill": "grasp", "params": {"target_object": "block"}, "description": "grasp the block"},
          {"skill": "move", "params": {"target_object": "platform"}, "description": "above the platform"},
          {"skill": "open", "params": {}, "description": "release"}]
-
-
-@pytest.fixture(scope="module")
-def library():
-    return load_skill_library()
 
 
 def answer(steps, reasoning="grasp with gentle normal force"):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.config import config_dir, load_yaml
-from vtdp_ros.planner.knowledge_base import build_messages, load_vask_config
+from vtdp_ros.planner.knowledge_base import build_messages
 from vtdp_ros.planner.loopback_vlm import (
     APOLOGY,
     LoopbackVLMServer,
@@ -18,7 +18,6 @@ from vtdp_ros.planner.loopback_vlm import (
 from vtdp_ros.planner.plan_validation import parse_plan
 from vtdp_ros.planner.vask import PlanningFailedError, plan_task
 from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError
-from vtdp_ros.skills.library import load_skill_library
 
 RGB = np.full((16, 20, 3), 128, np.uint8)
 STACK = "Grasp the block and stack it onto the platform"
@@ -27,16 +26,6 @@ VALID = json.dumps({"reasoning": "gentle grasp, then move, then release", "steps
     {"skill": "move", "params": {"target_object": "platform"}, "description": "carry"},
     {"skill": "open", "params": {}, "description": "release"}]})
 UNKNOWN_SKILL = json.dumps({"reasoning": "r", "steps": [{"skill": "levitate", "params": {}}]})
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_vask_config()
-
-
-@pytest.fixture(scope="module")
-def library():
-    return load_skill_library()
 
 
 def _client(server):
