@@ -33,16 +33,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plan.add_argument("--json", action="store_true", help="print one JSON object")
     plan.set_defaults(func=_plan)
 
+    run = sub.add_parser("run", help="plan a task with VASK and execute the plan with the trained skill policies")
+    run.add_argument("--task", required=True, choices=TASKS)
+    run.add_argument("--episodes", type=int, default=1)
+    run.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
+    run.add_argument("--instruction", default="", help="default: the task's config instruction")
+    run.add_argument("--loopback", action="store_true",
+                     help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
+    run.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
+    run.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    run.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
+    run.add_argument("--episodes-out", type=Path, default=None, help="write every episode's step records (JSON)")
+    run.add_argument("--json", action="store_true", help="print one JSON object")
+    run.set_defaults(func=_run)
+
 
 def scene_rgb(task: str, seed: int):  # noqa: ANN201 - numpy array
     """The task's initial scene through the simulated D415 (textured TinyRenderer view), RGB uint8."""
-    from sim_bridge.tasks.render import render_view
     from sim_bridge.world import SimWorld
 
     with SimWorld(seed=seed) as world:
         world.reset(task=task, seed=seed)
-        intrinsics = world.camera.intrinsics
-        return render_view(world, "d415", intrinsics.width * RENDER_SCALE, intrinsics.height * RENDER_SCALE)
+        return world_rgb(world)
+
+
+def world_rgb(world):  # noqa: ANN001, ANN201 - SimWorld -> numpy array
+    """The world's current scene through the simulated D415 (textured TinyRenderer view), RGB uint8."""
+    from sim_bridge.tasks.render import render_view
+
+    intrinsics = world.camera.intrinsics
+    return render_view(world, "d415", intrinsics.width * RENDER_SCALE, intrinsics.height * RENDER_SCALE)
 
 
 def read_rgb(path: Path):  # noqa: ANN201 - numpy array
@@ -110,4 +130,80 @@ def _text(report: dict[str, Any]) -> str:
         lines.append(f"  {index}. {step['skill']:<16} {json.dumps(step['params'])}  {step['description']}")
     if report["reasoning"]:
         lines.append(f"reasoning: {report['reasoning']}")
+    return "\n".join(lines)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Per episode: reset the scene (task, seed + i), render it, plan with VASK, execute, judge; print figures."""
+    from tqdm import tqdm
+
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
+    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
+    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError
+    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config, summarize
+    from vtdp_ros.skills.library import load_skill_library
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    instruction = task_instruction(args.task, args.instruction)
+    config, library, executor_config = load_vask_config(), load_skill_library(), load_executor_config()
+    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
+    episodes: list[dict[str, Any]] = []
+    try:
+        changes = {"base_url": server.base_url, "model": server.model} if server else {}
+        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
+        config = with_endpoint(config, **changes)
+        client = ChatCompletionsClient.from_endpoint(config.vlm)
+        with SimWorld(seed=args.seed) as world:
+            for episode in tqdm(range(args.episodes), desc=f"vask run {args.task}", unit="ep", file=sys.stderr):
+                seed = args.seed + episode
+                world.reset(task=args.task, seed=seed)
+                rgb = world_rgb(world)
+                try:
+                    result = plan_task(instruction, rgb, client, library, config, task=args.task)
+                except PlanningFailedError as error:
+                    if isinstance(error.__cause__, VLMConnectionError):
+                        print(f"vtdp vask run: error: cannot reach the VLM at {config.vlm.base_url}/chat/completions: "
+                              f"{error.__cause__}\n  Start an OpenAI-compatible vision server there, point "
+                              "vlm.base_url in config/vask.yaml (or --base-url) at one, or add --loopback.",
+                              file=sys.stderr)
+                        return 2
+                    episodes.append({"seed": seed, "planned": False, "result": None, "failure": "plan_failed",
+                                     "plan_error": str(error)})
+                    continue
+                executor = PlanExecutor(world, world.task, executor_config, args.models_dir)
+                outcome = executor.execute(result.plan)
+                episodes.append({"seed": seed, "planned": True, "result": outcome, "failure": outcome.failure,
+                                 "plan": [{"skill": s.skill, "params": s.params} for s in result.plan.steps]})
+    finally:
+        if server is not None:
+            server.close()
+    figures = summarize(args.task, episodes)
+    figures["planner"] = {"base_url": config.vlm.base_url, "model": config.vlm.model, "loopback": server is not None}
+    figures["seeds"] = [args.seed, args.seed + args.episodes - 1]
+    if args.episodes_out is not None:
+        args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
+        args.episodes_out.write_text(json.dumps(
+            [{"seed": e["seed"], "planned": e["planned"], "failure": e["failure"], "plan": e.get("plan"),
+              "plan_error": e.get("plan_error"), **({"execution": e["result"].to_dict()} if e["result"] else {})}
+             for e in episodes], indent=1))
+    print(json.dumps(figures) if args.json else _run_text(figures))
+    return 0
+
+
+def _run_text(figures: dict[str, Any]) -> str:
+    first, last = figures["seeds"]
+    lines = [f"task {figures['task']}: {figures['episodes']} episode(s), seeds {first}..{last}"
+             + (" (loopback keyword planner: a rule table, not a VLM)" if figures["planner"]["loopback"] else ""),
+             f"  plan success rate   {figures['plan_success_rate']:.2f}",
+             f"  task success rate   {figures['task_success_rate']:.2f}",
+             f"  success path length {figures['mean_success_path_length_steps']} steps",
+             f"  contact force       {figures['mean_contact_force_n']} N (contact periods, both pads)",
+             "  skill step success  " + ", ".join(f"{k} {v:.2f}" for k, v in figures["skill_step_success"].items()),
+             "  failures            " + (", ".join(f"{k} x{v}" for k, v in figures["failures"].items()) or "none"),
+             f"  scripted helpers    {', '.join(figures['scripted_helpers']['names'])}: "
+             f"{figures['scripted_helpers']['share_of_control_steps']:.0%} of the control steps"]
     return "\n".join(lines)

@@ -1,0 +1,72 @@
+# VASK plan executor (vtdp_ros/skills/executor.py): how plan steps are bound to a task scene. SI units.
+#
+# A plan names objects by the planner's scene-object names (config/vask.yaml scene_objects); here each
+# name is mapped, per task, to the Task attribute that holds the body (sim_bridge/tasks/*.py) and to a
+# `kind`, which says how a skill uses it:
+#   rigid     a free rigid box (Task attribute is a sim_bridge.objects.RigidObject): Grasp target;
+#             a Move target_object of this kind means "above it" (place_clearance_m over its top)
+#   cup       the PB cup (CupWithBall): Grasp target (seen by the grasp policy as a box of the cup's
+#             bounding size, with the 12-gon's 30-degree symmetry)
+#   lid_handle the OP lid knob (LidBox): Grasp target (a link fixed to the lid)
+#   drawer_handle the CP drawer handle (DrawerCabinet): Horizontal pull target
+#   platform  a place-on-top target (RigidObject)
+#   drawer    the CP drawer's exposed cavity (DrawerCabinet): Move target, above its rim
+#   box       the OP box cavity (LidBox): Move target, above its rim
+#   bowl      the PB bowl (Bowl): Move target, above its rim
+#   fixture   named in the scene but not a valid skill target (cabinet, lid, ball)
+version: 1
+
+policies:
+  force_penalty: true          # models/skills/<skill>/force_penalty/policy.zip
+  deterministic: true
+
+objects:
+  OS:
+    block: {attribute: block, kind: rigid}
+    platform: {attribute: platform, kind: platform}
+  CP:
+    drawer_handle: {attribute: cabinet, kind: drawer_handle}
+    drawer: {attribute: cabinet, kind: drawer}
+    cabinet: {attribute: cabinet, kind: fixture}
+    object: {attribute: object, kind: rigid}
+  OP:
+    lid_handle: {attribute: box, kind: lid_handle}
+    box: {attribute: box, kind: box}
+    lid: {attribute: box, kind: fixture}
+    object: {attribute: object, kind: rigid}
+  PB:
+    cup: {attribute: cup, kind: cup}
+    bowl: {attribute: bowl, kind: bowl}
+    ball: {attribute: cup, kind: fixture}
+
+binding:
+  # Move to a target_object: the held object's bottom this far above the target's top surface / rim.
+  place_clearance_m: 0.015
+  # Drawer: aim at the middle of the part of the cavity pulled out in front of the carcass.
+  # Bowl: the cup bottom this much above the rim (PB's cup_above_bowl needs 0.01).
+  bowl_clearance_m: 0.025
+  # Move goals longer than this are split into waypoints, each run by the learned Move policy until its
+  # own success condition (the policy was trained on goals within +-12 cm in x, y and 0..10 cm up).
+  # null: one goal, however far (the untransformed skill; for the ablation in the report).
+  move_max_segment_m: 0.10
+  # Grasp with target_lift_m 0 (the OP lid knob, fixed to the lid) is bound as this lift: the grasp env's
+  # height reward divides by the target lift, and its success condition is "grasped and lifted by it".
+  min_target_lift_m: 0.002
+  cup_symmetry_rad: 0.5235987755982988   # 12-gon cup: looks the same every 30 deg (blocks: 90 deg)
+
+# Scripted helper motions (NOT learned skills; recorded as such in every step record and in the JSON):
+# a Cartesian proportional approach that puts the TCP where the learned skill's training episodes start.
+scripted_approach:
+  enabled: true
+  safe_height_m: 0.20           # rise to this TCP height before travelling sideways
+  grasp_height_m: 0.09          # TCP this far above the object's centre (grasp trains from 6-12 cm)
+  handle_offset_m: [0.0, 0.0, 0.0]   # TCP at the drawer handle's centre (horizontal_pull trains within 4 mm)
+  align_yaw_to_handle: true     # TCP x along the cabinet's x (the pull skill was trained with both at yaw 0)
+  gain: 0.5                     # fraction of the remaining error commanded per step (clipped by the world)
+  tolerance_m: 0.002
+  tolerance_rad: 0.02
+  max_steps_per_waypoint: 80
+
+# After the last step: hold (zero command) up to this many steps for the objects to come to rest, then
+# judge the task with its own success predicate (first step at which it holds ends the wait).
+settle_steps: 40

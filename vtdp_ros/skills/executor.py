@@ -1,0 +1,695 @@
+"""The VASK plan executor (ROS-free core): run a SkillPlan in a task scene with the trained skill policies.
+
+For each plan step the executor binds the skill to the live task world:
+
+- the plan's ``target_object`` is resolved to the task's body through config/executor.yaml (planner scene
+  object name -> Task attribute + kind);
+- the skill's gymnasium env (sim_bridge/skill_envs) is constructed *on the task's world* without its
+  reset: a subclass replaces ``reset`` so that instead of rebuilding the scene it binds the env's
+  object/goal attributes (``block``, ``block_start``, ``goal``, ``cabinet``, ...) to the task's bodies.
+  The observation therefore comes from the env class's own ``_observation`` (the layout the policy was
+  trained on), and the transition judgment is the env's own success / failure condition (``step``'s
+  ``is_success`` / ``failed``) or its ``max_steps`` time-out;
+- the trained SAC policy acts deterministically until one of those holds.
+
+Learned skills: grasp, move, rotate, lateral_move, horizontal_pull (models/skills/<skill>/force_penalty).
+Open is the primitive ``vtdp_ros.skills.library.open_primitive``. Two kinds of non-learned helper motion
+are added by the executor and recorded as such (``scripted: true``, skill ``approach[scripted]``): the
+Cartesian approach that puts the TCP where the grasp / horizontal-pull training episodes start (above the
+object; at the handle). A long Move is split into waypoints (``move_max_segment_m``), each one run by the
+learned Move policy; the step record says how many.
+
+Every command goes through ``SimWorld.step`` (the world's per-step clipping stays in force); the step
+meter wraps that method on the world instance only to count steps and read the pads' normal forces.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from msgs_py.semantic import SkillPlan, SkillStep
+from sim_bridge.config import ConfigError, config_dir, load_yaml
+from sim_bridge.skill_envs import skill_env_classes
+from sim_bridge.skill_envs.base import SkillConfig, SkillEnv, load_skill_config
+from sim_bridge.skill_envs.grasp import GraspEnv
+from vtdp_ros.skills.checkpoints import load_policy
+from vtdp_ros.skills.library import open_primitive
+
+LEARNED_SKILLS = ("grasp", "move", "rotate", "lateral_move", "horizontal_pull")
+PRIMITIVES = ("open",)
+APPROACH = "approach[scripted]"
+KINDS = ("rigid", "cup", "lid_handle", "drawer_handle", "platform", "drawer", "box", "bowl", "fixture")
+GRASP_KINDS = ("rigid", "cup", "lid_handle")
+MOVE_TARGET_KINDS = ("rigid", "platform", "drawer", "box", "bowl")
+
+
+class PlanBindingError(ValueError):
+    """A plan step cannot be bound to the scene (unknown object, wrong kind of object, missing parameter)."""
+
+
+# ---- configuration -------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class ObjectBinding:
+    attribute: str
+    kind: str
+
+
+@dataclasses.dataclass(frozen=True)
+class ExecutorConfig:
+    force_penalty: bool
+    deterministic: bool
+    objects: dict[str, dict[str, ObjectBinding]]
+    place_clearance_m: float
+    bowl_clearance_m: float
+    move_max_segment_m: float | None
+    cup_symmetry_rad: float
+    min_target_lift_m: float
+    approach: dict[str, Any]
+    settle_steps: int
+
+
+def load_executor_config(path: Path | None = None) -> ExecutorConfig:
+    path = path or config_dir() / "executor.yaml"
+    data = load_yaml(path)
+    try:
+        objects: dict[str, dict[str, ObjectBinding]] = {}
+        for task, entries in data["objects"].items():
+            objects[task] = {}
+            for name, entry in entries.items():
+                if entry["kind"] not in KINDS:
+                    raise ConfigError(f"{path.name}: objects.{task}.{name}.kind {entry['kind']!r} unknown "
+                                      f"(known: {', '.join(KINDS)})")
+                objects[task][name] = ObjectBinding(str(entry["attribute"]), str(entry["kind"]))
+        binding, policies = data["binding"], data["policies"]
+        segment = binding.get("move_max_segment_m")
+        return ExecutorConfig(
+            force_penalty=bool(policies["force_penalty"]), deterministic=bool(policies["deterministic"]),
+            objects=objects, place_clearance_m=float(binding["place_clearance_m"]),
+            bowl_clearance_m=float(binding["bowl_clearance_m"]),
+            move_max_segment_m=None if segment is None else float(segment),
+            cup_symmetry_rad=float(binding["cup_symmetry_rad"]),
+            min_target_lift_m=float(binding["min_target_lift_m"]), approach=dict(data["scripted_approach"]),
+            settle_steps=int(data["settle_steps"]))
+    except KeyError as error:
+        raise ConfigError(f"{path.name}: missing key {error}") from None
+
+
+# ---- scene objects as the skill envs see them ------------------------------------------------------------
+class CupTarget:
+    """The PB cup as a 'block' for the skill envs: centre at half height on its axis, bounding-box size."""
+
+    def __init__(self, cup: Any) -> None:
+        self.cup = cup
+        outer = cup.spec.inner_radius_m + cup.spec.wall_m
+        self.size_m = (2 * outer, 2 * outer, cup.spec.height_m)
+        self.body_id = cup.cup_id
+
+    def pose(self, world: Any) -> np.ndarray:
+        pose = self.cup.pose(world).copy()
+        pose[:3, 3] += pose[:3, 2] * self.cup.spec.height_m / 2
+        return pose
+
+    def position(self, world: Any) -> np.ndarray:
+        return self.pose(world)[:3, 3]
+
+    def bottom_z_m(self, world: Any) -> float:
+        pose = self.pose(world)
+        axis_z = abs(pose[2, 2])
+        radius = self.size_m[0] / 2
+        return float(pose[2, 3] - axis_z * self.cup.spec.height_m / 2 - radius * math.sqrt(max(0.0, 1 - axis_z ** 2)))
+
+
+class LidHandleTarget:
+    """The OP lid knob (a link fixed to the lid) as a 'block': its link pose, its size; velocity is the box's
+    base velocity (zero: the box is fixed), as the grasp observation reads the body's base velocity."""
+
+    def __init__(self, box: Any) -> None:
+        self.box = box
+        self.size_m = tuple(box.spec.handle_size_m)
+        self.body_id = box.body_id
+
+    def pose(self, world: Any) -> np.ndarray:
+        return self.box.handle_pose(world)
+
+    def position(self, world: Any) -> np.ndarray:
+        return self.pose(world)[:3, 3]
+
+    def bottom_z_m(self, world: Any) -> float:
+        return float(self.position(world)[2] - self.size_m[2] / 2)
+
+
+# ---- skill envs bound to the task's world -----------------------------------------------------------------
+Binder = Callable[[SkillEnv], None]
+
+
+def bound_skill_env(skill: str, world: Any, binder: Binder, config: SkillConfig | None = None,
+                    yaw_period_rad: float = math.pi / 2) -> SkillEnv:
+    """The skill's env class on an existing world: `reset` binds (``binder(env)``) instead of rebuilding.
+
+    Nothing in sim_bridge/skill_envs is changed: the subclass only replaces ``reset`` (SkillEnv.__init__
+    calls it once, which is where the binding happens) and, for grasp, the object's yaw symmetry.
+    """
+    classes = skill_env_classes()
+    if skill not in classes:
+        raise ValueError(f"unknown learned skill {skill!r}; learned skills: {sorted(classes)}")
+    base = classes[skill]
+
+    class Bound(base):  # type: ignore[misc, valid-type]
+        def __init__(self) -> None:
+            self._binder = binder
+            self._yaw_period_rad = yaw_period_rad
+            super().__init__(force_penalty=(config.force_penalty if config else True), world=world, config=config)
+
+        def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+            gym.Env.reset(self, seed=seed)
+            self.steps = 0
+            self.success_streak = 0
+            self.episode_contact_forces_n = []
+            self._binder(self)
+            self.read_forces()
+            return self._observation(), {}
+
+        if issubclass(base, GraspEnv):
+            def _relative_yaw(self) -> float:
+                tcp_x = self.world.robot.tcp_matrix()[:3, 0]
+                block_x = self.block.pose(self.world)[:3, 0]
+                period = self._yaw_period_rad
+                relative = np.arctan2(block_x[1], block_x[0]) - np.arctan2(tcp_x[1], tcp_x[0])
+                return float((relative + period / 2) % period - period / 2)
+
+    Bound.__name__ = f"Bound{base.__name__}"
+    return Bound()
+
+
+# ---- measuring ------------------------------------------------------------------------------------------
+class StepMeter:
+    """Counts control steps and collects per-pad normal forces while a pad is in contact.
+
+    It wraps ``world.step`` on this world instance (the original method still runs, clipping included);
+    ``close`` restores it.
+    """
+
+    def __init__(self, world: Any, contact_threshold_n: float) -> None:
+        self.world = world
+        self.threshold_n = contact_threshold_n
+        self.pads = list(world.robot.pad_names)
+        self._original = world.step
+        world.step = self._step
+        self.take()
+
+    def _step(self, action: np.ndarray) -> Any:
+        result = self._original(action)
+        self.steps += 1
+        forces = self.world.tactile.read_forces()
+        for pad in self.pads:
+            normal_n = float(forces[pad][0])
+            if normal_n > self.threshold_n:
+                self.forces[pad].append(normal_n)
+        return result
+
+    def take(self) -> tuple[int, dict[str, list[float]]]:
+        """(steps, {pad: contact normal forces}) since the last take; starts a new count."""
+        taken = (getattr(self, "steps", 0), getattr(self, "forces", {pad: [] for pad in self.pads}))
+        self.steps, self.forces = 0, {pad: [] for pad in self.pads}
+        return taken
+
+    def close(self) -> None:
+        if self.world.__dict__.get("step") == self._step:
+            del self.world.step
+
+
+@dataclasses.dataclass
+class StepRecord:
+    index: int                     # plan step index (a helper carries the index of the step it serves)
+    skill: str
+    kind: str                      # "learned (SAC)", "primitive", "scripted helper"
+    outcome: str                   # success | timeout | dropped | knocked_away | unreachable | not_run
+    steps: int = 0
+    target_object: str | None = None
+    goal: dict[str, Any] = dataclasses.field(default_factory=dict)
+    segments: int = 1
+    contact_forces_n: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def scripted(self) -> bool:
+        return self.kind == "scripted helper"
+
+    def to_dict(self) -> dict[str, Any]:
+        forces = {pad: {"contact_steps": len(v), "mean_n": round(float(np.mean(v)), 4) if v else None,
+                        "max_n": round(float(np.max(v)), 4) if v else None}
+                  for pad, v in self.contact_forces_n.items()}
+        return {"index": self.index, "skill": self.skill, "kind": self.kind, "scripted": self.scripted,
+                "outcome": self.outcome, "steps": self.steps, "segments": self.segments,
+                "target_object": self.target_object, "goal": _jsonable(self.goal), "contact_forces_n": forces}
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    task: str
+    plan_id: str
+    records: list[StepRecord]
+    task_success: bool
+    control_steps: int             # every command of the plan's execution (learned, primitive and scripted)
+    scripted_steps: int            # the scripted helpers' share of control_steps
+    settle_steps: int              # hold steps after the plan, before the task was judged
+    failure: str | None            # why the task did not succeed (None when it did)
+    step_failure: str | None = None  # the first step that did not succeed (execution stopped there)
+
+    def contact_forces_n(self) -> list[float]:
+        """Both pads' normal forces over the contact periods of the whole execution."""
+        return [f for record in self.records for values in record.contact_forces_n.values() for f in values]
+
+    def to_dict(self) -> dict[str, Any]:
+        forces = self.contact_forces_n()
+        return {"task": self.task, "plan_id": self.plan_id, "task_success": self.task_success,
+                "failure": self.failure, "step_failure": self.step_failure, "control_steps": self.control_steps,
+                "scripted_steps": self.scripted_steps,
+                "settle_steps": self.settle_steps,
+                "mean_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
+                "steps": [r.to_dict() for r in self.records]}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return [round(float(v), 5) for v in value]
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return round(float(value), 5)
+    return value
+
+
+def tcp_down_rotation(yaw_rad: float) -> np.ndarray:
+    """TCP pointing down, x axis at yaw about base z (SkillEnv.place_tcp's start orientation)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _yaw_of(pose: np.ndarray) -> float:
+    return float(math.atan2(pose[1, 0], pose[0, 0]))
+
+
+# ---- the executor ---------------------------------------------------------------------------------------
+class PlanExecutor:
+    """Executes SkillPlans in ``world`` (a SimWorld whose ``task`` is built) with the trained policies."""
+
+    def __init__(self, world: Any, task: Any | None = None, config: ExecutorConfig | None = None,
+                 models_dir: Path | None = None) -> None:
+        self.world = world
+        self.task = task if task is not None else getattr(world, "task", None)
+        if self.task is None:
+            raise ValueError("PlanExecutor needs a world with a built task (world.reset(task=..., seed=...))")
+        self.config = config or load_executor_config()
+        self.models_dir = models_dir
+        self._policies: dict[str, Any] = {}
+        self._skill_configs: dict[str, SkillConfig] = {}
+        self.held: Any = None
+
+    # ---- binding ----
+    def scene_objects(self) -> dict[str, ObjectBinding]:
+        if self.task.name not in self.config.objects:
+            raise PlanBindingError(f"executor.yaml has no objects for task {self.task.name!r}")
+        return self.config.objects[self.task.name]
+
+    def resolve(self, name: Any, kinds: tuple[str, ...], where: str) -> tuple[str, Any, str]:
+        """(name, the task's body object, kind) for a plan's target_object; PlanBindingError naming it."""
+        objects = self.scene_objects()
+        if not isinstance(name, str) or name not in objects:
+            raise PlanBindingError(f"{where}: target_object {name!r} is not an object of task {self.task.name} "
+                                   f"(scene objects: {', '.join(sorted(objects))})")
+        binding = objects[name]
+        if binding.kind not in kinds:
+            raise PlanBindingError(f"{where}: target_object {name!r} is a {binding.kind}, which this skill cannot "
+                                   f"take (it takes: {', '.join(kinds)})")
+        body = getattr(self.task, binding.attribute, None)
+        if body is None:
+            raise PlanBindingError(f"{where}: task {self.task.name} has no attribute {binding.attribute!r} "
+                                   f"for object {name!r} (config/executor.yaml)")
+        if binding.kind == "cup":
+            body = CupTarget(body)
+        elif binding.kind == "lid_handle":
+            body = LidHandleTarget(body)
+        return name, body, binding.kind
+
+    def _default_of_kind(self, kind: str, where: str) -> str:
+        names = [n for n, b in self.scene_objects().items() if b.kind == kind]
+        if len(names) != 1:
+            raise PlanBindingError(f"{where}: no target_object given and the task has {len(names)} objects of kind "
+                                   f"{kind!r}")
+        return names[0]
+
+    def check_plan(self, plan: SkillPlan) -> None:
+        """Bind every step's objects and parameters without moving: PlanBindingError on the first problem."""
+        for index, step in enumerate(plan.steps):
+            where = f"plan step {index} ({step.skill})"
+            params = step.params or {}
+            if step.skill == "grasp":
+                self.resolve(params.get("target_object"), GRASP_KINDS, where)
+            elif step.skill == "horizontal_pull":
+                name = params.get("target_object") or self._default_of_kind("drawer_handle", where)
+                self.resolve(name, ("drawer_handle",), where)
+                self._number(params, "opening_m", where)
+            elif step.skill == "move":
+                if "target_position_m" in params:
+                    target = np.asarray(params["target_position_m"], dtype=float)
+                    if target.shape != (3,) or not np.all(np.isfinite(target)):
+                        raise PlanBindingError(f"{where}: target_position_m must be 3 finite numbers")
+                else:
+                    self.resolve(params.get("target_object"), MOVE_TARGET_KINDS, where)
+            elif step.skill == "rotate":
+                self._number(params, "angle_rad", where)
+            elif step.skill == "lateral_move":
+                self._number(params, "heading_rad", where)
+                self._number(params, "distance_m", where)
+            elif step.skill not in PRIMITIVES:
+                raise PlanBindingError(f"{where}: unknown skill {step.skill!r} (learned: {', '.join(LEARNED_SKILLS)}; "
+                                       f"primitives: {', '.join(PRIMITIVES)})")
+
+    @staticmethod
+    def _number(params: dict[str, Any], key: str, where: str) -> float:
+        if key not in params:
+            raise PlanBindingError(f"{where}: missing parameter {key!r}")
+        try:
+            return float(params[key])
+        except (TypeError, ValueError):
+            raise PlanBindingError(f"{where}: parameter {key!r} must be a number, got {params[key]!r}") from None
+
+    def skill_config(self, skill: str) -> SkillConfig:
+        if skill not in self._skill_configs:
+            self._skill_configs[skill] = load_skill_config(skill, self.config.force_penalty)
+        return self._skill_configs[skill]
+
+    def policy(self, skill: str) -> Any:
+        """The trained SAC policy (CheckpointError naming the file when it is missing or corrupt)."""
+        if skill not in self._policies:
+            self._policies[skill] = load_policy(skill, self.config.force_penalty, self.models_dir)
+        return self._policies[skill]
+
+    # ---- execution ----
+    def execute(self, plan: SkillPlan) -> EpisodeResult:
+        """Run ``plan`` from the current scene state; the scene is judged by the task's own predicate."""
+        self.check_plan(plan)
+        for skill in sorted({s.skill for s in plan.steps} & set(LEARNED_SKILLS)):
+            self.policy(skill)  # every checkpoint is loaded (or its error raised) before anything moves
+        threshold = float(load_yaml(config_dir() / "skill_training.yaml")["defaults"]["contact_threshold_n"])
+        meter = StepMeter(self.world, threshold)
+        records: list[StepRecord] = []
+        step_failure: str | None = None
+        self.held = None
+        try:
+            for index, step in enumerate(plan.steps):
+                new = self._run_step(index, step, meter)
+                records.extend(new)
+                failed = next((r for r in new if r.outcome != "success"), None)
+                if failed is not None:
+                    step_failure = f"{failed.skill}:{failed.outcome}"
+                    records.extend(StepRecord(i, s.skill, self._kind_of(s.skill), "not_run")
+                                   for i, s in enumerate(plan.steps) if i > index)
+                    break
+            control_steps = sum(r.steps for r in records)
+            settle = 0
+            success = self.task.success()
+            while not success and settle < self.config.settle_steps:
+                self.world.hold()
+                settle += 1
+                success = self.task.success()
+            meter.take()
+        finally:
+            meter.close()
+        # The task's own predicate decides; an execution longer than the task's episode length would have
+        # been cut off, so it does not count as a success.
+        over_budget = control_steps > self.task.max_steps
+        task_success = bool(success) and not over_budget
+        failure = None
+        if not task_success:
+            failure = (f"over_task_max_steps({self.task.max_steps})" if over_budget and success
+                       else step_failure or "task_predicate_false")
+        return EpisodeResult(self.task.name, plan.plan_id, records, task_success, control_steps,
+                             sum(r.steps for r in records if r.scripted), settle, failure, step_failure)
+
+    @staticmethod
+    def _kind_of(skill: str) -> str:
+        if skill in LEARNED_SKILLS:
+            return "learned (SAC)"
+        return "primitive" if skill in PRIMITIVES else "scripted helper"
+
+    def _run_step(self, index: int, step: SkillStep, meter: StepMeter) -> list[StepRecord]:
+        params = dict(step.params or {})
+        where = f"plan step {index} ({step.skill})"
+        if step.skill == "open":
+            open_primitive(self.world, float(params.get("retreat_m", 0.05)))
+            self.held = None
+            steps, forces = meter.take()
+            return [StepRecord(index, "open", "primitive", "success", steps, contact_forces_n=forces)]
+        if step.skill == "grasp":
+            name, target, kind = self.resolve(params["target_object"], GRASP_KINDS, where)
+            approach = self._approach(index, name, target.position(self.world)
+                                      + np.array([0, 0, float(self.config.approach["grasp_height_m"])]), 0.0, meter)
+            if approach.outcome != "success":
+                return [approach]
+            period = self.config.cup_symmetry_rad if kind == "cup" else math.pi / 2
+            lift = float(params.get("target_lift_m", self.skill_config("grasp").extra["target_lift_m"]))
+            lift = max(lift, self.config.min_target_lift_m)  # the grasp env's height reward divides by it
+
+            def bind(env: SkillEnv) -> None:
+                env.block = target
+                env.block_start = target.position(env.world).copy()
+                env.goal = {"target_lift_m": lift}
+
+            record = self._run_policy(index, "grasp", bind, meter, name, {"target_lift_m": lift}, period)
+            if record.outcome == "success":
+                self.held = target
+            return [approach, record]
+        if step.skill == "horizontal_pull":
+            name = params.get("target_object") or self._default_of_kind("drawer_handle", where)
+            name, cabinet, _ = self.resolve(name, ("drawer_handle",), where)
+            handle = cabinet.handle_pose(self.world)
+            yaw = _yaw_of(cabinet.base_pose(self.world)) if self.config.approach["align_yaw_to_handle"] else 0.0
+            offset = np.asarray(self.config.approach["handle_offset_m"], float)
+            approach = self._approach(index, name, handle[:3, 3] + offset, yaw, meter)
+            if approach.outcome != "success":
+                return [approach]
+            opening = float(params["opening_m"])
+
+            def bind(env: SkillEnv) -> None:
+                env.cabinet = cabinet
+                env.goal = {"opening_m": opening}
+
+            record = self._run_policy(index, "horizontal_pull", bind, meter, name, {"opening_m": opening})
+            self.held = None  # clamping a fixed handle: nothing free is held
+            return [approach, record]
+        if self.held is None:
+            return [StepRecord(index, step.skill, "learned (SAC)", "nothing_held")]
+        held = self.held
+        if step.skill == "move":
+            return [self._move(index, params, held, meter, where)]
+        if step.skill == "rotate":
+            angle = float(params["angle_rad"])
+
+            def bind(env: SkillEnv) -> None:
+                env.block = held
+                env.no_contact_steps = 0
+                env.goal = {"angle_rad": angle}
+                tcp = env.world.robot.tcp_matrix()
+                env.axis_base = tcp[:3, 0].copy()
+                env.object_rotation_start = held.pose(env.world)[:3, :3].copy()
+                env.tcp_rotation_start = tcp[:3, :3].copy()
+
+            return [self._run_policy(index, "rotate", bind, meter, None, {"angle_rad": angle})]
+        if step.skill == "lateral_move":
+            heading, distance = float(params["heading_rad"]), float(params["distance_m"])
+
+            def bind(env: SkillEnv) -> None:
+                env.block = held
+                env.no_contact_steps = 0
+                direction = np.array([math.cos(heading), math.sin(heading)])
+                env.goal = {"target_xy_m": held.position(env.world)[:2] + direction * distance,
+                            "direction": direction}
+
+            return [self._run_policy(index, "lateral_move", bind, meter, None,
+                                     {"heading_rad": heading, "distance_m": distance})]
+        raise PlanBindingError(f"{where}: unknown skill {step.skill!r}")
+
+    def _run_policy(self, index: int, skill: str, bind: Binder, meter: StepMeter, target_object: str | None,
+                    goal: dict[str, Any], yaw_period_rad: float = math.pi / 2) -> StepRecord:
+        """One learned skill until its own success / failure condition or its max_steps."""
+        env = bound_skill_env(skill, self.world, bind, self.skill_config(skill), yaw_period_rad)
+        model = self.policy(skill)
+        meter.take()
+        observation = env._observation()
+        info: dict[str, Any] = {}
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action, _ = model.predict(observation, deterministic=self.config.deterministic)
+            observation, _, terminated, truncated, info = env.step(action)
+        if info.get("is_success"):
+            outcome = "success"
+        elif info.get("failed"):
+            outcome = "knocked_away" if skill == "grasp" else "dropped"
+        else:
+            outcome = "timeout"
+        steps, forces = meter.take()
+        return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces)
+
+    def _move(self, index: int, params: dict[str, Any], held: Any, meter: StepMeter, where: str) -> StepRecord:
+        name = None
+        if "target_position_m" in params:
+            goal = np.asarray(params["target_position_m"], float)
+        else:
+            name, body, kind = self.resolve(params["target_object"], MOVE_TARGET_KINDS, where)
+            goal = self.place_point(body, kind, held)
+        start = held.position(self.world)
+        waypoints = self.move_waypoints(start, goal)
+        total_steps, forces = 0, {pad: [] for pad in self.world.robot.pad_names}
+        outcome = "success"
+        for waypoint in waypoints:
+            def bind(env: SkillEnv, point: np.ndarray = waypoint) -> None:
+                env.block = held
+                env.no_contact_steps = 0
+                env.goal = {"target_position_m": point}
+
+            record = self._run_policy(index, "move", bind, meter, name, {})
+            total_steps += record.steps
+            for pad, values in record.contact_forces_n.items():
+                forces[pad].extend(values)
+            if record.outcome != "success":
+                outcome = record.outcome
+                break
+        return StepRecord(index, "move", "learned (SAC)", outcome, total_steps, name, {"target_position_m": goal},
+                          len(waypoints), forces)
+
+    def move_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
+        """Up to the travel height first, then across, then to the goal; legs split at move_max_segment_m."""
+        segment = self.config.move_max_segment_m
+        if segment is None:
+            return [goal]
+        travel_z = max(start[2], goal[2])
+        corners = [start, np.array([start[0], start[1], travel_z]), np.array([goal[0], goal[1], travel_z]), goal]
+        points: list[np.ndarray] = []
+        for a, b in zip(corners[:-1], corners[1:], strict=True):
+            length = float(np.linalg.norm(b - a))
+            if length < 1e-4:
+                continue
+            n = max(1, math.ceil(length / segment))
+            points += [a + (b - a) * k / n for k in range(1, n + 1)]
+        return points or [goal]
+
+    def place_point(self, body: Any, kind: str, held: Any) -> np.ndarray:
+        """Where a Move to target_object puts the held object's centre: above the target's top / rim."""
+        world, clearance = self.world, self.config.place_clearance_m
+        held_position = held.position(world)
+        half_height = float(held_position[2] - held.bottom_z_m(world))
+        if kind in ("rigid", "platform"):
+            xy = body.position(world)[:2]
+            top = body.top_z_m(world)
+        elif kind == "drawer":
+            low, high = body.drawer_inner_bounds_local_m()
+            front_local_x = -body.spec.outer_size_m[0] / 2 + body.opening_m(world)
+            exposed_high = min(high[0], front_local_x)
+            local = np.array([(low[0] + exposed_high) / 2, 0.0, high[2], 1.0])
+            point = body.drawer_pose(world) @ local
+            xy, top = point[:2], float(point[2])
+        elif kind == "box":
+            low, high = body.inner_bounds_local_m()
+            point = body.base_pose(world) @ np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, high[2], 1.0])
+            xy, top = point[:2], float(point[2])
+        elif kind == "bowl":
+            xy, top = body.position(world)[:2], body.rim_z_m(world)
+            clearance = self.config.bowl_clearance_m
+        else:
+            raise PlanBindingError(f"a {kind} is not a Move target")
+        return np.array([xy[0], xy[1], top + clearance + half_height])
+
+    def _approach(self, index: int, target_object: str, position: np.ndarray, yaw_rad: float,
+                  meter: StepMeter) -> StepRecord:
+        """Scripted helper (NOT a learned skill): Cartesian P-control of the TCP to a learned skill's start pose.
+
+        Rise to safe_height_m, travel across, descend; TCP pointing down at ``yaw_rad``; gripper opened.
+        Every command goes through world.step and its clipping.
+        """
+        cfg = self.config.approach
+        meter.take()
+        if not cfg["enabled"]:
+            return StepRecord(index, APPROACH, "scripted helper", "success", 0, target_object,
+                              {"disabled": True}, 0)
+        robot = self.world.robot
+        current = robot.tcp_matrix()[:3, 3]
+        safe = max(float(cfg["safe_height_m"]), float(current[2]))
+        waypoints = [np.array([current[0], current[1], safe]), np.array([position[0], position[1], safe]),
+                     np.asarray(position, float)]
+        rotation = tcp_down_rotation(yaw_rad)
+        control = self.world.config.robot.control
+        outcome = "success"
+        for waypoint in waypoints:
+            reached = False
+            for _ in range(int(cfg["max_steps_per_waypoint"])):
+                tcp = robot.tcp_matrix()
+                error = waypoint - tcp[:3, 3]
+                rotation_error = Rotation.from_matrix(tcp[:3, :3].T @ rotation).as_rotvec()
+                if np.linalg.norm(error) < cfg["tolerance_m"] and np.linalg.norm(rotation_error) < cfg["tolerance_rad"]:
+                    reached = True
+                    break
+                command = np.zeros(7)
+                command[:3] = tcp[:3, :3].T @ (float(cfg["gain"]) * error)
+                command[3:6] = float(cfg["gain"]) * rotation_error
+                command[6] = control.max_gripper_delta_m  # open (bounded by the gripper's width limit)
+                self.world.step(command)
+            if not reached:
+                outcome = "unreachable"
+                break
+        steps, forces = meter.take()
+        return StepRecord(index, APPROACH, "scripted helper", outcome, steps, target_object,
+                          {"tcp_position_m": np.asarray(position, float), "tcp_yaw_rad": yaw_rad}, len(waypoints),
+                          forces)
+
+
+# ---- a whole run: plan + execute, many episodes -------------------------------------------------------------
+def summarize(task: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run's figures from per-episode dicts {"planned": bool, "result": EpisodeResult | None, ...}."""
+    n = len(episodes)
+    planned = [e for e in episodes if e["planned"]]
+    results = [e["result"] for e in planned if e["result"] is not None]
+    successes = [r for r in results if r.task_success]
+    forces = [f for r in results for f in r.contact_forces_n()]
+    per_skill: dict[str, list[bool]] = {}
+    for result in results:
+        for record in result.records:
+            if record.outcome != "not_run":
+                per_skill.setdefault(record.skill, []).append(record.outcome == "success")
+    failures: dict[str, int] = {}
+    for episode in episodes:
+        reason = episode.get("failure")
+        if reason:
+            failures[reason] = failures.get(reason, 0) + 1
+    # The task predicate decides success; a later step may still have failed (e.g. PB's rotate back upright).
+    late: dict[str, int] = {}
+    for result in successes:
+        if result.step_failure:
+            late[result.step_failure] = late.get(result.step_failure, 0) + 1
+    control = [r.control_steps for r in results]
+    scripted = [r.scripted_steps for r in results]
+    return {
+        "task": task, "episodes": n,
+        "plan_success_rate": round(len(planned) / n, 4) if n else 0.0,
+        "task_success_rate": round(len(successes) / n, 4) if n else 0.0,
+        "mean_success_path_length_steps": (round(float(np.mean([r.control_steps for r in successes])), 2)
+                                           if successes else None),
+        "mean_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
+        "skill_step_success": {k: round(float(np.mean(v)), 4) for k, v in sorted(per_skill.items())},
+        "failures": dict(sorted(failures.items())),
+        "step_failures_in_successful_episodes": dict(sorted(late.items())),
+        "scripted_helpers": {"names": [APPROACH], "share_of_control_steps": (round(sum(scripted) / sum(control), 4)
+                                                                            if sum(control) else 0.0),
+                             "note": "approach[scripted] is a Cartesian P-controller to the learned skill's "
+                                     "training start pose (above the object / at the handle), not a learned skill"},
+    }
