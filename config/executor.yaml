@@ -42,6 +42,11 @@ objects:
 binding:
   # Move to a target_object: the held object's bottom this far above the target's top surface / rim.
   place_clearance_m: 0.015
+  # Drawer / box: after carrying the object above the rim, one more Move waypoint lowers it to this height
+  # (bottom above the cavity floor) before Open, instead of dropping it from above the rim (a 7-9 cm drop
+  # tips the 5 cm block over). NOTE: the Move policy was trained on goals level with or above the held
+  # object only; this waypoint asks it to descend (out of its training distribution). null: no lowering.
+  lower_into_container_m: 0.01
   # Drawer: aim at the middle of the part of the cavity pulled out in front of the carcass.
   # Bowl: the cup bottom this much above the rim (PB's cup_above_bowl needs 0.01).
   bowl_clearance_m: 0.025

@@ -72,6 +72,7 @@ class ExecutorConfig:
     move_max_segment_m: float | None
     cup_symmetry_rad: float
     min_target_lift_m: float
+    lower_into_container_m: float | None
     approach: dict[str, Any]
     settle_steps: int
 
@@ -96,7 +97,10 @@ def load_executor_config(path: Path | None = None) -> ExecutorConfig:
             bowl_clearance_m=float(binding["bowl_clearance_m"]),
             move_max_segment_m=None if segment is None else float(segment),
             cup_symmetry_rad=float(binding["cup_symmetry_rad"]),
-            min_target_lift_m=float(binding["min_target_lift_m"]), approach=dict(data["scripted_approach"]),
+            min_target_lift_m=float(binding["min_target_lift_m"]),
+            lower_into_container_m=(None if binding.get("lower_into_container_m") is None
+                                    else float(binding["lower_into_container_m"])),
+            approach=dict(data["scripted_approach"]),
             settle_steps=int(data["settle_steps"]))
     except KeyError as error:
         raise ConfigError(f"{path.name}: missing key {error}") from None
@@ -542,7 +546,7 @@ class PlanExecutor:
         return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces)
 
     def _move(self, index: int, params: dict[str, Any], held: Any, meter: StepMeter, where: str) -> StepRecord:
-        name = None
+        name, body, kind = None, None, None
         if "target_position_m" in params:
             goal = np.asarray(params["target_position_m"], float)
         else:
@@ -550,6 +554,13 @@ class PlanExecutor:
             goal = self.place_point(body, kind, held)
         start = held.position(self.world)
         waypoints = self.move_waypoints(start, goal)
+        if name is not None and kind in ("drawer", "box") and self.config.lower_into_container_m is not None:
+            # Below the rim, onto lower_into_container_m above the cavity floor, before Open releases it.
+            floor = self.container_floor_z(body, kind)
+            lowered = np.array([goal[0], goal[1], floor + self.config.lower_into_container_m
+                                + float(start[2] - held.bottom_z_m(self.world))])
+            if lowered[2] < goal[2]:
+                waypoints.append(lowered)
         total_steps, forces = 0, {pad: [] for pad in self.world.robot.pad_names}
         outcome = "success"
         for waypoint in waypoints:
@@ -584,6 +595,13 @@ class PlanExecutor:
             points += [a + (b - a) * k / n for k in range(1, n + 1)]
         return points or [goal]
 
+    def container_floor_z(self, body: Any, kind: str) -> float:
+        if kind == "drawer":
+            low, _ = body.drawer_inner_bounds_local_m()
+            return float((body.drawer_pose(self.world) @ np.array([0.0, 0.0, low[2], 1.0]))[2])
+        low, _ = body.inner_bounds_local_m()
+        return float((body.base_pose(self.world) @ np.array([0.0, 0.0, low[2], 1.0]))[2])
+
     def place_point(self, body: Any, kind: str, held: Any) -> np.ndarray:
         """Where a Move to target_object puts the held object's centre: above the target's top / rim."""
         world, clearance = self.world, self.config.place_clearance_m
@@ -604,8 +622,11 @@ class PlanExecutor:
             point = body.base_pose(world) @ np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, high[2], 1.0])
             xy, top = point[:2], float(point[2])
         elif kind == "bowl":
+            # Pouring works from any height above the rim; the Move policy was trained on goals level with
+            # or above the held object only (goal_offset_z_m 0..0.10), so the carry height is not lowered.
             xy, top = body.position(world)[:2], body.rim_z_m(world)
-            clearance = self.config.bowl_clearance_m
+            z = max(top + self.config.bowl_clearance_m + half_height, float(held_position[2]))
+            return np.array([xy[0], xy[1], z])
         else:
             raise PlanBindingError(f"a {kind} is not a Move target")
         return np.array([xy[0], xy[1], top + clearance + half_height])

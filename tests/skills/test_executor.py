@@ -1,0 +1,137 @@
+"""The VASK plan executor: skill envs bound to a task scene, a plan executed end to end, clear binding errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pybullet as p
+import pytest
+from conftest import REPO
+
+from msgs_py.semantic import SkillPlan, SkillStep
+from sim_bridge.world import SimWorld
+from vtdp_ros.skills.checkpoints import CheckpointError, load_policy
+from vtdp_ros.skills.executor import APPROACH, PlanBindingError, PlanExecutor, bound_skill_env
+
+OS_PLAN = [SkillStep("grasp", {"target_object": "block"}), SkillStep("move", {"target_object": "platform"}),
+           SkillStep("open", {})]
+
+
+def _plan(steps: list[SkillStep], task: str = "OS") -> SkillPlan:
+    return SkillPlan(plan_id="test", instruction="test", steps=steps, task=task)
+
+
+@pytest.fixture()
+def os_world():
+    world = SimWorld(seed=0)
+    world.reset(task="OS", seed=0)
+    yield world
+    world.close()
+
+
+def _body_positions(world: SimWorld) -> dict[int, np.ndarray]:
+    return {b: np.asarray(p.getBasePositionAndOrientation(b, physicsClientId=world.client)[0])
+            for b in world.task_bodies}
+
+
+@pytest.mark.parametrize("skill", ["grasp", "move", "rotate", "lateral_move"])
+def test_bound_observation_has_the_policy_shape_and_keeps_the_scene(os_world, skill):
+    executor = PlanExecutor(os_world)
+    _, block, _ = executor.resolve("block", ("rigid",), "test")
+    bodies_before = _body_positions(os_world)
+    tcp_before = os_world.robot.tcp_matrix()
+
+    def bind(env):
+        env.block = block
+        env.block_start = block.position(env.world).copy()
+        env.no_contact_steps = 0
+        env.goal = {"grasp": {"target_lift_m": 0.05}, "move": {"target_position_m": np.array([0.45, 0.1, 0.1])},
+                    "rotate": {"angle_rad": 1.0},
+                    "lateral_move": {"target_xy_m": np.array([0.45, 0.0]), "direction": np.array([1.0, 0.0])}}[skill]
+        if skill == "rotate":
+            tcp = env.world.robot.tcp_matrix()
+            env.axis_base, env.tcp_rotation_start = tcp[:3, 0].copy(), tcp[:3, :3].copy()
+            env.object_rotation_start = block.pose(env.world)[:3, :3].copy()
+
+    env = bound_skill_env(skill, os_world, bind, executor.skill_config(skill))
+    observation = env._observation()
+    assert observation.shape == load_policy(skill).observation_space.shape
+    assert env.observation_space.shape == observation.shape
+    # Bound, not reset: the task's bodies are the same ones, where they were, and the arm did not move.
+    assert set(_body_positions(os_world)) == set(bodies_before)
+    assert all(np.allclose(bodies_before[b], q) for b, q in _body_positions(os_world).items())
+    assert np.allclose(os_world.robot.tcp_matrix(), tcp_before, atol=1e-6)
+    if skill == "grasp":  # the grasp observation sees the task's block: relative position and its size
+        relative = (block.position(os_world) - os_world.robot.tcp_matrix()[:3, 3]) * 10
+        assert np.allclose(observation[19:22], relative, atol=1e-5)
+        assert observation[23] == pytest.approx(block.size_m[1] * 10)
+
+
+def test_bound_horizontal_pull_observation_on_the_cp_cabinet():
+    with SimWorld(seed=0) as world:
+        world.reset(task="CP", seed=0)
+        cabinet = world.task.cabinet
+
+        def bind(env):
+            env.cabinet = cabinet
+            env.goal = {"opening_m": 0.12}
+
+        env = bound_skill_env("horizontal_pull", world, bind)
+        observation = env._observation()
+        assert observation.shape == load_policy("horizontal_pull").observation_space.shape
+        assert env.cabinet is cabinet and observation[-2] == pytest.approx(1.2, abs=1e-3)  # (goal - opening) * 10
+
+
+def test_executor_runs_the_os_plan_and_records_every_step(os_world):
+    result = PlanExecutor(os_world).execute(_plan(OS_PLAN))
+    assert [(r.skill, r.kind) for r in result.records] == [
+        (APPROACH, "scripted helper"), ("grasp", "learned (SAC)"), ("move", "learned (SAC)"), ("open", "primitive")]
+    assert result.records[0].scripted and not any(r.scripted for r in result.records[1:])
+    assert all(r.outcome == "success" and r.steps > 0 for r in result.records)
+    grasp = result.records[1]
+    assert grasp.steps <= 60 and set(grasp.contact_forces_n) == set(os_world.robot.pad_names)
+    assert all(len(v) > 0 and min(v) > 0.05 for v in grasp.contact_forces_n.values())  # contact periods only
+    assert result.records[2].segments >= 2  # the ~30 cm carry is split into waypoints within the trained range
+    assert result.control_steps == sum(r.steps for r in result.records)
+    assert result.scripted_steps == result.records[0].steps
+    # The task's own predicate judges the end state (seed 0 stacks with the trained policies).
+    assert result.task_success and os_world.task.success() and result.failure is None
+    assert "step" not in os_world.__dict__  # the step meter gave SimWorld.step back
+    json.dumps(result.to_dict())
+
+
+def test_unknown_target_object_is_named_and_nothing_moves(os_world):
+    tcp_before = os_world.robot.tcp_matrix()
+    executor = PlanExecutor(os_world)
+    with pytest.raises(PlanBindingError, match=r"plan step 0 \(grasp\): target_object 'teapot' is not an object of "
+                                               r"task OS \(scene objects: block, platform\)"):
+        executor.execute(_plan([SkillStep("grasp", {"target_object": "teapot"}), *OS_PLAN[1:]]))
+    with pytest.raises(PlanBindingError, match=r"plan step 1 \(move\): target_object 'drawer' is not an object"):
+        executor.execute(_plan([OS_PLAN[0], SkillStep("move", {"target_object": "drawer"})]))
+    with pytest.raises(PlanBindingError, match="'platform' is a platform, which this skill cannot take"):
+        executor.execute(_plan([SkillStep("grasp", {"target_object": "platform"})]))
+    assert np.allclose(os_world.robot.tcp_matrix(), tcp_before, atol=1e-9)
+
+
+def test_missing_checkpoint_is_a_clear_error_before_anything_moves(os_world, tmp_path):
+    tcp_before = os_world.robot.tcp_matrix()
+    executor = PlanExecutor(os_world, models_dir=tmp_path)
+    with pytest.raises(CheckpointError, match=r"no checkpoint for skill 'grasp' \(force_penalty\) at .*grasp"):
+        executor.execute(_plan(OS_PLAN))
+    assert np.allclose(os_world.robot.tcp_matrix(), tcp_before, atol=1e-9)
+
+
+def test_cli_run_one_episode_prints_the_figures():
+    run = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "vask", "run", "--task", "OS", "--episodes", "1",
+                          "--loopback", "--json"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    figures = json.loads(run.stdout)
+    assert {"task", "episodes", "plan_success_rate", "task_success_rate", "mean_success_path_length_steps",
+            "mean_contact_force_n", "skill_step_success", "failures"} <= set(figures)
+    assert figures["task"] == "OS" and figures["episodes"] == 1 and figures["plan_success_rate"] == 1.0
+    assert set(figures["skill_step_success"]) == {APPROACH, "grasp", "move", "open"}
+    assert figures["scripted_helpers"]["names"] == [APPROACH] and figures["planner"]["loopback"] is True
+    assert figures["task_success_rate"] in (0.0, 1.0) and figures["mean_contact_force_n"] > 0
