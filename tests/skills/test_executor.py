@@ -5,17 +5,18 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
 import pytest
-from conftest import REPO
 
 from msgs_py.semantic import SkillPlan, SkillStep
 from sim_bridge.world import SimWorld
 from vtdp_ros.skills.checkpoints import CheckpointError, load_policy
 from vtdp_ros.skills.executor import APPROACH, PlanBindingError, PlanExecutor, bound_skill_env
 
+REPO = Path(__file__).resolve().parents[2]
 OS_PLAN = [SkillStep("grasp", {"target_object": "block"}), SkillStep("move", {"target_object": "platform"}),
            SkillStep("open", {})]
 

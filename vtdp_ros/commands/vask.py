@@ -43,6 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
     run.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
     run.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
+    run.add_argument("--executor-config", type=Path, default=None,
+                     help="executor binding config (default: config/executor.yaml); for ablations")
     run.add_argument("--episodes-out", type=Path, default=None, help="write every episode's step records (JSON)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_run)
@@ -149,7 +151,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     instruction = task_instruction(args.task, args.instruction)
-    config, library, executor_config = load_vask_config(), load_skill_library(), load_executor_config()
+    config, library = load_vask_config(), load_skill_library()
+    executor_config = load_executor_config(args.executor_config)
     server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
     episodes: list[dict[str, Any]] = []
     try:

@@ -459,8 +459,9 @@ class PlanExecutor:
             name, target, kind = self.resolve(params["target_object"], GRASP_KINDS, where)
             approach = self._approach(index, name, target.position(self.world)
                                       + np.array([0, 0, float(self.config.approach["grasp_height_m"])]), 0.0, meter)
-            if approach.outcome != "success":
-                return [approach]
+            helpers = [approach] if approach is not None else []
+            if approach is not None and approach.outcome != "success":
+                return helpers
             period = self.config.cup_symmetry_rad if kind == "cup" else math.pi / 2
             lift = float(params.get("target_lift_m", self.skill_config("grasp").extra["target_lift_m"]))
             lift = max(lift, self.config.min_target_lift_m)  # the grasp env's height reward divides by it
@@ -473,7 +474,7 @@ class PlanExecutor:
             record = self._run_policy(index, "grasp", bind, meter, name, {"target_lift_m": lift}, period)
             if record.outcome == "success":
                 self.held = target
-            return [approach, record]
+            return [*helpers, record]
         if step.skill == "horizontal_pull":
             name = params.get("target_object") or self._default_of_kind("drawer_handle", where)
             name, cabinet, _ = self.resolve(name, ("drawer_handle",), where)
@@ -481,8 +482,9 @@ class PlanExecutor:
             yaw = _yaw_of(cabinet.base_pose(self.world)) if self.config.approach["align_yaw_to_handle"] else 0.0
             offset = np.asarray(self.config.approach["handle_offset_m"], float)
             approach = self._approach(index, name, handle[:3, 3] + offset, yaw, meter)
-            if approach.outcome != "success":
-                return [approach]
+            helpers = [approach] if approach is not None else []
+            if approach is not None and approach.outcome != "success":
+                return helpers
             opening = float(params["opening_m"])
 
             def bind(env: SkillEnv) -> None:
@@ -491,7 +493,7 @@ class PlanExecutor:
 
             record = self._run_policy(index, "horizontal_pull", bind, meter, name, {"opening_m": opening})
             self.held = None  # clamping a fixed handle: nothing free is held
-            return [approach, record]
+            return [*helpers, record]
         if self.held is None:
             return [StepRecord(index, step.skill, "learned (SAC)", "nothing_held")]
         held = self.held
@@ -632,7 +634,7 @@ class PlanExecutor:
         return np.array([xy[0], xy[1], top + clearance + half_height])
 
     def _approach(self, index: int, target_object: str, position: np.ndarray, yaw_rad: float,
-                  meter: StepMeter) -> StepRecord:
+                  meter: StepMeter) -> StepRecord | None:
         """Scripted helper (NOT a learned skill): Cartesian P-control of the TCP to a learned skill's start pose.
 
         Rise to safe_height_m, travel across, descend; TCP pointing down at ``yaw_rad``; gripper opened.
@@ -641,8 +643,7 @@ class PlanExecutor:
         cfg = self.config.approach
         meter.take()
         if not cfg["enabled"]:
-            return StepRecord(index, APPROACH, "scripted helper", "success", 0, target_object,
-                              {"disabled": True}, 0)
+            return None
         robot = self.world.robot
         current = robot.tcp_matrix()[:3, 3]
         safe = max(float(cfg["safe_height_m"]), float(current[2]))
