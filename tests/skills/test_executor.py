@@ -12,6 +12,7 @@ import pybullet as p
 import pytest
 
 from msgs_py.semantic import SkillPlan, SkillStep
+from sim_bridge.tasks.cabinet_place import object_inside_drawer
 from sim_bridge.world import SimWorld
 from vtdp_ros.skills.checkpoints import CheckpointError, load_policy
 from vtdp_ros.skills.executor import APPROACH, PlanBindingError, PlanExecutor, bound_skill_env
@@ -136,3 +137,35 @@ def test_cli_run_one_episode_prints_the_figures():
     assert set(figures["skill_step_success"]) == {APPROACH, "grasp", "move", "open"}
     assert figures["scripted_helpers"]["names"] == [APPROACH] and figures["planner"]["loopback"] is True
     assert figures["task_success_rate"] in (0.0, 1.0) and figures["mean_contact_force_n"] > 0
+
+
+def test_move_waypoints_rise_first_and_stay_within_the_trained_goal_range(os_world):
+    executor = PlanExecutor(os_world)
+    start, goal = np.array([0.40, -0.15, 0.08]), np.array([0.46, 0.15, 0.12])
+    points = executor.move_waypoints(start, goal)
+    assert np.allclose(points[-1], goal) and np.allclose(points[0][:2], start[:2])  # straight up first
+    assert points[0][2] == pytest.approx(goal[2])
+    steps = np.linalg.norm(np.diff(np.vstack([start, *points]), axis=0), axis=1)
+    assert steps.max() <= executor.config.move_max_segment_m + 1e-9
+    # A Move to target_object "platform" aims over the platform's top face, the held block's bottom above it.
+    _, block, _ = executor.resolve("block", ("rigid",), "test")
+    _, platform, kind = executor.resolve("platform", ("platform",), "test")
+    target = executor.place_point(platform, kind, block)
+    assert np.allclose(target[:2], platform.position(os_world)[:2])
+    bottom = target[2] - (block.position(os_world)[2] - block.bottom_z_m(os_world))
+    assert bottom == pytest.approx(platform.top_z_m(os_world) + executor.config.place_clearance_m)
+
+
+def test_drawer_place_point_is_over_the_pulled_out_part_of_the_cavity():
+    with SimWorld(seed=0) as world:
+        world.reset(task="CP", seed=0)
+        executor = PlanExecutor(world)
+        cabinet = world.task.cabinet
+        p.resetJointState(cabinet.body_id, cabinet.drawer_joint, 0.14, 0.0, physicsClientId=world.client)
+        _, body, kind = executor.resolve("drawer", ("drawer",), "test")
+        _, held, _ = executor.resolve("object", ("rigid",), "test")
+        target = executor.place_point(body, kind, held)
+        state = world.task.privileged_state() | {"object_position_m": np.array([*target[:2], 0.05])}
+        assert object_inside_drawer(state, world.task.config.success)  # its xy lies inside the drawer's cavity
+        front_x = (cabinet.base_pose(world) @ np.array([-cabinet.spec.outer_size_m[0] / 2, 0, 0, 1]))[0]
+        assert target[0] < front_x  # in front of the carcass: the part of the drawer that is pulled out
