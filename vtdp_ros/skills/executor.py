@@ -13,11 +13,13 @@ For each plan step the executor binds the skill to the live task world:
 - the trained SAC policy acts deterministically until one of those holds.
 
 Learned skills: grasp, move, rotate, lateral_move, horizontal_pull (models/skills/<skill>/force_penalty).
-Open is the primitive ``vtdp_ros.skills.library.open_primitive``. Two kinds of non-learned helper motion
-are added by the executor and recorded as such (``scripted: true``, skill ``approach[scripted]``): the
-Cartesian approach that puts the TCP where the grasp / horizontal-pull training episodes start (above the
-object; at the handle). A long Move is split into waypoints (``move_max_segment_m``), each one run by the
-learned Move policy; the step record says how many.
+Open is the primitive ``vtdp_ros.skills.library.open_primitive``. One non-learned helper motion is added
+by the executor and recorded as such (kind "scripted helper", skill ``approach[scripted]``): the Cartesian
+approach that puts the TCP where the grasp / horizontal-pull training episodes start (above the object;
+at the handle). Goal choices, all run by the learned Move policy and visible in the step record
+(``segments``): a long Move is split into waypoints (``move_max_segment_m``: rise first, then across);
+a Move into a drawer / box ends with one more waypoint that lowers the object into it
+(``lower_into_container_m``); over the bowl the carry height is kept.
 
 Every command goes through ``SimWorld.step`` (the world's per-step clipping stays in force); the step
 meter wraps that method on the world instance only to count steps and read the pads' normal forces.
