@@ -6,16 +6,18 @@ import json
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
-from conftest import REPO
 
 from sim_bridge.tasks import load_task_config
 from vtdp_ros.cli import main
 from vtdp_ros.planner.knowledge_base import load_vask_config
 from vtdp_ros.planner.plan_validation import parse_plan
 from vtdp_ros.skills.library import load_skill_library
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _free_port() -> int:
