@@ -1,0 +1,102 @@
+"""`vtdp datagen`: VASK demonstration generation, one rosbag2 (MCAP) per episode, filtered as in the paper.
+
+Per episode: reset the task scene (seed + i), plan with VASK from the instruction and the scene's RGB (the VLM
+endpoint of config/vask.yaml, or ``--loopback``: the local keyword planner, a rule table, not a VLM), execute
+with the trained skills while recording every control step (vtdp_ros.datagen.recording), then keep the
+episode only if the task succeeded with low contact force (config/datagen.yaml); rejected bags go to
+``<out>/rejected/``; ``<out>/manifest.json`` lists every episode. No ROS graph is involved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+TASKS = ["OS", "OP", "CP", "PB"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("datagen", help="record VASK demonstrations as rosbag2 and filter them")
+    parser.add_argument("--task", required=True, choices=TASKS)
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: <out_root>/<task>)")
+    parser.add_argument("--instruction", default="", help="default: the task's config instruction")
+    parser.add_argument("--loopback", action="store_true",
+                        help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
+    parser.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
+    parser.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    parser.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
+    parser.add_argument("--config", type=Path, default=None, help="datagen config (default: config/datagen.yaml)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=_datagen)
+
+
+def _datagen(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from vtdp_ros.commands.vask import world_rgb
+    from vtdp_ros.datagen.generate import PlanFailed, generate
+    from vtdp_ros.datagen.recording import load_datagen_config
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
+    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
+    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError
+    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+    from vtdp_ros.skills.library import load_skill_library
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    config = load_datagen_config(args.config)
+    out = args.out if args.out is not None else Path(config.out_root) / args.task
+    instruction = task_instruction(args.task, args.instruction)
+    vask, library = load_vask_config(), load_skill_library()
+    executor_config = load_executor_config()
+    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
+    try:
+        changes = {"base_url": server.base_url, "model": server.model} if server else {}
+        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
+        vask = with_endpoint(vask, **changes)
+        client = ChatCompletionsClient.from_endpoint(vask.vlm)
+
+        def planner(world: Any, seed: int) -> Any:
+            try:
+                return plan_task(instruction, world_rgb(world), client, library, vask, task=args.task).plan
+            except PlanningFailedError as error:
+                if isinstance(error.__cause__, VLMConnectionError):
+                    raise
+                raise PlanFailed(str(error)) from error
+
+        def progress(items: Any) -> Any:
+            return tqdm(items, desc=f"datagen {args.task}", unit="ep", file=sys.stderr)
+
+        try:
+            figures = generate(args.task, args.episodes, args.seed, out, planner, config,
+                               lambda world: PlanExecutor(world, world.task, executor_config, args.models_dir),
+                               progress)
+        except PlanningFailedError as error:
+            print(f"vtdp datagen: error: cannot reach the VLM at {vask.vlm.base_url}/chat/completions: "
+                  f"{error.__cause__}\n  Start an OpenAI-compatible vision server there, point vlm.base_url in "
+                  "config/vask.yaml (or --base-url) at one, or add --loopback.", file=sys.stderr)
+            return 2
+    finally:
+        if server is not None:
+            server.close()
+    figures["planner"] = {"base_url": vask.vlm.base_url, "model": vask.vlm.model, "loopback": server is not None}
+    print(json.dumps(figures) if args.json else _text(figures))
+    return 0
+
+
+def _text(figures: dict[str, Any]) -> str:
+    rejected = ", ".join(f"{k} x{v}" for k, v in figures["rejected"].items()) or "none"
+    return "\n".join([
+        f"task {figures['task']}: {figures['episodes']} episode(s), {figures['recorded']} recorded, "
+        f"{figures['kept']} kept ({figures['kept_rate']:.0%})",
+        f"  rejected            {rejected}",
+        f"  contact force kept  {figures['mean_contact_force_n_kept']} N (mean, contact periods, both pads)",
+        f"  out                 {figures['out']} (manifest.json; rejected bags under rejected/)",
+        f"  time                {figures['seconds_per_episode']} s per episode"])

@@ -1,0 +1,1 @@
+"""VASK demonstration generation: record executed plans as rosbag2 (MCAP), filter by success and force."""

@@ -1,0 +1,113 @@
+"""VASK demo generation: per episode reset the scene, plan, execute while recording, filter, place the bag.
+
+The planner is a callable ``(world, seed) -> SkillPlan``: the CLI passes one that renders the scene and asks
+the VLM (or the loopback keyword planner); tests pass a fixed plan. A planning failure (PlanFailed) is an
+entry without a bag; any other exception from the planner propagates (e.g. an unreachable endpoint).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from msgs_py.semantic import SkillPlan
+from vtdp_ros.datagen.filtering import MANIFEST, REJECTED_DIR, Manifest, ManifestEntry, judge, place_bag
+from vtdp_ros.datagen.recording import DatagenConfig, record_episode
+
+
+class PlanFailed(Exception):
+    """The planner gave no valid plan for this episode (recorded as plan_failed, the run goes on)."""
+
+
+Planner = Callable[[Any, int], SkillPlan]
+
+
+def episode_id(task: str, seed: int) -> str:
+    return f"{task}_seed{seed:05d}"
+
+
+def check_free(out_dir: Path, ids: Iterable[str]) -> None:
+    """FileExistsError when a bag of one of these episodes is already in ``out_dir`` (kept or rejected)."""
+    for eid in ids:
+        for path in (out_dir / eid, out_dir / REJECTED_DIR / eid):
+            if path.exists():
+                raise FileExistsError(f"episode bag exists already: {path} (choose another --out or --seed)")
+
+
+def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
+             executor_factory: Callable[[Any], Any], progress: Callable[[Iterable[int]], Iterable[int]] = iter,
+             world: Any = None) -> dict[str, Any]:
+    """Record ``episodes`` episodes (seeds seed..seed+episodes-1) into ``out_dir``; returns the run's figures."""
+    from sim_bridge.world import SimWorld
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    out_dir = Path(out_dir)
+    seeds = [seed + i for i in range(episodes)]
+    check_free(out_dir, [episode_id(task, s) for s in seeds])
+    manifest = Manifest(out_dir, {"max_mean_contact_force_n": config.max_mean_contact_force_n,
+                                  "max_peak_contact_force_n": config.max_peak_contact_force_n,
+                                  "contact_threshold_n": config.contact_threshold_n})
+    entries: list[ManifestEntry] = []
+    started = time.perf_counter()
+    own_world = world is None
+    world = world if world is not None else SimWorld(seed=seed)
+    try:
+        for index in progress(range(episodes)):
+            entries.append(_one(world, task, seeds[index], out_dir, planner, config, executor_factory, manifest))
+    finally:
+        if own_world:
+            world.close()
+    seconds = time.perf_counter() - started
+    kept = [e for e in entries if e.kept]
+    rejected: dict[str, int] = {}
+    for entry in entries:
+        if entry.reject_reason:
+            rejected[entry.reject_reason] = rejected.get(entry.reject_reason, 0) + 1
+    forces = [e.mean_contact_force_n for e in kept if e.mean_contact_force_n is not None]
+    return {"task": task, "episodes": episodes, "recorded": sum(e.bag is not None for e in entries),
+            "kept": len(kept), "kept_rate": round(len(kept) / episodes, 4), "rejected": dict(sorted(rejected.items())),
+            "mean_contact_force_n_kept": round(float(np.mean(forces)), 4) if forces else None,
+            "out": str(out_dir), "manifest": str(out_dir / MANIFEST),
+            "seconds_per_episode": round(seconds / episodes, 2)}
+
+
+def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
+         executor_factory: Callable[[Any], Any], manifest: Manifest) -> ManifestEntry:
+    eid = episode_id(task, seed)
+    started = time.perf_counter()
+    world.reset(task=task, seed=seed)
+    try:
+        plan = planner(world, seed)
+    except PlanFailed as error:
+        entry = ManifestEntry(eid, task, seed, None, False, judge(False, None, None, 0, 0, planned=False), False,
+                              None, 0, None, None, [], failure=str(error), seconds=time.perf_counter() - started)
+        manifest.add(entry)
+        return entry
+    skills = [s.skill for s in plan.steps]
+    try:
+        executor = executor_factory(world)
+    except Exception as error:  # noqa: BLE001 - e.g. a missing checkpoint: an entry, then the next episode
+        entry = ManifestEntry(eid, task, seed, None, False, judge(False, None, None, 0, 0, f"{error}"), False, None, 0,
+                              None, None, skills, failure=f"{type(error).__name__}: {error}",
+                              seconds=time.perf_counter() - started)
+        manifest.add(entry)
+        return entry
+    recording = record_episode(world, executor, plan, out_dir, eid, task, seed, config)
+    result = recording.result
+    success = bool(result.task_success) if result is not None else False
+    reason = judge(success, recording.mean_contact_force_n, recording.peak_contact_force_n,
+                   config.max_mean_contact_force_n, config.max_peak_contact_force_n, recording.error)
+    path = place_bag(out_dir, recording.bag_path, reason is None)
+    entry = ManifestEntry(
+        eid, task, seed, str(path.relative_to(out_dir)), reason is None, reason, success,
+        result.control_steps if result is not None else None, recording.steps, recording.mean_contact_force_n,
+        recording.peak_contact_force_n, skills,
+        failure=recording.error if recording.error else (result.failure if result is not None else None),
+        seconds=time.perf_counter() - started)
+    manifest.add(entry)
+    return entry

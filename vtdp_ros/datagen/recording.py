@@ -1,0 +1,293 @@
+"""Record one VASK episode as a rosbag2 (MCAP) while the PlanExecutor runs it in-process (no ROS graph).
+
+At every control step (``SimWorld.step``, 20 Hz sim time) the recorder writes, stamped with the sim time
+*before* the step (so observation and command of a step share one stamp: the (o_t, a_t) pair a policy learns):
+
+- /joint_states, /gripper/joint_states, TCP pose, F/T wrench (the sim cell's RobotState code path);
+- the commanded action: TwistStamped (tool0, m/s, rad/s) + the gripper's absolute width target (JointState),
+  the exact inverses of the sim cell's command conversions (twist_to_action, gripper_target_to_delta);
+- per GelSight pad: contact cloud (pad frame), contact wrench, pad pose (optionally the 32FC1 depth image);
+- the policy-ready clouds (visual 256 + tactile 128, base frame) from the TwinMerger core, with the merger
+  settings of the lockstep graph; the full D415 cloud every ``camera_points_every_n_steps`` (0 = never);
+
+once: the camera extrinsic, the plan (SkillPlan JSON) and the EpisodeEvent ``start``; per plan step the
+SkillStatus transitions (running -> succeeded / failed / aborted); at the end the EpisodeEvent ``end``
+(or ``abort`` when execution raised). The bag is always finished (closed + renamed atomically by
+EpisodeBag); nothing is left under ``.partial/`` unless the process itself dies.
+
+Hooks, from outside (executor.py is not changed): the world's ``step`` is wrapped on the instance (the
+executor's StepMeter then wraps this wrapper, and its ``close`` removes both), and the executor instance's
+``_run_step`` is wrapped for the skill transitions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from msgs_py import geometry, images, pointcloud2, semantic
+from msgs_py import topics as T
+from msgs_py.semantic import SkillPlan
+from msgs_py.stamps import seconds_to_ns
+from sim_bridge.config import config_dir
+from sim_bridge.config import load_yaml as load_sim_yaml
+from vtdp_ros.datagen.cdr import serialize
+from vtdp_ros.graph.bagging import EpisodeBag
+from vtdp_ros.graph.cell import SimCellCore
+from vtdp_ros.graph.cloud_ops import CropRegion
+from vtdp_ros.graph.config import load_safety, load_yaml
+from vtdp_ros.graph.merger import MergerSettings, TwinMerger
+from vtdp_ros.graph.safety import action_to_twist
+
+
+class DatagenConfigError(ValueError):
+    """config/datagen.yaml is missing a key or holds a bad value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DatagenConfig:
+    out_root: str
+    max_mean_contact_force_n: float
+    max_peak_contact_force_n: float
+    merger: MergerSettings
+    camera_points_every_n_steps: int
+    tactile_depth_images: bool
+    contact_threshold_n: float
+
+
+def load_datagen_config(path: Path | None = None) -> DatagenConfig:
+    path = path or config_dir() / "datagen.yaml"
+    data = load_yaml(path)
+    try:
+        flt, rec = data["filter"], data["recording"]
+        merger = load_yaml(rec["merger_graph"])["parameters"]["twin_merger"]
+        settings = MergerSettings(
+            CropRegion.from_lists(merger["crop_box_min_m"], merger["crop_box_max_m"], merger["gripper_radius_m"]),
+            int(merger["n_visual"]), int(merger["n_tactile"]), int(merger["prefilter_max_points"]),
+            float(merger["voxel_m"]))
+        threshold = float(load_sim_yaml(config_dir() / "skill_training.yaml")["defaults"]["contact_threshold_n"])
+        config = DatagenConfig(
+            out_root=str(data["out_root"]),
+            max_mean_contact_force_n=float(flt["max_mean_contact_force_n"]),
+            max_peak_contact_force_n=float(flt["max_peak_contact_force_n"]),
+            merger=settings, camera_points_every_n_steps=int(rec["camera_points_every_n_steps"]),
+            tactile_depth_images=bool(rec["tactile_depth_images"]), contact_threshold_n=threshold)
+    except KeyError as error:
+        raise DatagenConfigError(f"{Path(path).name}: missing key {error}") from None
+    if config.max_mean_contact_force_n <= 0 or config.max_peak_contact_force_n < config.max_mean_contact_force_n:
+        raise DatagenConfigError(f"{Path(path).name}: need 0 < max_mean_contact_force_n <= max_peak_contact_force_n")
+    if config.camera_points_every_n_steps < 0:
+        raise DatagenConfigError(f"{Path(path).name}: camera_points_every_n_steps must be >= 0")
+    return config
+
+
+def recorded_topics(config: DatagenConfig) -> dict[str, str]:
+    """Topic name -> ROS type of an episode bag (every one a contract topic)."""
+    specs = [T.JOINT_STATES, T.GRIPPER_STATE, T.TCP_POSE, T.FT_WRENCH, T.TWIST_CMD, T.GRIPPER_CMD,
+             T.POLICY_VISUAL, T.POLICY_TACTILE, T.CAMERA_EXTRINSICS, T.SKILL_PLAN, T.SKILL_STATUS, T.EPISODE_EVENTS]
+    for side in T.PAD_SIDES:
+        pads = T.pad_topics(side)
+        specs += [pads.points, pads.contact, pads.pose] + ([pads.depth] if config.tactile_depth_images else [])
+    if config.camera_points_every_n_steps:
+        specs.append(T.CAMERA_POINTS)
+    return {s.name: s.msg_type for s in specs}
+
+
+def per_step_topics(config: DatagenConfig) -> list[str]:
+    """Topics written exactly once per control step."""
+    skip = {T.CAMERA_EXTRINSICS.name, T.SKILL_PLAN.name, T.SKILL_STATUS.name, T.EPISODE_EVENTS.name,
+            T.CAMERA_POINTS.name}
+    return [name for name in recorded_topics(config) if name not in skip]
+
+
+@dataclasses.dataclass
+class Recording:
+    """What one recorded episode left: the finished bag and the figures the filter needs."""
+
+    episode_id: str
+    bag_path: Path | None
+    steps: int                                  # control steps recorded (= messages per per-step topic)
+    contact_forces_n: list[float]               # both pads' normal forces over contact periods (recorded steps)
+    result: Any = None                          # the executor's EpisodeResult (None when execution raised)
+    error: str | None = None
+    seconds: float = 0.0
+    counts: dict[str, int] = dataclasses.field(default_factory=dict)
+
+    @property
+    def mean_contact_force_n(self) -> float | None:
+        return float(np.mean(self.contact_forces_n)) if self.contact_forces_n else None
+
+    @property
+    def peak_contact_force_n(self) -> float | None:
+        return float(np.max(self.contact_forces_n)) if self.contact_forces_n else None
+
+
+class EpisodeRecorder:
+    """Writes the contract topics of one episode into an EpisodeBag while the world steps."""
+
+    def __init__(self, world: Any, bag: EpisodeBag, config: DatagenConfig) -> None:
+        self.world = world
+        self.bag = bag
+        self.config = config
+        self.core = SimCellCore(world, load_safety(), "lockstep")  # the sim cell's state / sensor code paths
+        self.merger = TwinMerger(config.merger)
+        self._types = recorded_topics(config)
+        self.steps = 0
+        self.forces: list[float] = []
+        self.plan_id = ""
+        self._extrinsic: np.ndarray | None = None
+        self._step_fn: Callable[[np.ndarray], Any] | None = None
+
+    # ---- time and writing ----
+    def now_ns(self) -> int:
+        return seconds_to_ns(float(self.world.sim_time_s))
+
+    def _write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        self.bag.write(topic, stamp_ns, serialize(msg, self._types[topic]))
+
+    # ---- the world hook ----
+    def install(self) -> None:
+        original = self.world.step
+
+        def step(action: np.ndarray) -> Any:
+            self.record_step(np.asarray(action, float))
+            return original(action)
+
+        self._step_fn = step
+        self.world.step = step
+
+    def uninstall(self) -> None:
+        if self._step_fn is not None and self.world.__dict__.get("step") is self._step_fn:
+            del self.world.step
+        self._step_fn = None
+
+    def record_step(self, action: np.ndarray) -> None:
+        """Observation of the current state + the command about to be executed, one stamp."""
+        stamp = self.now_ns()
+        state = self.core.robot_state()
+        self._write(T.JOINT_STATES.name, stamp, geometry.joint_state_to_msg(
+            state.joint_names, state.joint_positions_rad, state.joint_velocities_rad_s, stamp_ns=stamp))
+        self._write(T.GRIPPER_STATE.name, stamp,
+                    geometry.joint_state_to_msg([T.GRIPPER_JOINT], [state.gripper_width_m], stamp_ns=stamp))
+        self._write(T.TCP_POSE.name, stamp,
+                    geometry.pose_to_msg(state.tcp_position_m, state.tcp_quat_xyzw, T.BASE_FRAME, stamp))
+        self._write(T.FT_WRENCH.name, stamp,
+                    geometry.wrench_to_msg(state.force_tool0_n, state.torque_tool0_nm, T.TOOL0_FRAME, stamp))
+        # the command: the inverse of what sim_robot_node does with TwistStamped + gripper width target
+        linear, angular = action_to_twist(action[:6], self.core.control_dt_s, self.core.tcp_offset_m)
+        self._write(T.TWIST_CMD.name, stamp, geometry.twist_to_msg(linear, angular, T.TOOL0_FRAME, stamp))
+        target = float(self.world.robot.target_gripper_width_m()) + float(action[6])
+        self._write(T.GRIPPER_CMD.name, stamp, geometry.joint_state_to_msg([T.GRIPPER_JOINT], [target], stamp_ns=stamp))
+        self.merger.set_tcp(state.tcp_position_m)
+        merged = None
+        for reading in self.core.tactile():
+            side, frame = reading.pad_name, T.pad_frame(reading.pad_name)
+            pads = T.pad_topics(side)
+            self._write(pads.points.name, stamp, pointcloud2.xyz_to_msg(reading.points_pad, frame, stamp))
+            self._write(pads.contact.name, stamp, geometry.contact_to_wrench_msg(
+                reading.normal_force_n, reading.shear_force_n, reading.torque_nm, frame, stamp))
+            position, quat = reading.pad_pose_base
+            self._write(pads.pose.name, stamp, geometry.pose_to_msg(position, quat, T.BASE_FRAME, stamp))
+            if self.config.tactile_depth_images:
+                self._write(pads.depth.name, stamp,
+                            images.image_to_msg(reading.depth_image.astype("float32"), "32FC1", frame, stamp))
+            if float(reading.normal_force_n) > self.config.contact_threshold_n:
+                self.forces.append(float(reading.normal_force_n))
+            self.merger.set_pad_pose(side, position, quat, stamp)
+            merged = self.merger.add_pad_points(side, stamp, reading.points_pad)
+        if merged is None:
+            raise RuntimeError(f"tactile merge incomplete at step {self.steps} (pads: {self.world.robot.pad_names})")
+        self._write(T.POLICY_TACTILE.name, stamp, pointcloud2.xyz_to_msg(merged, T.BASE_FRAME, stamp))
+        frame_ = self.core.capture_camera()
+        if self._extrinsic is None or not np.array_equal(self._extrinsic, frame_.T_base_camera):
+            self._extrinsic = frame_.T_base_camera.copy()
+            quat = Rotation.from_matrix(frame_.T_base_camera[:3, :3]).as_quat()
+            self._write(T.CAMERA_EXTRINSICS.name, stamp,
+                        geometry.pose_to_msg(frame_.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
+            self.merger.set_camera_pose(frame_.T_base_camera[:3, 3], quat)
+        visual = self.merger.visual(frame_.points_camera, seed=stamp % (2**32))
+        self._write(T.POLICY_VISUAL.name, stamp, pointcloud2.xyz_to_msg(visual, T.BASE_FRAME, stamp))
+        every = self.config.camera_points_every_n_steps
+        if every and self.steps % every == 0:
+            valid = frame_.depth_mm.reshape(-1) > 0
+            rgb = frame_.rgb.reshape(-1, 3)[valid]
+            self._write(T.CAMERA_POINTS.name, stamp, pointcloud2.xyz_fields_to_msg(
+                frame_.points_camera, {"rgb": pointcloud2.pack_rgb(rgb)}, T.CAMERA_DEPTH_FRAME, stamp))
+        self.steps += 1
+
+    # ---- semantic messages ----
+    def event(self, event: semantic.EpisodeEvent) -> None:
+        self._write(T.EPISODE_EVENTS.name, self.now_ns(), semantic.encode(event))
+
+    def plan(self, plan: SkillPlan) -> None:
+        self.plan_id = plan.plan_id
+        self._write(T.SKILL_PLAN.name, self.now_ns(), semantic.encode(plan))
+
+    def status(self, index: int, skill: str, state: str, message: str = "") -> None:
+        status = semantic.SkillStatus(self.plan_id, index, skill, state, message)  # type: ignore[arg-type]
+        self._write(T.SKILL_STATUS.name, self.now_ns(), semantic.encode(status))
+
+    def wrap_executor(self, executor: Any) -> None:
+        """Per plan step: ``running`` before, ``succeeded`` / ``failed`` (records' outcomes) after."""
+        original = executor._run_step
+
+        def run_step(index: int, step: Any, meter: Any) -> Any:
+            self.status(index, step.skill, "running")
+            try:
+                records = original(index, step, meter)
+            except Exception as error:
+                self.status(index, step.skill, "aborted", f"{type(error).__name__}: {error}")
+                raise
+            outcomes = [{"skill": r.skill, "outcome": r.outcome, "steps": r.steps} for r in records]
+            failed = any(r.outcome != "success" for r in records)
+            self.status(index, step.skill, "failed" if failed else "succeeded", json.dumps(outcomes))
+            return records
+
+        executor._run_step = run_step
+
+
+def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, episode_id: str, task: str,
+                   seed: int, config: DatagenConfig) -> Recording:
+    """Execute ``plan`` with ``executor`` (on ``world``, scene already reset) and record it into
+    ``out_dir/<episode_id>`` (finished bag). An exception from execution is caught: the bag gets an
+    ``abort`` event and is finished all the same; the Recording carries the error."""
+    started = time.perf_counter()
+    bag = EpisodeBag(out_dir, episode_id, recorded_topics(config))
+    recorder = EpisodeRecorder(world, bag, config)
+    result, error = None, None
+    try:
+        recorder.event(semantic.EpisodeEvent("start", episode_id, task=task, seed=int(seed),
+                                             info={"plan_id": plan.plan_id}))
+        recorder.plan(plan)
+        recorder.wrap_executor(executor)
+        recorder.install()
+        try:
+            result = executor.execute(plan)
+        finally:
+            recorder.uninstall()
+        if result is not None:
+            for record in result.records:
+                if record.outcome == "not_run":
+                    recorder.status(record.index, record.skill, "aborted", "not run: an earlier plan step failed")
+        forces = recorder.forces
+        recorder.event(semantic.EpisodeEvent(
+            "end", episode_id, task=task, seed=int(seed), success=bool(result.task_success),
+            info={"failure": result.failure, "control_steps": result.control_steps, "recorded_steps": recorder.steps,
+                  "mean_contact_force_n": float(np.mean(forces)) if forces else None,
+                  "peak_contact_force_n": float(np.max(forces)) if forces else None}))
+    except Exception as exc:  # noqa: BLE001 - any failure of one episode is recorded, not fatal
+        error = f"{type(exc).__name__}: {exc}"
+        recorder.event(semantic.EpisodeEvent("abort", episode_id, task=task, seed=int(seed), info={"error": error}))
+    path = bag.finish()
+    partial_root = Path(out_dir) / ".partial"
+    if partial_root.is_dir() and not any(partial_root.iterdir()):
+        partial_root.rmdir()
+    return Recording(episode_id, path, recorder.steps, list(recorder.forces), result, error,
+                     time.perf_counter() - started, dict(bag.counts))
