@@ -11,17 +11,18 @@ filter:
   # without F_p runs at 8.4 N. 5.0 N keeps every episode done at F_p force levels (the highest F_p mean,
   # 4.3 N, plus ~15% margin) and rejects squeezing executions at no-F_p levels.
   max_mean_contact_force_n: 5.0
-  # Peak: the F_p p95 is 6 N; single-step peaks sit above it when an object is seated or a block is put
-  # down (measured on OS/CP loopback runs: successful F_p episodes peak at ~6-10 N). 12 N (twice the F_p
-  # p95) rejects hard impacts/squeezes while keeping ordinary seating transients.
-  max_peak_contact_force_n: 12.0
+  # Peak (largest single-step pad normal force): the F_p p95 is 4.4-6 N; single-step peaks sit above it when an
+  # object is seated or put down. Measured (vtdp datagen --loopback, 10 episodes each): successful OS/CP
+  # episodes peak at 4.9-8.2 N. 10 N (~1.7x the F_p p95) keeps those and rejects hard squeezes / impacts.
+  max_peak_contact_force_n: 10.0
 
 recording:
   # The twin merger's settings (crop box, 256 visual + 128 tactile points) are read from this graph config's
   # twin_merger parameters, so the recorded policy clouds are the merge the policy sees in the lockstep graph.
   merger_graph: config/graphs/sim_lockstep.yaml
-  # The full D415 cloud (~88k points, ~1.4 MB a message) every step would make a 300-step episode ~400 MB;
-  # the merged policy clouds are recorded every step, the full cloud every N control steps (0 = never).
+  # The merged policy clouds are recorded every step; the full D415 cloud (~88k points x,y,z,rgb, 1.4 MB a
+  # message) every N control steps (0 = never). Measured on a 130-step OS episode: N=0 1.8 MB, 6.8 s;
+  # N=20 (1 Hz) 12 MB, 7.7 s; N=1 177 MB, 9.8 s. The policy needs only the merged clouds: default off.
   camera_points_every_n_steps: 0
   # GelSight 32FC1 penetration depth images per pad and step (the pad clouds carry the same contact).
   tactile_depth_images: false

@@ -12,10 +12,10 @@ from vtdp_ros.datagen.recording import DatagenConfigError, load_datagen_config
 
 @pytest.mark.parametrize(("success", "mean", "peak", "error", "planned", "expected"), [
     (True, 3.0, 6.0, None, True, None),
-    (True, 5.0, 12.0, None, True, None),                 # thresholds are inclusive
+    (True, 5.0, 10.0, None, True, None),                 # thresholds are inclusive
     (False, 3.0, 6.0, None, True, F.TASK_FAILED),
     (True, 5.1, 6.0, None, True, F.MEAN_FORCE),
-    (True, 3.0, 12.5, None, True, F.PEAK_FORCE),
+    (True, 3.0, 10.5, None, True, F.PEAK_FORCE),
     (True, 8.4, 20.0, None, True, F.MEAN_FORCE),         # mean checked before peak
     (False, 8.4, 20.0, None, True, F.TASK_FAILED),       # success checked before force
     (True, None, None, None, True, F.NO_CONTACT),
@@ -23,7 +23,7 @@ from vtdp_ros.datagen.recording import DatagenConfigError, load_datagen_config
     (False, None, None, None, False, F.PLAN_FAILED),
 ])
 def test_judge(success, mean, peak, error, planned, expected):
-    assert F.judge(success, mean, peak, 5.0, 12.0, error, planned) == expected
+    assert F.judge(success, mean, peak, 5.0, 10.0, error, planned) == expected
 
 
 def _entry(eid: str, kept: bool, reason: str | None, bag: str | None = None) -> F.ManifestEntry:
@@ -58,7 +58,7 @@ def test_place_bag(tmp_path):
 
 def test_config_defaults_and_checks(tmp_path):
     config = load_datagen_config()
-    assert config.max_mean_contact_force_n == 5.0 and config.max_peak_contact_force_n == 12.0
+    assert config.max_mean_contact_force_n == 5.0 and config.max_peak_contact_force_n == 10.0
     assert config.merger.n_visual == 256 and config.merger.n_tactile == 128
     bad = tmp_path / "datagen.yaml"
     bad.write_text("out_root: x\nfilter: {max_mean_contact_force_n: 5}\nrecording: {}\n")

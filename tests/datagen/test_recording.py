@@ -153,3 +153,29 @@ def test_existing_bag_is_refused(recorded, world):
     out, config, _ = recorded
     with pytest.raises(FileExistsError):
         generate("OS", 1, 0, out, lambda w, s: OS_PLAN, config, lambda w: PlanExecutor(w, w.task), world=world)
+
+
+def test_optional_camera_cloud_and_depth_images(world, tmp_path, monkeypatch):
+    """camera_points_every_n_steps / tactile_depth_images add those topics (a 7-step episode: it crashes)."""
+    import dataclasses
+
+    original, calls = SimWorld.step, {"n": 0}
+
+    def failing_step(self, action):
+        calls["n"] += 1
+        if calls["n"] > 6:
+            raise RuntimeError("stop")
+        return original(self, action)
+
+    def planner(w, s):
+        monkeypatch.setattr(SimWorld, "step", failing_step)
+        return OS_PLAN
+
+    config = dataclasses.replace(load_datagen_config(), camera_points_every_n_steps=4, tactile_depth_images=True)
+    generate("OS", 1, 4, tmp_path, planner, config, lambda w: PlanExecutor(w, w.task), world=world)
+    entry = json.loads((tmp_path / MANIFEST).read_text())["episodes"][0]
+    messages = _read(tmp_path / entry["bag"])
+    clouds = [m for topic, _, _, m in messages if topic == T.CAMERA_POINTS.name]
+    assert len(clouds) == 2 and clouds[0].width > 10_000 and clouds[0].header.frame_id == T.CAMERA_DEPTH_FRAME
+    depth = [m for topic, _, _, m in messages if topic == T.pad_topics("right").depth.name]
+    assert len(depth) == entry["recorded_steps"] == 7 and depth[0].encoding == "32FC1"  # the 7th command raised
