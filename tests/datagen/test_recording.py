@@ -179,3 +179,23 @@ def test_optional_camera_cloud_and_depth_images(world, tmp_path, monkeypatch):
     assert len(clouds) == 2 and clouds[0].width > 10_000 and clouds[0].header.frame_id == T.CAMERA_DEPTH_FRAME
     depth = [m for topic, _, _, m in messages if topic == T.pad_topics("right").depth.name]
     assert len(depth) == entry["recorded_steps"] == 7 and depth[0].encoding == "32FC1"  # the 7th command raised
+
+
+def test_interrupt_finishes_the_bag_and_propagates(world, tmp_path, monkeypatch):
+    original = SimWorld.step
+
+    def interrupted_step(self, action):
+        raise KeyboardInterrupt
+
+    def planner(w, s):
+        monkeypatch.setattr(SimWorld, "step", interrupted_step)
+        return OS_PLAN
+
+    with pytest.raises(KeyboardInterrupt):
+        generate("OS", 1, 5, tmp_path, planner, load_datagen_config(), lambda w: PlanExecutor(w, w.task), world=world)
+    monkeypatch.setattr(SimWorld, "step", original)
+    assert (tmp_path / REJECTED_DIR / "OS_seed00005" / "metadata.yaml").is_file()
+    assert not (tmp_path / ".partial").exists()
+    events = [json.loads(m.data)["event"] for topic, _, _, m in _read(tmp_path / REJECTED_DIR / "OS_seed00005")
+              if topic == T.EPISODE_EVENTS.name]
+    assert events == ["start", "abort"]

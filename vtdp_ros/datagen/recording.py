@@ -169,7 +169,8 @@ class EpisodeRecorder:
         self._step_fn = None
 
     def record_step(self, action: np.ndarray) -> None:
-        """Observation of the current state + the command about to be executed, one stamp."""
+        """Observation of the current state + the command about to be executed, one stamp (recorded before the
+        step runs: a step whose execution raises is in the bag)."""
         stamp = self.now_ns()
         state = self.core.robot_state()
         self._write(T.JOINT_STATES.name, stamp, geometry.joint_state_to_msg(
@@ -282,12 +283,22 @@ def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, ep
             info={"failure": result.failure, "control_steps": result.control_steps, "recorded_steps": recorder.steps,
                   "mean_contact_force_n": float(np.mean(forces)) if forces else None,
                   "peak_contact_force_n": float(np.max(forces)) if forces else None}))
-    except Exception as exc:  # noqa: BLE001 - any failure of one episode is recorded, not fatal
+    except BaseException as exc:  # noqa: BLE001 - any failure of one episode is recorded, not fatal
         error = f"{type(exc).__name__}: {exc}"
         recorder.event(semantic.EpisodeEvent("abort", episode_id, task=task, seed=int(seed), info={"error": error}))
+        if not isinstance(exc, Exception):  # Ctrl-C / exit: finish the bag, put it with the rejected ones, stop
+            rejected = Path(out_dir) / "rejected" / episode_id
+            rejected.parent.mkdir(parents=True, exist_ok=True)
+            bag.finish().rename(rejected)
+            _drop_empty_partial(out_dir)
+            raise
     path = bag.finish()
+    _drop_empty_partial(out_dir)
+    return Recording(episode_id, path, recorder.steps, list(recorder.forces), result, error,
+                     time.perf_counter() - started, dict(bag.counts))
+
+
+def _drop_empty_partial(out_dir: Path) -> None:
     partial_root = Path(out_dir) / ".partial"
     if partial_root.is_dir() and not any(partial_root.iterdir()):
         partial_root.rmdir()
-    return Recording(episode_id, path, recorder.steps, list(recorder.forces), result, error,
-                     time.perf_counter() - started, dict(bag.counts))
