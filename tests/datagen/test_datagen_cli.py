@@ -31,3 +31,10 @@ def test_cli_rejects_bad_episodes():
     proc = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--episodes", "0"],
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "episodes" in proc.stderr
+
+
+def test_cli_refuses_to_overwrite(tmp_path):
+    (tmp_path / "rejected" / "OS_seed00000").mkdir(parents=True)
+    proc = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--loopback",
+                           "--out", str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "exists already" in proc.stderr, proc.stderr[-1000:]

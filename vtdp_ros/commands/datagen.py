@@ -78,6 +78,9 @@ def _datagen(args: argparse.Namespace) -> int:
             figures = generate(args.task, args.episodes, args.seed, out, planner, config,
                                lambda world: PlanExecutor(world, world.task, executor_config, args.models_dir),
                                progress)
+        except FileExistsError as error:
+            print(f"vtdp datagen: error: {error}", file=sys.stderr)
+            return 2
         except PlanningFailedError as error:
             print(f"vtdp datagen: error: cannot reach the VLM at {vask.vlm.base_url}/chat/completions: "
                   f"{error.__cause__}\n  Start an OpenAI-compatible vision server there, point vlm.base_url in "
