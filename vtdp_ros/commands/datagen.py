@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from vtdp_ros.commands.vask import add_endpoint_arguments, endpoint_error_message, planner_endpoint
+
 TASKS = ["OS", "OP", "CP", "PB"]
 
 
@@ -25,10 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: <out_root>/<task>)")
     parser.add_argument("--instruction", default="", help="default: the task's config instruction")
-    parser.add_argument("--loopback", action="store_true",
-                        help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
-    parser.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
-    parser.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    add_endpoint_arguments(parser)
     parser.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
     parser.add_argument("--config", type=Path, default=None, help="datagen config (default: config/datagen.yaml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -42,10 +41,9 @@ def _datagen(args: argparse.Namespace) -> int:
     from vtdp_ros.datagen.generate import PlanFailed, generate
     from vtdp_ros.datagen.recording import load_datagen_config
     from vtdp_ros.planner.knowledge_base import load_vask_config
-    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
-    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import PlanningFailedError, plan_task
-    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError
+    from vtdp_ros.planner.vlm_client import VLMConnectionError
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
     from vtdp_ros.skills.library import load_skill_library
 
@@ -54,14 +52,9 @@ def _datagen(args: argparse.Namespace) -> int:
     config = load_datagen_config(args.config)
     out = args.out if args.out is not None else Path(config.out_root) / args.task
     instruction = task_instruction(args.task, args.instruction)
-    vask, library = load_vask_config(), load_skill_library()
+    library = load_skill_library()
     executor_config = load_executor_config()
-    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
-    try:
-        changes = {"base_url": server.base_url, "model": server.model} if server else {}
-        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
-        vask = with_endpoint(vask, **changes)
-        client = ChatCompletionsClient.from_endpoint(vask.vlm)
+    with planner_endpoint(args, load_vask_config()) as (vask, client, loopback):
 
         def planner(world: Any, seed: int) -> Any:
             try:
@@ -82,14 +75,9 @@ def _datagen(args: argparse.Namespace) -> int:
             print(f"vtdp datagen: error: {error}", file=sys.stderr)
             return 2
         except PlanningFailedError as error:
-            print(f"vtdp datagen: error: cannot reach the VLM at {vask.vlm.base_url}/chat/completions: "
-                  f"{error.__cause__}\n  Start an OpenAI-compatible vision server there, point vlm.base_url in "
-                  "config/vask.yaml (or --base-url) at one, or add --loopback.", file=sys.stderr)
+            print(endpoint_error_message("datagen", vask, error.__cause__), file=sys.stderr)
             return 2
-    finally:
-        if server is not None:
-            server.close()
-    figures["planner"] = {"base_url": vask.vlm.base_url, "model": vask.vlm.model, "loopback": server is not None}
+    figures["planner"] = {"base_url": vask.vlm.base_url, "model": vask.vlm.model, "loopback": loopback}
     print(json.dumps(figures) if args.json else _text(figures))
     return 0
 

@@ -9,8 +9,10 @@ simulated D415 with the textured TinyRenderer view (sim_bridge.tasks.render.rend
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,10 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plan.add_argument("--instruction", default="", help="default: the task's config instruction")
     plan.add_argument("--seed", type=int, default=0, help="scene seed for the rendered image")
     plan.add_argument("--image", type=Path, default=None, help="an RGB scene image (PNG) instead of the simulator")
-    plan.add_argument("--loopback", action="store_true",
-                      help="answer with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
-    plan.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
-    plan.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    add_endpoint_arguments(plan)
     plan.add_argument("--json", action="store_true", help="print one JSON object")
     plan.set_defaults(func=_plan)
 
@@ -38,16 +37,55 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--episodes", type=int, default=1)
     run.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
     run.add_argument("--instruction", default="", help="default: the task's config instruction")
-    run.add_argument("--loopback", action="store_true",
-                     help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
-    run.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
-    run.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+    add_endpoint_arguments(run)
     run.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
     run.add_argument("--executor-config", type=Path, default=None,
                      help="executor binding config (default: config/executor.yaml); for ablations")
     run.add_argument("--episodes-out", type=Path, default=None, help="write every episode's step records (JSON)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_run)
+
+
+def add_endpoint_arguments(parser: argparse.ArgumentParser) -> None:
+    """--loopback / --base-url / --model, shared by every command that talks to the VLM."""
+    parser.add_argument("--loopback", action="store_true",
+                        help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
+    parser.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
+    parser.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+
+
+@contextlib.contextmanager
+def planner_endpoint(args: argparse.Namespace, config: Any) -> Iterator[tuple[Any, Any, bool]]:
+    """(config with the endpoint applied, its ChatCompletionsClient, loopback?) for the command's arguments.
+
+    With --loopback the local keyword planner (a rule table, not a VLM) is served for the duration.
+    """
+    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
+    from vtdp_ros.planner.service import with_endpoint
+    from vtdp_ros.planner.vlm_client import ChatCompletionsClient
+
+    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
+    try:
+        if server is not None:
+            changes = {"base_url": server.base_url, "model": server.model}
+        else:
+            changes = {k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v}
+        config = with_endpoint(config, **changes)
+        yield config, ChatCompletionsClient.from_endpoint(config.vlm), server is not None
+    finally:
+        if server is not None:
+            server.close()
+
+
+def endpoint_error_message(command: str, config: Any, cause: BaseException) -> str:
+    """The error text for a VLM that cannot be reached (or fails), with how to get going."""
+    from vtdp_ros.planner.vlm_client import VLMConnectionError
+
+    what = "cannot reach the VLM at" if isinstance(cause, VLMConnectionError) else "the VLM failed at"
+    return (f"vtdp {command}: error: {what} {config.vlm.base_url}/chat/completions: {cause}\n"
+            "  Start an OpenAI-compatible vision server there, point vlm.base_url in config/vask.yaml "
+            "(or --base-url) at one, or add --loopback to plan with the local keyword planner "
+            "(a rule table, not a VLM).")
 
 
 def scene_rgb(task: str, seed: int):  # noqa: ANN201 - numpy array
@@ -78,39 +116,25 @@ def read_rgb(path: Path):  # noqa: ANN201 - numpy array
 
 def _plan(args: argparse.Namespace) -> int:
     from vtdp_ros.planner.knowledge_base import load_vask_config
-    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
-    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import PlanningFailedError, plan_task
-    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError, VLMError
+    from vtdp_ros.planner.vlm_client import VLMError
     from vtdp_ros.skills.library import load_skill_library
 
     instruction = task_instruction(args.task, args.instruction)
     rgb = read_rgb(args.image) if args.image is not None else scene_rgb(args.task, args.seed)
-    config, library = load_vask_config(), load_skill_library()
-    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
-    try:
-        changes = {"base_url": server.base_url, "model": server.model} if server else {}
-        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
-        config = with_endpoint(config, **changes)
-        client = ChatCompletionsClient.from_endpoint(config.vlm)
+    library = load_skill_library()
+    with planner_endpoint(args, load_vask_config()) as (config, client, loopback):
         try:
             result = plan_task(instruction, rgb, client, library, config, task=args.task)
         except PlanningFailedError as error:
-            url, cause = f"{config.vlm.base_url}/chat/completions", error.__cause__
-            if isinstance(cause, VLMError):
-                what = "cannot reach the VLM at" if isinstance(cause, VLMConnectionError) else "the VLM failed at"
-                print(f"vtdp vask plan: error: {what} {url}: {cause}\n"
-                      "  Start an OpenAI-compatible vision server there, point vlm.base_url in config/vask.yaml "
-                      "(or --base-url) at one, or add --loopback to plan with the local keyword planner "
-                      "(a rule table, not a VLM).", file=sys.stderr)
+            if isinstance(error.__cause__, VLMError):
+                print(endpoint_error_message("vask plan", config, error.__cause__), file=sys.stderr)
             else:
-                print(f"vtdp vask plan: error: no valid plan for task {args.task} from {url}: {error}",
-                      file=sys.stderr)
+                print(f"vtdp vask plan: error: no valid plan for task {args.task} from "
+                      f"{config.vlm.base_url}/chat/completions: {error}", file=sys.stderr)
             return 2
-    finally:
-        if server is not None:
-            server.close()
-    report = _report(args.task, result, config.vlm.base_url, config.vlm.model, server is not None)
+    report = _report(args.task, result, config.vlm.base_url, config.vlm.model, loopback)
     print(json.dumps(report) if args.json else _text(report))
     return 0
 
@@ -141,25 +165,19 @@ def _run(args: argparse.Namespace) -> int:
 
     from sim_bridge.world import SimWorld
     from vtdp_ros.planner.knowledge_base import load_vask_config
-    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
-    from vtdp_ros.planner.service import task_instruction, with_endpoint
+    from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import PlanningFailedError, plan_task
-    from vtdp_ros.planner.vlm_client import ChatCompletionsClient, VLMConnectionError
+    from vtdp_ros.planner.vlm_client import VLMConnectionError
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config, summarize
     from vtdp_ros.skills.library import load_skill_library
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     instruction = task_instruction(args.task, args.instruction)
-    config, library = load_vask_config(), load_skill_library()
+    library = load_skill_library()
     executor_config = load_executor_config(args.executor_config)
-    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
     episodes: list[dict[str, Any]] = []
-    try:
-        changes = {"base_url": server.base_url, "model": server.model} if server else {}
-        changes.update({k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v and not server})
-        config = with_endpoint(config, **changes)
-        client = ChatCompletionsClient.from_endpoint(config.vlm)
+    with planner_endpoint(args, load_vask_config()) as (config, client, loopback):
         with SimWorld(seed=args.seed) as world:
             for episode in tqdm(range(args.episodes), desc=f"vask run {args.task}", unit="ep", file=sys.stderr):
                 seed = args.seed + episode
@@ -169,10 +187,7 @@ def _run(args: argparse.Namespace) -> int:
                     result = plan_task(instruction, rgb, client, library, config, task=args.task)
                 except PlanningFailedError as error:
                     if isinstance(error.__cause__, VLMConnectionError):
-                        print(f"vtdp vask run: error: cannot reach the VLM at {config.vlm.base_url}/chat/completions: "
-                              f"{error.__cause__}\n  Start an OpenAI-compatible vision server there, point "
-                              "vlm.base_url in config/vask.yaml (or --base-url) at one, or add --loopback.",
-                              file=sys.stderr)
+                        print(endpoint_error_message("vask run", config, error.__cause__), file=sys.stderr)
                         return 2
                     episodes.append({"seed": seed, "planned": False, "result": None, "failure": "plan_failed",
                                      "plan_error": str(error)})
@@ -181,11 +196,8 @@ def _run(args: argparse.Namespace) -> int:
                 outcome = executor.execute(result.plan)
                 episodes.append({"seed": seed, "planned": True, "result": outcome, "failure": outcome.failure,
                                  "plan": [{"skill": s.skill, "params": s.params} for s in result.plan.steps]})
-    finally:
-        if server is not None:
-            server.close()
     figures = summarize(args.task, episodes)
-    figures["planner"] = {"base_url": config.vlm.base_url, "model": config.vlm.model, "loopback": server is not None}
+    figures["planner"] = {"base_url": config.vlm.base_url, "model": config.vlm.model, "loopback": loopback}
     figures["seeds"] = [args.seed, args.seed + args.episodes - 1]
     if args.episodes_out is not None:
         args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
