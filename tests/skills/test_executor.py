@@ -15,7 +15,7 @@ from msgs_py.semantic import SkillPlan, SkillStep
 from sim_bridge.tasks.cabinet_place import object_inside_drawer
 from sim_bridge.world import SimWorld
 from vtdp_ros.skills.checkpoints import CheckpointError, load_policy
-from vtdp_ros.skills.executor import APPROACH, PlanBindingError, PlanExecutor, bound_skill_env
+from vtdp_ros.skills.executor import APPROACH, ExecutionObserver, PlanBindingError, PlanExecutor, bound_skill_env
 
 REPO = Path(__file__).resolve().parents[2]
 OS_PLAN = [SkillStep("grasp", {"target_object": "block"}), SkillStep("move", {"target_object": "platform"}),
@@ -103,6 +103,30 @@ def test_executor_runs_the_os_plan_and_records_every_step(os_world):
     assert result.task_success and os_world.task.success() and result.failure is None
     assert "step" not in os_world.__dict__  # the step meter gave SimWorld.step back
     json.dumps(result.to_dict())
+
+
+class _CountingObserver(ExecutionObserver):
+    def __init__(self) -> None:
+        self.actions: list[np.ndarray] = []
+        self.events: list[tuple[str, int, str]] = []
+
+    def before_control_step(self, action: np.ndarray) -> None:
+        self.actions.append(action)
+
+    def skill_started(self, index, step) -> None:
+        self.events.append(("started", index, step.skill))
+
+    def skill_finished(self, index, step, records) -> None:
+        self.events.append(("finished", index, step.skill))
+
+
+def test_observer_sees_every_command_and_every_skill_transition(os_world):
+    observer = _CountingObserver()
+    result = PlanExecutor(os_world).execute(_plan(OS_PLAN), observer=observer)
+    # Every command the world executed, scripted approach, primitive and settle steps included, in order.
+    assert len(observer.actions) == result.control_steps + result.settle_steps
+    assert all(a.shape == (7,) and np.all(np.isfinite(a)) for a in observer.actions)
+    assert observer.events == [(kind, i, s.skill) for i, s in enumerate(OS_PLAN) for kind in ("started", "finished")]
 
 
 def test_unknown_target_object_is_named_and_nothing_moves(os_world):

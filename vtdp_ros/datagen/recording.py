@@ -15,9 +15,9 @@ SkillStatus transitions (running -> succeeded / failed / aborted); at the end th
 (or ``abort`` when execution raised). The bag is always finished (closed + renamed atomically by
 EpisodeBag); nothing is left under ``.partial/`` unless the process itself dies.
 
-Hooks, from outside (executor.py is not changed): the world's ``step`` is wrapped on the instance (the
-executor's StepMeter then wraps this wrapper, and its ``close`` removes both), and the executor instance's
-``_run_step`` is wrapped for the skill transitions.
+The recorder is the executor's ExecutionObserver: ``before_control_step`` sees every command the world is
+about to execute (skills, the Open primitive, the scripted approach, settle steps), and the skill hooks give
+the transitions.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +44,7 @@ from vtdp_ros.graph.cloud_ops import CropRegion
 from vtdp_ros.graph.config import load_safety, load_yaml
 from vtdp_ros.graph.merger import MergerSettings, TwinMerger
 from vtdp_ros.graph.safety import action_to_twist
+from vtdp_ros.skills.executor import ExecutionObserver
 
 
 class DatagenConfigError(ValueError):
@@ -129,7 +129,7 @@ class Recording:
         return float(np.max(self.contact_forces_n)) if self.contact_forces_n else None
 
 
-class EpisodeRecorder:
+class EpisodeRecorder(ExecutionObserver):
     """Writes the contract topics of one episode into an EpisodeBag while the world steps."""
 
     def __init__(self, world: Any, bag: EpisodeBag, config: DatagenConfig) -> None:
@@ -143,7 +143,6 @@ class EpisodeRecorder:
         self.forces: list[float] = []
         self.plan_id = ""
         self._extrinsic: np.ndarray | None = None
-        self._step_fn: Callable[[np.ndarray], Any] | None = None
 
     # ---- time and writing ----
     def now_ns(self) -> int:
@@ -152,21 +151,21 @@ class EpisodeRecorder:
     def _write(self, topic: str, stamp_ns: int, msg: Any) -> None:
         self.bag.write(topic, stamp_ns, serialize(msg, self._types[topic]))
 
-    # ---- the world hook ----
-    def install(self) -> None:
-        original = self.world.step
+    # ---- the executor hooks ----
+    def before_control_step(self, action: np.ndarray) -> None:
+        self.record_step(np.asarray(action, float))
 
-        def step(action: np.ndarray) -> Any:
-            self.record_step(np.asarray(action, float))
-            return original(action)
+    def skill_started(self, index: int, step: Any) -> None:
+        self.status(index, step.skill, "running")
 
-        self._step_fn = step
-        self.world.step = step
+    def skill_finished(self, index: int, step: Any, records: list[Any]) -> None:
+        """``succeeded`` / ``failed`` with the records' outcomes (the scripted helper's included)."""
+        outcomes = [{"skill": r.skill, "outcome": r.outcome, "steps": r.steps} for r in records]
+        failed = any(r.outcome != "success" for r in records)
+        self.status(index, step.skill, "failed" if failed else "succeeded", json.dumps(outcomes))
 
-    def uninstall(self) -> None:
-        if self._step_fn is not None and self.world.__dict__.get("step") is self._step_fn:
-            del self.world.step
-        self._step_fn = None
+    def skill_aborted(self, index: int, step: Any, error: BaseException) -> None:
+        self.status(index, step.skill, "aborted", f"{type(error).__name__}: {error}")
 
     def record_step(self, action: np.ndarray) -> None:
         """Observation of the current state + the command about to be executed, one stamp (recorded before the
@@ -235,24 +234,6 @@ class EpisodeRecorder:
         status = semantic.SkillStatus(self.plan_id, index, skill, state, message)  # type: ignore[arg-type]
         self._write(T.SKILL_STATUS.name, self.now_ns(), semantic.encode(status))
 
-    def wrap_executor(self, executor: Any) -> None:
-        """Per plan step: ``running`` before, ``succeeded`` / ``failed`` (records' outcomes) after."""
-        original = executor._run_step
-
-        def run_step(index: int, step: Any, meter: Any) -> Any:
-            self.status(index, step.skill, "running")
-            try:
-                records = original(index, step, meter)
-            except Exception as error:
-                self.status(index, step.skill, "aborted", f"{type(error).__name__}: {error}")
-                raise
-            outcomes = [{"skill": r.skill, "outcome": r.outcome, "steps": r.steps} for r in records]
-            failed = any(r.outcome != "success" for r in records)
-            self.status(index, step.skill, "failed" if failed else "succeeded", json.dumps(outcomes))
-            return records
-
-        executor._run_step = run_step
-
 
 def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, episode_id: str, task: str,
                    seed: int, config: DatagenConfig) -> Recording:
@@ -267,12 +248,7 @@ def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, ep
         recorder.event(semantic.EpisodeEvent("start", episode_id, task=task, seed=int(seed),
                                              info={"plan_id": plan.plan_id}))
         recorder.plan(plan)
-        recorder.wrap_executor(executor)
-        recorder.install()
-        try:
-            result = executor.execute(plan)
-        finally:
-            recorder.uninstall()
+        result = executor.execute(plan, observer=recorder)
         if result is not None:
             for record in result.records:
                 if record.outcome == "not_run":

@@ -200,18 +200,22 @@ class StepMeter:
     """Counts control steps and collects per-pad normal forces while a pad is in contact.
 
     It wraps ``world.step`` on this world instance (the original method still runs, clipping included);
-    ``close`` restores it.
+    ``close`` restores it. ``before_step(action)`` runs before every control step (the observer hook).
     """
 
-    def __init__(self, world: Any, contact_threshold_n: float) -> None:
+    def __init__(self, world: Any, contact_threshold_n: float,
+                 before_step: Callable[[np.ndarray], None] | None = None) -> None:
         self.world = world
         self.threshold_n = contact_threshold_n
         self.pads = list(world.robot.pad_names)
+        self.before_step = before_step
         self._original = world.step
         world.step = self._step
         self.take()
 
     def _step(self, action: np.ndarray) -> Any:
+        if self.before_step is not None:
+            self.before_step(np.asarray(action, float))
         result = self._original(action)
         self.steps += 1
         forces = self.world.tactile.read_forces()
@@ -255,6 +259,26 @@ class StepRecord:
         return {"index": self.index, "skill": self.skill, "kind": self.kind, "scripted": self.scripted,
                 "outcome": self.outcome, "steps": self.steps, "segments": self.segments,
                 "target_object": self.target_object, "goal": _jsonable(self.goal), "contact_forces_n": forces}
+
+
+class ExecutionObserver:
+    """Hooks into one execution (e.g. the demo recorder); every method is an optional no-op.
+
+    ``before_control_step`` sees every command about to go to the world (skills, the Open primitive, the
+    scripted approach and the settle steps alike), so an observer records exactly what the world executes.
+    """
+
+    def before_control_step(self, action: np.ndarray) -> None:
+        """A 7-D command is about to be executed."""
+
+    def skill_started(self, index: int, step: SkillStep) -> None:
+        """Plan step ``index`` starts."""
+
+    def skill_finished(self, index: int, step: SkillStep, records: list[StepRecord]) -> None:
+        """Plan step ``index`` ended; ``records`` hold its outcome(s) (the scripted helper first, if any)."""
+
+    def skill_aborted(self, index: int, step: SkillStep, error: BaseException) -> None:
+        """Plan step ``index`` raised ``error`` (which then propagates)."""
 
 
 @dataclasses.dataclass
@@ -402,19 +426,26 @@ class PlanExecutor:
         return self._policies[skill]
 
     # ---- execution ----
-    def execute(self, plan: SkillPlan) -> EpisodeResult:
+    def execute(self, plan: SkillPlan, observer: ExecutionObserver | None = None) -> EpisodeResult:
         """Run ``plan`` from the current scene state; the scene is judged by the task's own predicate."""
+        observer = observer or ExecutionObserver()
         self.check_plan(plan)
         for skill in sorted({s.skill for s in plan.steps} & set(LEARNED_SKILLS)):
             self.policy(skill)  # every checkpoint is loaded (or its error raised) before anything moves
         threshold = float(load_yaml(config_dir() / "skill_training.yaml")["defaults"]["contact_threshold_n"])
-        meter = StepMeter(self.world, threshold)
+        meter = StepMeter(self.world, threshold, observer.before_control_step)
         records: list[StepRecord] = []
         step_failure: str | None = None
         self.held = None
         try:
             for index, step in enumerate(plan.steps):
-                new = self._run_step(index, step, meter)
+                observer.skill_started(index, step)
+                try:
+                    new = self._run_step(index, step, meter)
+                except Exception as error:
+                    observer.skill_aborted(index, step, error)
+                    raise
+                observer.skill_finished(index, step, new)
                 records.extend(new)
                 failed = next((r for r in new if r.outcome != "success"), None)
                 if failed is not None:
