@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from msgs_py import geometry, images, pointcloud2, semantic
+from msgs_py import geometry, pointcloud2, semantic
 from msgs_py import topics as T
 from msgs_py.semantic import SkillPlan
 from msgs_py.stamps import seconds_to_ns
@@ -40,6 +40,12 @@ from sim_bridge.config import load_yaml as load_sim_yaml
 from vtdp_ros.datagen.cdr import serialize
 from vtdp_ros.graph.bagging import EpisodeBag
 from vtdp_ros.graph.cell import SimCellCore
+from vtdp_ros.graph.cell_messages import (
+    camera_extrinsic_message,
+    camera_points_message,
+    robot_state_messages,
+    tactile_messages,
+)
 from vtdp_ros.graph.cloud_ops import CropRegion
 from vtdp_ros.graph.config import load_safety, load_yaml
 from vtdp_ros.graph.merger import MergerSettings, TwinMerger
@@ -172,14 +178,8 @@ class EpisodeRecorder(ExecutionObserver):
         step runs: a step whose execution raises is in the bag)."""
         stamp = self.now_ns()
         state = self.core.robot_state()
-        self._write(T.JOINT_STATES.name, stamp, geometry.joint_state_to_msg(
-            state.joint_names, state.joint_positions_rad, state.joint_velocities_rad_s, stamp_ns=stamp))
-        self._write(T.GRIPPER_STATE.name, stamp,
-                    geometry.joint_state_to_msg([T.GRIPPER_JOINT], [state.gripper_width_m], stamp_ns=stamp))
-        self._write(T.TCP_POSE.name, stamp,
-                    geometry.pose_to_msg(state.tcp_position_m, state.tcp_quat_xyzw, T.BASE_FRAME, stamp))
-        self._write(T.FT_WRENCH.name, stamp,
-                    geometry.wrench_to_msg(state.force_tool0_n, state.torque_tool0_nm, T.TOOL0_FRAME, stamp))
+        for topic, msg in robot_state_messages(state, stamp).items():
+            self._write(topic, stamp, msg)
         # the command: the inverse of what sim_robot_node does with TwistStamped + gripper width target
         linear, angular = action_to_twist(action[:6], self.core.control_dt_s, self.core.tcp_offset_m)
         self._write(T.TWIST_CMD.name, stamp, geometry.twist_to_msg(linear, angular, T.TOOL0_FRAME, stamp))
@@ -188,16 +188,10 @@ class EpisodeRecorder(ExecutionObserver):
         self.merger.set_tcp(state.tcp_position_m)
         merged = None
         for reading in self.core.tactile():
-            side, frame = reading.pad_name, T.pad_frame(reading.pad_name)
-            pads = T.pad_topics(side)
-            self._write(pads.points.name, stamp, pointcloud2.xyz_to_msg(reading.points_pad, frame, stamp))
-            self._write(pads.contact.name, stamp, geometry.contact_to_wrench_msg(
-                reading.normal_force_n, reading.shear_force_n, reading.torque_nm, frame, stamp))
+            side, pads = reading.pad_name, T.pad_topics(reading.pad_name)
+            for kind, msg in tactile_messages(reading, stamp, self.config.tactile_depth_images).items():
+                self._write(getattr(pads, kind).name, stamp, msg)
             position, quat = reading.pad_pose_base
-            self._write(pads.pose.name, stamp, geometry.pose_to_msg(position, quat, T.BASE_FRAME, stamp))
-            if self.config.tactile_depth_images:
-                self._write(pads.depth.name, stamp,
-                            images.image_to_msg(reading.depth_image.astype("float32"), "32FC1", frame, stamp))
             if float(reading.normal_force_n) > self.config.contact_threshold_n:
                 self.forces.append(float(reading.normal_force_n))
             self.merger.set_pad_pose(side, position, quat, stamp)
@@ -208,18 +202,15 @@ class EpisodeRecorder(ExecutionObserver):
         frame_ = self.core.capture_camera()
         if self._extrinsic is None or not np.array_equal(self._extrinsic, frame_.T_base_camera):
             self._extrinsic = frame_.T_base_camera.copy()
-            quat = Rotation.from_matrix(frame_.T_base_camera[:3, :3]).as_quat()
-            self._write(T.CAMERA_EXTRINSICS.name, stamp,
-                        geometry.pose_to_msg(frame_.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
-            self.merger.set_camera_pose(frame_.T_base_camera[:3, 3], quat)
+            extrinsic = camera_extrinsic_message(frame_.T_base_camera, stamp)
+            self._write(T.CAMERA_EXTRINSICS.name, stamp, extrinsic)
+            self.merger.set_camera_pose(frame_.T_base_camera[:3, 3], Rotation.from_matrix(
+                frame_.T_base_camera[:3, :3]).as_quat())
         visual = self.merger.visual(frame_.points_camera, seed=stamp % (2**32))
         self._write(T.POLICY_VISUAL.name, stamp, pointcloud2.xyz_to_msg(visual, T.BASE_FRAME, stamp))
         every = self.config.camera_points_every_n_steps
         if every and self.steps % every == 0:
-            valid = frame_.depth_mm.reshape(-1) > 0
-            rgb = frame_.rgb.reshape(-1, 3)[valid]
-            self._write(T.CAMERA_POINTS.name, stamp, pointcloud2.xyz_fields_to_msg(
-                frame_.points_camera, {"rgb": pointcloud2.pack_rgb(rgb)}, T.CAMERA_DEPTH_FRAME, stamp))
+            self._write(T.CAMERA_POINTS.name, stamp, camera_points_message(frame_, stamp))
         self.steps += 1
 
     # ---- semantic messages ----

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from scipy.spatial.transform import Rotation
 
-from msgs_py import geometry, images, pointcloud2
+from msgs_py import images
 from msgs_py import topics as T
 from vtdp_ros.graph.cell import SensorSchedule
+from vtdp_ros.graph.cell_messages import camera_extrinsic_message, camera_points_message
 from vtdp_ros.nodes.common import declare, publisher
 from vtdp_ros.nodes.sim_robot_node import SimRobotNode
 
@@ -50,16 +50,10 @@ class SimDepthCameraNode(Node):
         stamp = self.robot.stamp_ns()
         k = frame.intrinsics
         intrinsics = images.Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
-        valid = frame.depth_mm.reshape(-1) > 0
-        rgb = frame.rgb.reshape(-1, 3)[valid]
-        cloud = pointcloud2.xyz_fields_to_msg(
-            frame.points_camera, {"rgb": pointcloud2.pack_rgb(rgb)}, T.CAMERA_DEPTH_FRAME, stamp
-        )
         if self._extrinsics_sent is None or not np.array_equal(self._extrinsics_sent, frame.T_base_camera):
-            quat = Rotation.from_matrix(frame.T_base_camera[:3, :3]).as_quat()
-            self._extrinsics_pub.publish(geometry.pose_to_msg(frame.T_base_camera[:3, 3], quat, T.BASE_FRAME, stamp))
+            self._extrinsics_pub.publish(camera_extrinsic_message(frame.T_base_camera, stamp))
             self._extrinsics_sent = frame.T_base_camera.copy()
-        self._pubs[T.CAMERA_POINTS.name].publish(cloud)
+        self._pubs[T.CAMERA_POINTS.name].publish(camera_points_message(frame, stamp))
         if self.publish_images:
             self._pubs[T.CAMERA_DEPTH.name].publish(
                 images.image_to_msg(frame.depth_mm, "16UC1", T.CAMERA_DEPTH_FRAME, stamp)

@@ -19,6 +19,7 @@ from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from msgs_py.stamps import ns_to_time, seconds_to_ns
 from vtdp_ros.graph.cell import SimCellCore, StepReport
+from vtdp_ros.graph.cell_messages import robot_state_messages
 from vtdp_ros.graph.config import load_safety
 from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, subscription
 
@@ -112,18 +113,8 @@ class SimRobotNode(Node):
         s = self.core.robot_state()
         stamp = self.stamp_ns()
         self._clock_pub.publish(Clock(clock=ns_to_time(seconds_to_ns(s.sim_time_s))))
-        self._pubs[T.JOINT_STATES.name].publish(
-            geometry.joint_state_to_msg(s.joint_names, s.joint_positions_rad, s.joint_velocities_rad_s, stamp_ns=stamp)
-        )
-        self._pubs[T.TCP_POSE.name].publish(
-            geometry.pose_to_msg(s.tcp_position_m, s.tcp_quat_xyzw, T.BASE_FRAME, stamp)
-        )
-        self._pubs[T.FT_WRENCH.name].publish(
-            geometry.wrench_to_msg(s.force_tool0_n, s.torque_tool0_nm, T.TOOL0_FRAME, stamp)
-        )
-        self._pubs[T.GRIPPER_STATE.name].publish(
-            geometry.joint_state_to_msg([T.GRIPPER_JOINT], [s.gripper_width_m], stamp_ns=stamp)
-        )
+        for topic, msg in robot_state_messages(s, stamp).items():
+            self._pubs[topic].publish(msg)
 
     def _on_reset(self, request, response):  # noqa: ANN001, ANN201
         task = str(self.get_parameter("task").value)

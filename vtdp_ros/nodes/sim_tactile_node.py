@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from msgs_py import geometry, images, pointcloud2
 from msgs_py import topics as T
 from vtdp_ros.graph.cell import SensorSchedule
+from vtdp_ros.graph.cell_messages import TACTILE_KINDS, tactile_messages
 from vtdp_ros.nodes.common import declare, publisher
 from vtdp_ros.nodes.sim_robot_node import SimRobotNode
 
@@ -26,7 +26,7 @@ class SimTactileNode(Node):
             pads = T.pad_topics(side)
             self._pubs[side] = {
                 k: publisher(self, getattr(pads, k), deep=robot.lockstep)
-                for k in ("points", "depth", "contact", "pose")
+                for k in TACTILE_KINDS
             }
         if robot.lockstep:
             robot.listeners.append(self._on_sim_step)
@@ -42,16 +42,9 @@ class SimTactileNode(Node):
     def publish_once(self) -> None:
         stamp = self.robot.stamp_ns()
         for reading in self.robot.core.tactile():
-            pubs, frame = self._pubs[reading.pad_name], T.pad_frame(reading.pad_name)
-            pubs["points"].publish(pointcloud2.xyz_to_msg(reading.points_pad, frame, stamp))
-            pubs["depth"].publish(images.image_to_msg(reading.depth_image.astype("float32"), "32FC1", frame, stamp))
-            pubs["contact"].publish(
-                geometry.contact_to_wrench_msg(
-                    reading.normal_force_n, reading.shear_force_n, reading.torque_nm, frame, stamp
-                )
-            )
-            position, quat = reading.pad_pose_base
-            pubs["pose"].publish(geometry.pose_to_msg(position, quat, T.BASE_FRAME, stamp))
+            pubs = self._pubs[reading.pad_name]
+            for kind, msg in tactile_messages(reading, stamp).items():
+                pubs[kind].publish(msg)
 
 
 def main(argv: list[str] | None = None) -> int:
