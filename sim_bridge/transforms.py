@@ -44,3 +44,14 @@ def invert(transform: np.ndarray) -> np.ndarray:
     inverse[:3, :3] = transform[:3, :3].T
     inverse[:3, 3] = -transform[:3, :3].T @ transform[:3, 3]
     return inverse
+
+
+def tcp_down_rotation(yaw_rad: float) -> np.ndarray:
+    """TCP pointing straight down (tool z = -base z), tool x at ``yaw_rad`` about base z."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def wrap_symmetric(angle_rad: float, period_rad: float) -> float:
+    """Angle folded into [-period/2, period/2): a box looks the same every 90 deg, a 12-gon every 30."""
+    return float((angle_rad + period_rad / 2) % period_rad - period_rad / 2)

@@ -17,6 +17,7 @@ import numpy as np
 from sim_bridge.config import config_dir, load_yaml
 from sim_bridge.robot import ACTION_NAMES
 from sim_bridge.skill_envs import rewards
+from sim_bridge.transforms import tcp_down_rotation
 from sim_bridge.world import SimWorld
 
 
@@ -64,6 +65,9 @@ class SkillEnv(gym.Env):
 
     metadata = {"render_modes": []}
     skill_name = "base"
+    # False: reset keeps the world as it is and _setup_scene binds to objects already there (the executor
+    # runs a skill inside a task scene this way).
+    rebuilds_scene = True
 
     def __init__(self, force_penalty: bool = True, world: SimWorld | None = None,
                  config: SkillConfig | None = None) -> None:
@@ -129,8 +133,7 @@ class SkillEnv(gym.Env):
         """Reset the arm so the TCP is at `position`, pointing down, rotated by yaw about base z."""
         robot = self.world.robot
         target = np.eye(4)
-        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-        target[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+        target[:3, :3] = tcp_down_rotation(yaw_rad)
         target[:3, 3] = position
         q, error_m = robot.move_tcp_to(target)
         if error_m > 0.003:
@@ -150,7 +153,8 @@ class SkillEnv(gym.Env):
     # ---- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self.world.reset(seed=int(self.np_random.integers(1 << 30)))
+        if self.rebuilds_scene:
+            self.world.reset(seed=int(self.np_random.integers(1 << 30)))
         self.steps = 0
         self.success_streak = 0
         self.episode_contact_forces_n = []

@@ -7,15 +7,14 @@ import numpy as np
 from sim_bridge import objects
 from sim_bridge.skill_envs import rewards
 from sim_bridge.skill_envs.base import SkillEnv, uniform
-
-
-def wrap_quarter_turn(angle_rad: float) -> float:
-    """A square block looks the same every 90 deg: wrap a relative yaw into [-45, 45) deg."""
-    return float((angle_rad + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+from sim_bridge.transforms import wrap_symmetric
 
 
 class GraspEnv(SkillEnv):
     skill_name = "grasp"
+    # The object looks the same every this many radians about z (a square block: 90 deg), so the relative
+    # yaw the policy sees is folded into [-period/2, period/2).
+    yaw_symmetry_rad = np.pi / 2
 
     def _setup_scene(self, options: dict) -> None:
         r = self.config.randomization
@@ -36,7 +35,8 @@ class GraspEnv(SkillEnv):
     def _relative_yaw(self) -> float:
         tcp_x = self.world.robot.tcp_matrix()[:3, 0]
         block_x = self.block.pose(self.world)[:3, 0]
-        return wrap_quarter_turn(np.arctan2(block_x[1], block_x[0]) - np.arctan2(tcp_x[1], tcp_x[0]))
+        return wrap_symmetric(np.arctan2(block_x[1], block_x[0]) - np.arctan2(tcp_x[1], tcp_x[0]),
+                              self.yaw_symmetry_rad)
 
     def _observe_task(self) -> np.ndarray:
         position = self.block.position(self.world)

@@ -19,7 +19,7 @@ import pybullet as p
 from scipy.spatial.transform import Rotation
 
 from sim_bridge.tasks.base import Task, yaw_rad
-from sim_bridge.transforms import invert, pose_to_matrix
+from sim_bridge.transforms import invert, pose_to_matrix, wrap_symmetric
 from sim_bridge.world import SimWorld
 
 DOWN = np.diag([1.0, -1.0, -1.0])   # TCP orientation at home: tool z down, tool x = +x, tool y = -y
@@ -45,11 +45,6 @@ def down_pose(position_m: np.ndarray, gripper_yaw_rad: float = 0.0) -> np.ndarra
     transform[:3, :3] = _rot_z(gripper_yaw_rad) @ DOWN
     transform[:3, 3] = position_m
     return transform
-
-
-def wrap_symmetric(angle_rad: float, period_rad: float) -> float:
-    """Angle folded into [-period/2, period/2): a box looks the same every 90 deg, a 12-gon every 30."""
-    return float((angle_rad + period_rad / 2) % period_rad - period_rad / 2)
 
 
 @dataclass

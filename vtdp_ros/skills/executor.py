@@ -4,8 +4,8 @@ For each plan step the executor binds the skill to the live task world:
 
 - the plan's ``target_object`` is resolved to the task's body through config/executor.yaml (planner scene
   object name -> Task attribute + kind);
-- the skill's gymnasium env (sim_bridge/skill_envs) is constructed *on the task's world* without its
-  reset: a subclass replaces ``reset`` so that instead of rebuilding the scene it binds the env's
+- the skill's gymnasium env (sim_bridge/skill_envs) is constructed *on the task's world* without
+  rebuilding it: a subclass (``rebuilds_scene = False``) has a ``_setup_scene`` that binds the env's
   object/goal attributes (``block``, ``block_start``, ``goal``, ``cabinet``, ...) to the task's bodies.
   The observation therefore comes from the env class's own ``_observation`` (the layout the policy was
   trained on), and the transition judgment is the env's own success / failure condition (``step``'s
@@ -33,7 +33,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -41,7 +40,7 @@ from msgs_py.semantic import SkillPlan, SkillStep
 from sim_bridge.config import ConfigError, config_dir, load_yaml
 from sim_bridge.skill_envs import skill_env_classes
 from sim_bridge.skill_envs.base import SkillConfig, SkillEnv, load_skill_config
-from sim_bridge.skill_envs.grasp import GraspEnv
+from sim_bridge.transforms import tcp_down_rotation
 from vtdp_ros.skills.checkpoints import load_policy
 from vtdp_ros.skills.library import open_primitive
 
@@ -160,8 +159,9 @@ def bound_skill_env(skill: str, world: Any, binder: Binder, config: SkillConfig 
                     yaw_period_rad: float = math.pi / 2) -> SkillEnv:
     """The skill's env class on an existing world: `reset` binds (``binder(env)``) instead of rebuilding.
 
-    Nothing in sim_bridge/skill_envs is changed: the subclass only replaces ``reset`` (SkillEnv.__init__
-    calls it once, which is where the binding happens) and, for grasp, the object's yaw symmetry.
+    The subclass keeps the world (``rebuilds_scene = False``) and its ``_setup_scene`` is the binder
+    (SkillEnv.__init__ resets once, which is where the binding happens); for grasp it also sets the
+    object's yaw symmetry.
     """
     classes = skill_env_classes()
     if skill not in classes:
@@ -169,27 +169,15 @@ def bound_skill_env(skill: str, world: Any, binder: Binder, config: SkillConfig 
     base = classes[skill]
 
     class Bound(base):  # type: ignore[misc, valid-type]
+        rebuilds_scene = False
+
         def __init__(self) -> None:
             self._binder = binder
-            self._yaw_period_rad = yaw_period_rad
+            self.yaw_symmetry_rad = yaw_period_rad  # read by GraspEnv only (the cup: 30 deg)
             super().__init__(force_penalty=(config.force_penalty if config else True), world=world, config=config)
 
-        def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-            gym.Env.reset(self, seed=seed)
-            self.steps = 0
-            self.success_streak = 0
-            self.episode_contact_forces_n = []
+        def _setup_scene(self, options: dict) -> None:
             self._binder(self)
-            self.read_forces()
-            return self._observation(), {}
-
-        if issubclass(base, GraspEnv):
-            def _relative_yaw(self) -> float:
-                tcp_x = self.world.robot.tcp_matrix()[:3, 0]
-                block_x = self.block.pose(self.world)[:3, 0]
-                period = self._yaw_period_rad
-                relative = np.arctan2(block_x[1], block_x[0]) - np.arctan2(tcp_x[1], tcp_x[0])
-                return float((relative + period / 2) % period - period / 2)
 
     Bound.__name__ = f"Bound{base.__name__}"
     return Bound()
@@ -317,12 +305,6 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (np.floating, float)):
         return round(float(value), 5)
     return value
-
-
-def tcp_down_rotation(yaw_rad: float) -> np.ndarray:
-    """TCP pointing down, x axis at yaw about base z (SkillEnv.place_tcp's start orientation)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
 
 
 def _yaw_of(pose: np.ndarray) -> float:
