@@ -80,7 +80,7 @@ def load_vask_config(path: Path | None = None) -> VASKConfig:
         system_prompt=SystemPrompt(role=_text(prompt, "role", f"{where}: system_prompt"), guidelines=guidelines,
                                    answer_format=_text(prompt, "answer_format", f"{where}: system_prompt")),
         scene_objects=_scene_objects(_mapping(data, "scene_objects", where), f"{where}: scene_objects"),
-        vlm=_endpoint(_mapping(data, "vlm", where), f"{where}: vlm"),
+        vlm=parse_endpoint(_mapping(data, "vlm", where), f"{where}: vlm"),
     )
 
 
@@ -122,7 +122,8 @@ def _scene_objects(data: dict[str, Any], where: str) -> dict[str, dict[str, str]
     return result
 
 
-def _endpoint(data: dict[str, Any], where: str) -> VLMEndpoint:
+def parse_endpoint(data: Mapping[str, Any], where: str) -> VLMEndpoint:
+    """The ``vlm`` endpoint from a mapping (the file's section, or it with overrides); ConfigError naming the key."""
     fields = {f.name for f in dataclasses.fields(VLMEndpoint)}
     _check_keys(data, fields, where)
     missing = fields - set(data)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import queue
-import re
 import threading
 import time
 import traceback
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from msgs_py.semantic import SkillPlan, SkillStatus, TaskRequest
-from vtdp_ros.planner.knowledge_base import VASKConfig
+from vtdp_ros.planner.knowledge_base import VASKConfig, parse_endpoint
 from vtdp_ros.planner.vask import ChatClient, PlanningFailedError, plan_task
 from vtdp_ros.skills.library import SkillEntry
 
@@ -35,19 +34,10 @@ Log = Callable[[str, str], None]  # (level: "info" | "warn" | "error", text)
 
 
 def with_endpoint(config: VASKConfig, **changes: Any) -> VASKConfig:
-    """``config`` with fields of its ``vlm`` endpoint replaced (node parameters, CLI flags); checked like the file."""
-    if "base_url" in changes:
-        if not re.fullmatch(r"https?://\S+", str(changes["base_url"])):
-            raise ValueError(f"base_url: expected an http:// or https:// URL, got {changes['base_url']!r}")
-        changes["base_url"] = str(changes["base_url"]).rstrip("/")
-    for key in ("model", "api_key_env"):
-        if key in changes and (not isinstance(changes[key], str) or not changes[key].strip()):
-            raise ValueError(f"{key}: must be a non-empty string, got {changes[key]!r}")
-    if "timeout_s" in changes and not float(changes["timeout_s"]) > 0:
-        raise ValueError(f"timeout_s: must be > 0, got {changes['timeout_s']!r}")
-    if "max_plan_attempts" in changes and int(changes["max_plan_attempts"]) < 1:
-        raise ValueError(f"max_plan_attempts: must be >= 1, got {changes['max_plan_attempts']!r}")
-    return dataclasses.replace(config, vlm=dataclasses.replace(config.vlm, **changes))
+    """``config`` with fields of its ``vlm`` endpoint replaced (node parameters, CLI flags), checked exactly like
+    the file's ``vlm`` section (ConfigError, a ValueError, naming the field)."""
+    endpoint = parse_endpoint({**dataclasses.asdict(config.vlm), **changes}, "vlm")
+    return dataclasses.replace(config, vlm=endpoint)
 
 
 def task_instruction(task: str, instruction: str = "") -> str:
