@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import typing
 from pathlib import Path
 from typing import Any
 
-import yaml
+from sim_bridge.validation import ConfigError, boolean, check_value, integer, load_yaml_file, number, number_list
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -17,20 +18,9 @@ def config_dir() -> Path:
     return Path(os.environ.get("VTDP_CONFIG_DIR", REPO_ROOT / "config"))
 
 
-class ConfigError(ValueError):
-    """A configuration file is missing, malformed, or has an invalid field (named in the message)."""
-
-
 def load_yaml(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML: {error}") from error
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: top level must be a mapping")
-    return data
+    """A config mapping; syntax errors (file:line), non-mappings and NaN/inf anywhere raise ConfigError."""
+    return load_yaml_file(path)
 
 
 def build_dataclass(cls: type, data: Any, where: str) -> Any:
@@ -41,6 +31,7 @@ def build_dataclass(cls: type, data: Any, where: str) -> Any:
     unknown = set(data) - set(fields)
     if unknown:
         raise ConfigError(f"{where}: unknown field(s) {sorted(unknown)}")
+    hints = typing.get_type_hints(cls)
     kwargs = {}
     for name, field in fields.items():
         if name not in data:
@@ -51,6 +42,9 @@ def build_dataclass(cls: type, data: Any, where: str) -> Any:
         nested = _nested_dataclass(field.type)
         if nested is not None:
             value = build_dataclass(nested, value, f"{where}.{name}")
+        else:
+            # types from the annotations: a string where a number belongs is named here, not deep in PyBullet
+            value = check_value(hints[name], value, f"{where}.{name}")
         kwargs[name] = value
     try:
         instance = cls(**kwargs)
@@ -74,8 +68,16 @@ def _require(condition: bool, where: str, message: str) -> None:
 
 
 def _check_len(value: Any, n: int, where: str) -> None:
-    _require(isinstance(value, (list, tuple)) and len(value) == n, where, f"expected a list of {n} numbers")
-    _require(all(isinstance(v, (int, float)) for v in value), where, "entries must be numbers")
+    number_list(value, where, length=n)
+
+
+def _positive(instance: Any, names: tuple[str, ...], where: str, *, allow_zero: bool = False) -> None:
+    """Sizes, rates, stiffnesses, limits: > 0 (>= 0 with allow_zero), where 0 or less makes no sense."""
+    for name in names:
+        if allow_zero:
+            number(getattr(instance, name), f"{where}.{name}", ge=0)
+        else:
+            number(getattr(instance, name), f"{where}.{name}", gt=0)
 
 
 @dataclasses.dataclass
@@ -96,6 +98,9 @@ class UR5Config:
             _check_len(getattr(self, name), 6, f"{where}.{name}")
         _require(len(self.joint_names) == 6, f"{where}.joint_names", "expected 6 joint names")
         _require(self.joint_velocity_limit_rad_s > 0, f"{where}.joint_velocity_limit_rad_s", "must be > 0")
+        number_list(self.joint_max_torque_nm, f"{where}.joint_max_torque_nm", length=6, gt=0)
+        for i, (low, high) in enumerate(zip(self.joint_lower_rad, self.joint_upper_rad, strict=True)):
+            _require(low < high, f"{where}.joint_upper_rad[{i}]", f"expected > joint_lower_rad[{i}] ({low})")
 
 
 @dataclasses.dataclass
@@ -112,6 +117,8 @@ class GripperConfig:
     def validate(self, where: str) -> None:
         _require(0 <= self.width_min_m < self.width_max_m, f"{where}.width_max_m", "needs 0 <= min < max")
         _require(self.max_grip_force_n > 0, f"{where}.max_grip_force_n", "must be > 0")
+        _positive(self, ("finger_stiffness_n_m", "finger_speed_m_s", "finger_mass_kg"), where)
+        _positive(self, ("tcp_offset_from_tool0_m", "finger_damping_n_s_m"), where, allow_zero=True)
 
 
 @dataclasses.dataclass
@@ -129,6 +136,9 @@ class ControlConfig:
         _require(self.physics_hz > 0 and self.control_hz > 0, f"{where}.control_hz", "rates must be > 0")
         _require(self.physics_hz % self.control_hz == 0, f"{where}.control_hz",
                  "physics_hz must be a multiple of control_hz")
+        _positive(self, ("max_translation_m", "max_rotation_rad", "max_gripper_delta_m", "ik_iterations",
+                         "reanchor_error_m"), where)
+        _positive(self, ("ik_damping",), where, allow_zero=True)
 
 
 @dataclasses.dataclass
@@ -153,6 +163,9 @@ class GelSightConfig:
         _check_len(self.taxel_grid, 2, f"{where}.taxel_grid")
         _require(all(int(n) >= 2 for n in self.taxel_grid), f"{where}.taxel_grid", "need >= 2 taxels per axis")
         _require(self.gel_thickness_m > 0, f"{where}.gel_thickness_m", "must be > 0")
+        number_list(self.sensing_area_m, f"{where}.sensing_area_m", length=2, gt=0)
+        _positive(self, ("contact_stiffness_n_m",), where)
+        _positive(self, ("contact_damping_n_s_m", "friction"), where, allow_zero=True)
         _require(len(self.pad_names) == 2, f"{where}.pad_names", "expected two pads")
 
 
@@ -167,9 +180,19 @@ class D415Config:
 
     def validate(self, where: str) -> None:
         for key in ("width", "height", "fps"):
-            _require(key in self.profile and self.profile[key] > 0, f"{where}.profile.{key}", "must be > 0")
+            _require(key in self.profile, f"{where}.profile.{key}", "missing")
+            integer(self.profile[key], f"{where}.profile.{key}", gt=0)
         for key in ("fx", "fy", "cx", "cy"):
             _require(key in self.intrinsics, f"{where}.intrinsics.{key}", "missing")
+            number(self.intrinsics[key], f"{where}.intrinsics.{key}", **({"gt": 0} if key in ("fx", "fy") else {}))
+        near, far = number_list(self.depth_range_m, f"{where}.depth_range_m", length=2, gt=0)
+        _require(near < far, f"{where}.depth_range_m", f"expected near < far, got {self.depth_range_m}")
+        if "enabled" in self.noise:
+            boolean(self.noise["enabled"], f"{where}.noise.enabled")
+        for key in ("subpixel_rms_px", "baseline_m"):
+            if key in self.noise:
+                bound = {"ge": 0} if key == "subpixel_rms_px" else {"gt": 0}
+                number(self.noise[key], f"{where}.noise.{key}", **bound)
         _check_len(self.mount.get("position_m"), 3, f"{where}.mount.position_m")
         _check_len(self.mount.get("look_at_m"), 3, f"{where}.mount.look_at_m")
         _require(self.renderer in ("open3d_raycast", "pybullet_tiny"), f"{where}.renderer",
@@ -181,6 +204,11 @@ class WorldConfig:
     table_size_m: list[float]
     table_center_xy_m: list[float]
     gravity_m_s2: float
+
+    def validate(self, where: str) -> None:
+        number_list(self.table_size_m, f"{where}.table_size_m", length=3, gt=0)
+        number_list(self.table_center_xy_m, f"{where}.table_center_xy_m", length=2)
+        number(self.gravity_m_s2, f"{where}.gravity_m_s2", gt=0)
 
 
 @dataclasses.dataclass

@@ -9,10 +9,12 @@ from typing import Any
 
 import yaml
 
+from sim_bridge import validation as v
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
-class GraphConfigError(ValueError):
+class GraphConfigError(v.ConfigError):
     """A graph or safety config file is missing or has an invalid field (named in the message)."""
 
 
@@ -34,21 +36,26 @@ def resolve_config_path(path: str | Path) -> Path:
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """A YAML mapping from ``path`` (see :func:`resolve_config_path`)."""
     resolved = resolve_config_path(path)
-    if not resolved.is_file():
-        raise GraphConfigError(f"config file not found: {resolved}")
-    data = yaml.safe_load(resolved.read_text())
-    if not isinstance(data, dict):
-        raise GraphConfigError(f"{resolved}: top level must be a mapping")
-    return data
+    try:
+        return v.load_yaml_file(resolved)
+    except v.ConfigError as error:
+        raise GraphConfigError(str(error)) from None
 
 
-def _number(data: dict[str, Any], key: str, where: str, minimum: float = 0.0) -> float:
-    if key not in data:
-        raise GraphConfigError(f"{where}.{key}: missing")
-    value = data[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value < minimum:
-        raise GraphConfigError(f"{where}.{key}: expected a number >= {minimum}, got {value!r}")
-    return float(value)
+def _number(data: dict[str, Any], key: str, where: str, minimum: float = 0.0, exclusive: bool = True) -> float:
+    """A finite number > minimum (>= with exclusive=False); NaN and inf never pass (a NaN limit disables it)."""
+    try:
+        value = v.require_key(data, key, where)
+        return v.number(value, v.join(where, key), **({"gt": minimum} if exclusive else {"ge": minimum}))
+    except v.ConfigError as error:
+        raise GraphConfigError(str(error)) from None
+
+
+def _section(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+    try:
+        return v.mapping(v.require_key(data, key, where), v.join(where, key))
+    except v.ConfigError as error:
+        raise GraphConfigError(str(error)) from None
 
 
 @dataclass(frozen=True)
@@ -66,14 +73,16 @@ class SafetyLimits:
 def load_safety(path: str | Path = "config/safety.yaml") -> SafetyLimits:
     """SafetyLimits from config/safety.yaml."""
     data = load_yaml(path)
-    command, contact, sensors = (data.get(k, {}) for k in ("command", "contact", "sensors"))
+    name = resolve_config_path(path).name
+    command, contact, sensors = (_section(data, k, name) for k in ("command", "contact", "sensors"))
+    # zero or negative limits make no sense (a zero speed freezes the arm); NaN/inf would disable the filter
     return SafetyLimits(
-        max_linear_speed_m_s=_number(command, "max_linear_speed_m_s", "command"),
-        max_angular_speed_rad_s=_number(command, "max_angular_speed_rad_s", "command"),
-        max_gripper_speed_m_s=_number(command, "max_gripper_speed_m_s", "command"),
-        stale_command_ms=_number(command, "stale_command_ms", "command"),
-        max_pad_normal_force_n=_number(contact, "max_pad_normal_force_n", "contact"),
-        stale_sensor_ms=_number(sensors, "stale_sensor_ms", "sensors"),
+        max_linear_speed_m_s=_number(command, "max_linear_speed_m_s", f"{name}: command"),
+        max_angular_speed_rad_s=_number(command, "max_angular_speed_rad_s", f"{name}: command"),
+        max_gripper_speed_m_s=_number(command, "max_gripper_speed_m_s", f"{name}: command"),
+        stale_command_ms=_number(command, "stale_command_ms", f"{name}: command"),
+        max_pad_normal_force_n=_number(contact, "max_pad_normal_force_n", f"{name}: contact"),
+        stale_sensor_ms=_number(sensors, "stale_sensor_ms", f"{name}: sensors"),
     )
 
 
@@ -105,33 +114,56 @@ class GraphConfig:
 def load_graph(path: str | Path) -> GraphConfig:
     """GraphConfig from a config/graphs/*.yaml file."""
     data = load_yaml(path)
-    where = str(path)
+    where = resolve_config_path(path).name
+    try:
+        return _build_graph(data, where, Path(path).stem)
+    except GraphConfigError:
+        raise
+    except v.ConfigError as error:
+        raise GraphConfigError(str(error)) from None
+
+
+_GRAPH_KEYS = ("name", "processes", "parameters", "expect_groups", "driver_groups", "ros_env", "timing")
+_PROCESS_KEYS = ("name", "node", "required", "args")
+
+
+def _build_graph(data: dict[str, Any], where: str, default_name: str) -> GraphConfig:
+    v.check_keys(data, _GRAPH_KEYS, where)
     processes = []
-    for i, entry in enumerate(data.get("processes", [])):
+    entries = data.get("processes", [])
+    if not isinstance(entries, list):
+        raise v.fail(v.join(where, "processes"), "a list of {name, node} mappings", entries)
+    for i, entry in enumerate(entries):
+        at = v.join(where, f"processes[{i}]")
         if not isinstance(entry, dict) or "name" not in entry or "node" not in entry:
-            raise GraphConfigError(f"{where}: processes[{i}] needs 'name' and 'node'")
+            raise GraphConfigError(f"{at}: needs 'name' and 'node'")
+        v.check_keys(entry, _PROCESS_KEYS, at)
         processes.append(
             ProcessConfig(
-                name=str(entry["name"]),
-                node=str(entry["node"]),
-                required=bool(entry.get("required", True)),
-                args=[str(a) for a in entry.get("args", [])],
+                name=v.text(entry["name"], f"{at}.name"),
+                node=v.text(entry["node"], f"{at}.node"),
+                required=v.boolean(entry.get("required", True), f"{at}.required"),
+                args=v.string_list(entry.get("args", []), f"{at}.args"),
             )
         )
-    parameters = data.get("parameters", {})
-    if not isinstance(parameters, dict) or not all(isinstance(v, dict) for v in parameters.values()):
-        raise GraphConfigError(f"{where}: parameters must map node names to mappings")
-    timing = data.get("timing", {})
+    parameters = v.mapping(data.get("parameters", {}), v.join(where, "parameters"), allow_none=True)
+    for node, params in parameters.items():
+        v.mapping(params, v.join(where, f"parameters.{node}"))
+    timing = _section(data, "timing", where)
+    ros_env = v.mapping(data.get("ros_env") or {}, v.join(where, "ros_env"))
+    for key, value in ros_env.items():
+        if not isinstance(value, (str, int)) or isinstance(value, bool):
+            raise v.fail(v.join(where, f"ros_env.{key}"), "a string", value)
     return GraphConfig(
-        name=str(data.get("name", Path(path).stem)),
+        name=v.text(data.get("name", default_name), v.join(where, "name")),
         processes=processes,
         parameters=parameters,
-        expect_groups=[str(g) for g in data.get("expect_groups", [])],
-        driver_groups=[str(g) for g in data.get("driver_groups", [])],
-        ros_env={str(k): str(v) for k, v in (data.get("ros_env") or {}).items()},
-        startup_timeout_s=_number(timing, "startup_timeout_s", "timing"),
-        shutdown_grace_s=_number(timing, "shutdown_grace_s", "timing"),
-        death_report_grace_s=_number(timing, "death_report_grace_s", "timing"),
+        expect_groups=v.string_list(data.get("expect_groups", []), v.join(where, "expect_groups")),
+        driver_groups=v.string_list(data.get("driver_groups", []), v.join(where, "driver_groups")),
+        ros_env={str(k): str(val) for k, val in ros_env.items()},
+        startup_timeout_s=_number(timing, "startup_timeout_s", f"{where}: timing"),
+        shutdown_grace_s=_number(timing, "shutdown_grace_s", f"{where}: timing", exclusive=False),
+        death_report_grace_s=_number(timing, "death_report_grace_s", f"{where}: timing", exclusive=False),
     )
 
 
