@@ -52,8 +52,9 @@ def _number(data: dict[str, Any], key: str, where: str, minimum: float = 0.0, ex
 
 
 def _section(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+    # a missing section reports its first missing key (safety.yaml: contact.max_pad_normal_force_n)
     try:
-        return v.mapping(v.require_key(data, key, where), v.join(where, key))
+        return v.mapping(data.get(key, {}), v.join(where, key))
     except v.ConfigError as error:
         raise GraphConfigError(str(error)) from None
 
