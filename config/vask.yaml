@@ -57,12 +57,32 @@ scene_objects:
     ball: "the small ball inside the cup; it is not grasped, it is poured out by tilting the cup"
     bowl: "a wide bowl (15 cm across) on the table that the ball must end up in"
 
-# The VLM endpoint: any OpenAI-compatible chat-completions server (vLLM, Ollama, a hosted API).
+# The planner backend (vtdp --planner overrides it): grounded = offline, no network or key (MiniLM embeddings
+# ground the instruction to skills/sub-goals/objects, a search over the skills' conditions orders the plan);
+# smollm2 = offline SmolLM2-135M-Instruct with schema-constrained decoding; keyword = the loopback rule-table
+# test fixture (--loopback); endpoint = the OpenAI-compatible VLM below.
+planner: grounded
+
+# Bounds every plan is checked against, whichever backend wrote it.
+limits:
+  max_steps: 12                             # the longest configured plan (OP) has 6
+  max_text_chars: 4000                      # the instruction and the raw answer
+  workspace_m:                              # move targets (base frame) must lie in this box
+    min: [0.25, -0.30, 0.0]
+    max: [0.75, 0.30, 0.45]
+
+# The VLM endpoint for `planner: endpoint`: any OpenAI-compatible chat-completions server (vLLM, Ollama,
+# DashScope compatible mode, Ark, a hosted API). None is shipped: set base_url and model here or pass
+# --base-url and --model.
 vlm:
-  base_url: http://127.0.0.1:8000/v1       # POST {base_url}/chat/completions
-  model: Qwen/Qwen2.5-VL-7B-Instruct        # the name the server knows the vision model by
+  base_url: null                            # e.g. http://127.0.0.1:8000/v1 (POST {base_url}/chat/completions)
+  model: null                               # e.g. Qwen/Qwen2.5-VL-7B-Instruct, the name the server knows it by
   api_key_env: VTDP_VLM_API_KEY             # the key is read from this environment variable, never from a file
   timeout_s: 60
   max_plan_attempts: 3                      # one request plus two corrections after rejected plans
   temperature: 0.0                          # deterministic plans
   max_tokens: 1024
+  max_retries: 4                            # per request, on HTTP 429 / 5xx / timeouts (infrastructure errors)
+  retry_backoff_s: 1.0                      # first wait, doubled per retry; a Retry-After header wins
+  retry_budget_s: 60                        # at most this much waiting over one request's retries
+  response_format: auto                     # json_schema, falling back to json_object / none on HTTP 400

@@ -14,11 +14,13 @@ from vtdp_ros.skills.library import load_skill_library
 TASKS = ["OS", "OP", "CP", "PB"]
 
 
-def test_config_loads_with_the_endpoint_defaults(config):
-    assert config.vlm.base_url == "http://127.0.0.1:8000/v1"
+def test_config_loads_offline_by_default_with_no_endpoint(config):
+    assert config.planner == "grounded"
+    assert config.vlm.base_url == "" and config.vlm.model == "" and not config.vlm.configured
     assert config.vlm.api_key_env == "VTDP_VLM_API_KEY"
     assert config.vlm.timeout_s == 60 and config.vlm.max_plan_attempts == 3 and config.vlm.temperature == 0.0
-    assert config.vlm.model and config.vlm.max_tokens > 0
+    assert config.vlm.max_tokens > 0 and config.vlm.max_retries == 4 and config.vlm.response_format == "auto"
+    assert config.limits.max_steps == 12 and config.limits.workspace_min_m == (0.25, -0.30, 0.0)
     assert set(config.scene_objects) == set(TASKS)
     assert {"block", "platform"} <= set(config.scene_objects["OS"])
     assert {"lid_handle", "box", "object"} <= set(config.scene_objects["OP"])
@@ -59,6 +61,13 @@ def _write_variant(tmp_path, edit):
     (lambda d: d["system_prompt"].pop("answer_format"), r"system_prompt: answer_format: missing"),
     (lambda d: d["scene_objects"].update(OS={"Big Block": "x"}), r"scene_objects\.OS: object name 'Big Block'"),
     (lambda d: d.update(extra=1), r"unknown key\(s\) \['extra'\]"),
+    (lambda d: d["vlm"].update(base_url="http://127.0.0.1:8000/v1"), r"vlm: base_url and model go together"),
+    (lambda d: d.update(planner="gpt"), r"planner: expected one of grounded, smollm2, keyword, endpoint"),
+    (lambda d: d["vlm"].update(max_retries=-1), r"vlm\.max_retries"),
+    (lambda d: d["vlm"].update(response_format="xml"), r"vlm\.response_format"),
+    (lambda d: d["limits"].update(max_steps=0), r"limits\.max_steps"),
+    (lambda d: d["limits"]["workspace_m"].update(min=[0.8, -0.3, 0.0]), r"limits\.workspace_m: min must be below"),
+    (lambda d: d["limits"]["workspace_m"].update(max=[0.7, ".nan", 0.4]), r"limits\.workspace_m\.max"),
 ])
 def test_malformed_config_names_the_key(tmp_path, edit, match):
     with pytest.raises(ConfigError, match=match):

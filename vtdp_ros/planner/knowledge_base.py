@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import json
+import math
 import os
 import re
 from collections.abc import Mapping
@@ -24,6 +25,8 @@ from vtdp_ros.skills.library import GRIPPER_STATES, SkillEntry
 
 # The line the user message starts the instruction with; the loopback stand-in looks for it too.
 INSTRUCTION_PREFIX = "Instruction: "
+TASK_PREFIX = "Task: "  # the offline planners read the task (its scene objects) from this line
+RESPONSE_FORMATS = ("auto", "json_schema", "json_object", "none")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +40,16 @@ class VLMEndpoint:
     max_plan_attempts: int
     temperature: float
     max_tokens: int
+    # Infrastructure retries (429 / 5xx / timeouts), apart from the plan-correction attempts above.
+    max_retries: int = 4
+    retry_backoff_s: float = 1.0        # first wait; doubles per retry unless the server sends Retry-After
+    retry_budget_s: float = 60.0        # total seconds of waiting over one completion's retries
+    response_format: str = "auto"       # auto | json_schema | json_object | none (auto: schema, fall back on 400)
+
+    @property
+    def configured(self) -> bool:
+        """Whether an endpoint is set (the shipped config has none: the default planner is offline)."""
+        return bool(self.base_url and self.model)
 
     def api_key(self) -> str | None:
         """The key from the environment, or None when the variable is unset or empty (no auth header)."""
@@ -50,12 +63,29 @@ class SystemPrompt:
     answer_format: str
 
 
+# Planner backends: grounded (offline, embeddings + search), smollm2 (offline local LLM, constrained decoding),
+# keyword (the loopback rule-table test fixture), endpoint (an OpenAI-compatible VLM).
+PLANNERS = ("grounded", "smollm2", "keyword", "endpoint")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanLimits:
+    """Bounds every plan is checked against, whoever wrote it (plan_validation.parse_plan)."""
+
+    max_steps: int = 12
+    max_text_chars: int = 4000          # the whole answer and the instruction
+    workspace_min_m: tuple[float, float, float] = (0.25, -0.30, 0.0)
+    workspace_max_m: tuple[float, float, float] = (0.75, 0.30, 0.45)
+
+
 @dataclasses.dataclass(frozen=True)
 class VASKConfig:
     operational_context: str
     system_prompt: SystemPrompt
     scene_objects: dict[str, dict[str, str]]  # task -> object name -> what the VLM should know about it
     vlm: VLMEndpoint
+    planner: str = "grounded"  # the default backend: one of PLANNERS
+    limits: PlanLimits = dataclasses.field(default_factory=lambda: PlanLimits())
 
     def objects_for(self, task: str) -> dict[str, str] | None:
         """The scene objects of ``task``; None for no task or a task without a list (no name check)."""
@@ -67,7 +97,8 @@ def load_vask_config(path: Path | None = None) -> VASKConfig:
     path = path or config_dir() / "vask.yaml"
     data = load_yaml(path)
     where = path.name
-    _check_keys(data, {"version", "operational_context", "system_prompt", "scene_objects", "vlm"}, where)
+    _check_keys(data, {"version", "operational_context", "system_prompt", "scene_objects", "vlm", "planner",
+                       "limits"}, where)
     if data.get("version") != 1:
         raise ConfigError(f"{where}: version: expected 1, got {data.get('version')!r}")
     prompt = _mapping(data, "system_prompt", where)
@@ -81,7 +112,44 @@ def load_vask_config(path: Path | None = None) -> VASKConfig:
                                    answer_format=_text(prompt, "answer_format", f"{where}: system_prompt")),
         scene_objects=_scene_objects(_mapping(data, "scene_objects", where), f"{where}: scene_objects"),
         vlm=parse_endpoint(_mapping(data, "vlm", where), f"{where}: vlm"),
+        planner=parse_planner_name(data.get("planner", "grounded"), f"{where}: planner"),
+        limits=_limits(data.get("limits", {}), f"{where}: limits"),
     )
+
+
+def parse_planner_name(value: Any, where: str = "planner") -> str:
+    """One of PLANNERS ("loopback" is read as its synonym "keyword"); ConfigError otherwise."""
+    name = "keyword" if value == "loopback" else value
+    if name not in PLANNERS:
+        raise ConfigError(f"{where}: expected one of {', '.join(PLANNERS)}, got {value!r}")
+    return name
+
+
+def _limits(data: Any, where: str) -> PlanLimits:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: must be a mapping")
+    _check_keys(data, {"max_steps", "max_text_chars", "workspace_m"}, where)
+    values: dict[str, Any] = {}
+    for key in ("max_steps", "max_text_chars"):
+        if key in data:
+            if not _is_number(data[key], True) or data[key] < 1:
+                raise ConfigError(f"{where}.{key}: expected a positive integer, got {data[key]!r}")
+            values[key] = int(data[key])
+    if "workspace_m" in data:
+        box = data["workspace_m"]
+        if not isinstance(box, dict) or set(box) != {"min", "max"}:
+            raise ConfigError(f"{where}.workspace_m: expected a mapping with min and max")
+        corners = []
+        for key in ("min", "max"):
+            corner = box[key]
+            if (not isinstance(corner, list) or len(corner) != 3
+                    or not all(_is_number(v, False) and math.isfinite(v) for v in corner)):
+                raise ConfigError(f"{where}.workspace_m.{key}: expected 3 finite numbers [x, y, z], got {corner!r}")
+            corners.append(tuple(float(v) for v in corner))
+        if not all(low < high for low, high in zip(*corners, strict=True)):
+            raise ConfigError(f"{where}.workspace_m: min must be below max on every axis, got {box!r}")
+        values["workspace_min_m"], values["workspace_max_m"] = corners
+    return PlanLimits(**values)
 
 
 def _check_keys(data: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -125,15 +193,23 @@ def _scene_objects(data: dict[str, Any], where: str) -> dict[str, dict[str, str]
 def parse_endpoint(data: Mapping[str, Any], where: str) -> VLMEndpoint:
     """The ``vlm`` endpoint from a mapping (the file's section, or it with overrides); ConfigError naming the key."""
     fields = {f.name for f in dataclasses.fields(VLMEndpoint)}
+    optional = {f.name for f in dataclasses.fields(VLMEndpoint) if f.default is not dataclasses.MISSING}
     _check_keys(data, fields, where)
-    missing = fields - set(data)
+    missing = fields - optional - set(data)
     if missing:
         raise ConfigError(f"{where}: missing key(s) {sorted(missing)}")
-    if not re.fullmatch(r"https?://\S+", str(data["base_url"])):
-        raise ConfigError(f"{where}.base_url: expected an http:// or https:// URL, got {data['base_url']!r}")
-    for key in ("model", "api_key_env"):
-        if not isinstance(data[key], str) or not data[key].strip():
-            raise ConfigError(f"{where}.{key}: must be a non-empty string")
+    # null base_url/model: no endpoint configured (the offline planners need none; `endpoint` then asks for one).
+    base_url = "" if data["base_url"] is None else data["base_url"]
+    model = "" if data["model"] is None else data["model"]
+    if base_url and not re.fullmatch(r"https?://\S+", str(base_url)):
+        raise ConfigError(f"{where}.base_url: expected an http:// or https:// URL or null, got {base_url!r}")
+    if bool(base_url) != bool(model):
+        raise ConfigError(f"{where}: base_url and model go together (both set or both null), got "
+                          f"base_url {base_url or None!r}, model {model or None!r}")
+    if model != "" and (not isinstance(model, str) or not model.strip()):
+        raise ConfigError(f"{where}.model: must be a non-empty string or null")
+    if not isinstance(data["api_key_env"], str) or not data["api_key_env"].strip():
+        raise ConfigError(f"{where}.api_key_env: must be a non-empty string")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", data["api_key_env"]):
         raise ConfigError(f"{where}.api_key_env: {data['api_key_env']!r} is not an environment variable name")
     for key, integer in (("timeout_s", False), ("max_plan_attempts", True), ("max_tokens", True)):
@@ -142,9 +218,20 @@ def parse_endpoint(data: Mapping[str, Any], where: str) -> VLMEndpoint:
                               f"got {data[key]!r}")
     if not _is_number(data["temperature"], False) or not 0.0 <= data["temperature"] <= 2.0:
         raise ConfigError(f"{where}.temperature: expected a number in [0, 2], got {data['temperature']!r}")
-    return VLMEndpoint(base_url=data["base_url"].rstrip("/"), model=data["model"], api_key_env=data["api_key_env"],
+    retry = {key: data.get(key, getattr(VLMEndpoint, key)) for key in optional}
+    if not _is_number(retry["max_retries"], True) or retry["max_retries"] < 0:
+        raise ConfigError(f"{where}.max_retries: expected an integer >= 0, got {retry['max_retries']!r}")
+    for key in ("retry_backoff_s", "retry_budget_s"):
+        if not _is_number(retry[key], False) or not math.isfinite(retry[key]) or retry[key] < 0:
+            raise ConfigError(f"{where}.{key}: expected a number >= 0, got {retry[key]!r}")
+    if retry["response_format"] not in RESPONSE_FORMATS:
+        raise ConfigError(f"{where}.response_format: expected one of {', '.join(RESPONSE_FORMATS)}, "
+                          f"got {retry['response_format']!r}")
+    return VLMEndpoint(base_url=base_url.rstrip("/"), model=model, api_key_env=data["api_key_env"],
                        timeout_s=float(data["timeout_s"]), max_plan_attempts=int(data["max_plan_attempts"]),
-                       temperature=float(data["temperature"]), max_tokens=int(data["max_tokens"]))
+                       temperature=float(data["temperature"]), max_tokens=int(data["max_tokens"]),
+                       max_retries=int(retry["max_retries"]), retry_backoff_s=float(retry["retry_backoff_s"]),
+                       retry_budget_s=float(retry["retry_budget_s"]), response_format=retry["response_format"])
 
 
 def _is_number(value: Any, integer: bool) -> bool:
@@ -226,7 +313,7 @@ def build_messages(config: VASKConfig, library: Mapping[str, SkillEntry], instru
         raise ValueError("the instruction is empty")
     text = f"{INSTRUCTION_PREFIX}{instruction.strip()}\n"
     if task:
-        text += f"Task: {task}\n"
+        text += f"{TASK_PREFIX}{task}\n"
     text += "The image shows the current scene from the D415 camera. Plan the skill sequence."
     return [{"role": "system", "content": build_system_prompt(config, library, task)},
             {"role": "user", "content": [{"type": "text", "text": text},
