@@ -123,7 +123,7 @@ def require_key(data: Mapping[str, Any], key: str, where: str) -> Any:
     if not isinstance(data, Mapping):
         raise fail(where, "a mapping", data)
     if key not in data:
-        raise ConfigError(f"{join(where, key)}: missing required key")
+        raise ConfigError(f"{join(where, key)}: missing key (required)")
     return data[key]
 
 

@@ -25,10 +25,11 @@ MANIFEST = "manifest.json"
 REJECTED_DIR = "rejected"
 
 
-def judge(task_success: bool, mean_force_n: float | None, peak_force_n: float | None, max_mean_n: float,
-          max_peak_n: float, error: str | None = None, planned: bool = True) -> str | None:
+def judge(task_success: bool, mean_force_n: float | None, peak_force_n: float | None, max_mean_n: float | None,
+          max_peak_n: float | None, error: str | None = None, planned: bool = True) -> str | None:
     """The reject reason, or None when the episode is kept. Checked in this order: planning, execution
-    error, task success, contact (a success without any contact is not a manipulation demo), mean, peak."""
+    error, task success, contact (a success without any contact is not a manipulation demo), mean, peak.
+    A limit of None switches that force check off (null in config/datagen.yaml)."""
     if not planned:
         return PLAN_FAILED
     if error is not None:
@@ -37,9 +38,9 @@ def judge(task_success: bool, mean_force_n: float | None, peak_force_n: float | 
         return TASK_FAILED
     if mean_force_n is None or peak_force_n is None:
         return NO_CONTACT
-    if mean_force_n > max_mean_n:
+    if max_mean_n is not None and mean_force_n > max_mean_n:
         return MEAN_FORCE
-    if peak_force_n > max_peak_n:
+    if max_peak_n is not None and peak_force_n > max_peak_n:
         return PEAK_FORCE
     return None
 

@@ -35,6 +35,7 @@ from msgs_py import geometry, pointcloud2, semantic
 from msgs_py import topics as T
 from msgs_py.semantic import SkillPlan
 from msgs_py.stamps import seconds_to_ns
+from sim_bridge import validation
 from sim_bridge.config import config_dir
 from sim_bridge.config import load_yaml as load_sim_yaml
 from vtdp_ros.datagen.cdr import serialize
@@ -53,15 +54,15 @@ from vtdp_ros.graph.safety import action_to_twist
 from vtdp_ros.skills.executor import ExecutionObserver
 
 
-class DatagenConfigError(ValueError):
+class DatagenConfigError(validation.ConfigError):
     """config/datagen.yaml is missing a key or holds a bad value."""
 
 
 @dataclasses.dataclass(frozen=True)
 class DatagenConfig:
     out_root: str
-    max_mean_contact_force_n: float
-    max_peak_contact_force_n: float
+    max_mean_contact_force_n: float | None     # None: that filter is off
+    max_peak_contact_force_n: float | None
     merger: MergerSettings
     camera_points_every_n_steps: int
     tactile_depth_images: bool
@@ -69,29 +70,67 @@ class DatagenConfig:
 
 
 def load_datagen_config(path: Path | None = None) -> DatagenConfig:
-    path = path or config_dir() / "datagen.yaml"
-    data = load_yaml(path)
+    """config/datagen.yaml (+ the merger settings of its ``merger_graph``), every value checked.
+
+    A force threshold may be null (that filter is off); NaN, inf, zero or negative thresholds are errors.
+    """
+    path = Path(path) if path is not None else config_dir() / "datagen.yaml"
+    name = path.name
     try:
-        flt, rec = data["filter"], data["recording"]
-        merger = load_yaml(rec["merger_graph"])["parameters"]["twin_merger"]
-        settings = MergerSettings(
-            CropRegion.from_lists(merger["crop_box_min_m"], merger["crop_box_max_m"], merger["gripper_radius_m"]),
-            int(merger["n_visual"]), int(merger["n_tactile"]), int(merger["prefilter_max_points"]),
-            float(merger["voxel_m"]))
-        threshold = float(load_sim_yaml(config_dir() / "skill_training.yaml")["defaults"]["contact_threshold_n"])
-        config = DatagenConfig(
-            out_root=str(data["out_root"]),
-            max_mean_contact_force_n=float(flt["max_mean_contact_force_n"]),
-            max_peak_contact_force_n=float(flt["max_peak_contact_force_n"]),
-            merger=settings, camera_points_every_n_steps=int(rec["camera_points_every_n_steps"]),
-            tactile_depth_images=bool(rec["tactile_depth_images"]), contact_threshold_n=threshold)
-    except KeyError as error:
-        raise DatagenConfigError(f"{Path(path).name}: missing key {error}") from None
-    if config.max_mean_contact_force_n <= 0 or config.max_peak_contact_force_n < config.max_mean_contact_force_n:
-        raise DatagenConfigError(f"{Path(path).name}: need 0 < max_mean_contact_force_n <= max_peak_contact_force_n")
-    if config.camera_points_every_n_steps < 0:
-        raise DatagenConfigError(f"{Path(path).name}: camera_points_every_n_steps must be >= 0")
-    return config
+        data = validation.load_yaml_file(path)
+        validation.check_keys(data, ("version", "out_root", "filter", "recording"), name)
+        flt = validation.mapping(validation.require_key(data, "filter", name), f"{name}: filter")
+        rec = validation.mapping(validation.require_key(data, "recording", name), f"{name}: recording")
+        validation.check_keys(flt, ("max_mean_contact_force_n", "max_peak_contact_force_n"), f"{name}: filter")
+        validation.check_keys(rec, ("merger_graph", "camera_points_every_n_steps", "tactile_depth_images"),
+                              f"{name}: recording")
+        max_mean, max_peak = (
+            validation.number(validation.require_key(flt, key, f"{name}: filter"), f"{name}: filter.{key}",
+                              gt=0, allow_none=True)
+            for key in ("max_mean_contact_force_n", "max_peak_contact_force_n"))
+        if max_mean is not None and max_peak is not None and max_peak < max_mean:
+            raise DatagenConfigError(f"{name}: filter.max_peak_contact_force_n: expected >= max_mean_contact_force_n "
+                                     f"({max_mean}), got {max_peak}")
+        graph = validation.text(validation.require_key(rec, "merger_graph", f"{name}: recording"),
+                                f"{name}: recording.merger_graph")
+        settings = _merger_settings(graph)
+        threshold = validation.number(
+            load_sim_yaml(config_dir() / "skill_training.yaml").get("defaults", {}).get("contact_threshold_n"),
+            "skill_training.yaml: defaults.contact_threshold_n", gt=0)
+        return DatagenConfig(
+            out_root=validation.text(validation.require_key(data, "out_root", name), f"{name}: out_root"),
+            max_mean_contact_force_n=max_mean, max_peak_contact_force_n=max_peak, merger=settings,
+            camera_points_every_n_steps=validation.integer(
+                validation.require_key(rec, "camera_points_every_n_steps", f"{name}: recording"),
+                f"{name}: recording.camera_points_every_n_steps", ge=0),
+            tactile_depth_images=validation.boolean(
+                validation.require_key(rec, "tactile_depth_images", f"{name}: recording"),
+                f"{name}: recording.tactile_depth_images"),
+            contact_threshold_n=threshold)
+    except DatagenConfigError:
+        raise
+    except validation.ConfigError as error:
+        raise DatagenConfigError(str(error)) from None
+
+
+def _merger_settings(graph: str) -> MergerSettings:
+    """The twin_merger parameters of a graph config: crop box, point counts (> 0), voxel size (>= 0)."""
+    label = Path(graph).name
+    where = f"{label}: parameters.twin_merger"
+    merger = validation.mapping(load_yaml(graph).get("parameters", {}).get("twin_merger"), where)
+    box_min = validation.number_list(validation.require_key(merger, "crop_box_min_m", where),
+                                     f"{where}.crop_box_min_m", length=3)
+    box_max = validation.number_list(validation.require_key(merger, "crop_box_max_m", where),
+                                     f"{where}.crop_box_max_m", length=3)
+    if not all(low < high for low, high in zip(box_min, box_max, strict=True)):
+        raise DatagenConfigError(f"{where}.crop_box_max_m: expected > crop_box_min_m on every axis, got "
+                                 f"min {box_min} max {box_max}")
+    radius = validation.number(validation.require_key(merger, "gripper_radius_m", where),
+                               f"{where}.gripper_radius_m", gt=0)
+    counts = [validation.integer(validation.require_key(merger, key, where), f"{where}.{key}", gt=0)
+              for key in ("n_visual", "n_tactile", "prefilter_max_points")]
+    voxel = validation.number(validation.require_key(merger, "voxel_m", where), f"{where}.voxel_m", ge=0)
+    return MergerSettings(CropRegion.from_lists(box_min, box_max, radius), *counts, voxel)
 
 
 def recorded_topics(config: DatagenConfig) -> dict[str, str]:
