@@ -1,0 +1,1 @@
+"""VT-DP: the visual-tactile diffusion policy (dataset, model, training, checkpoints)."""
