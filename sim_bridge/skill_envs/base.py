@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sim_bridge import validation
 from sim_bridge.config import config_dir, load_yaml
 from sim_bridge.robot import ACTION_NAMES
 from sim_bridge.skill_envs import rewards
@@ -39,10 +40,13 @@ class SkillConfig:
 
 def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
     data = load_yaml(config_dir() / "skill_training.yaml")
-    skills = data.get("skills", {})
+    w = "skill_training.yaml"
+    skills = validation.mapping(data.get("skills", {}), f"{w}: skills")
     if skill not in skills:
         raise ValueError(f"unknown skill {skill!r}; known skills: {sorted(skills)}")
-    defaults, entry = data["defaults"], dict(skills[skill])
+    defaults = validation.mapping(validation.require_key(data, "defaults", w), f"{w}: defaults")
+    entry = validation.mapping(skills[skill], f"{w}: skills.{skill}")
+    _check_training_values(defaults, entry, f"{w}: skills.{skill}")
     bad_axes = [a for a in entry.get("action_axes", []) if a not in ACTION_NAMES]
     if bad_axes:
         raise ValueError(f"skill_training.yaml: skills.{skill}.action_axes has unknown axes {bad_axes}")
@@ -54,6 +58,37 @@ def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
         force_penalty=force_penalty, extra=entry, sac=dict(defaults["sac"]),
         total_steps=int(defaults["total_steps"]), checkpoint_every_steps=int(defaults["checkpoint_every_steps"]),
         eval_episodes=int(defaults["eval_episodes"]))
+
+
+def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], where: str) -> None:
+    """Types and ranges of the values a skill env and SAC read (errors name file and key path)."""
+    d = "skill_training.yaml: defaults"
+    for key in ("total_steps", "checkpoint_every_steps", "eval_episodes"):
+        validation.integer(validation.require_key(defaults, key, d), f"{d}.{key}", gt=0)
+    validation.number(validation.require_key(defaults, "contact_threshold_n", d), f"{d}.contact_threshold_n", gt=0)
+    validation.mapping(validation.require_key(defaults, "sac", d), f"{d}.sac")
+    validation.integer(validation.require_key(entry, "max_steps", where), f"{where}.max_steps", gt=0)
+    validation.string_list(validation.require_key(entry, "action_axes", where), f"{where}.action_axes",
+                           allow_empty=False)
+    for section, at in ((validation.require_key(defaults, "reward", d), f"{d}.reward"),
+                        (entry.get("reward", {}), f"{where}.reward")):
+        for key, value in validation.mapping(section, at).items():
+            validation.number(value, f"{at}.{key}")
+    for section, at in ((validation.require_key(defaults, "randomization", d), f"{d}.randomization"),
+                        (entry.get("randomization", {}), f"{where}.randomization")):
+        for key, value in validation.mapping(section, at).items():
+            _check_range(value, f"{at}.{key}")
+
+
+def _check_range(value: Any, where: str) -> None:
+    """A randomization range [low, high] (low <= high), or a list of such ranges (one per axis)."""
+    if isinstance(value, (list, tuple)) and value and all(isinstance(item, (list, tuple)) for item in value):
+        for i, item in enumerate(value):
+            _check_range(item, f"{where}[{i}]")
+        return
+    low, high = validation.number_list(value, where, length=2)
+    if low > high:
+        raise validation.ConfigError(f"{where}: expected [low, high] with low <= high, got {value}")
 
 
 def uniform(rng: np.random.Generator, bounds: list[float]) -> float:

@@ -116,6 +116,9 @@ class PlaceSuccess:
     max_tilt_rad: float            # object within this tilt of upright = placed, not tipped over
     inside_margin_m: float         # object centre this far inside the container walls / platform edge
 
+    def validate(self, where: str) -> None:
+        _positive_fields(self, where, allow_zero=("inside_margin_m",))
+
 
 @dataclass
 class OSSuccess(PlaceSuccess):
@@ -138,6 +141,9 @@ class PBSuccess:
     above_bowl_clearance_m: float  # cup bottom this far above the bowl rim = 'cup above bowl'
     above_bowl_radius_m: float     # cup axis within this horizontal distance of the bowl centre
     ball_rest_speed_m_s: float     # ball slower than this inside the bowl = poured
+
+    def validate(self, where: str) -> None:
+        _positive_fields(self, where)
 
 
 @dataclass
@@ -188,6 +194,16 @@ CONFIG_CLASSES: dict[str, type] = {"OS": OSConfig, "OP": OPConfig, "CP": CPConfi
 def _require(condition: bool, where: str, message: str) -> None:
     if not condition:
         raise ConfigError(f"{where}: {message}")
+
+
+def _positive_fields(instance: Any, where: str, allow_zero: tuple[str, ...] = ()) -> None:
+    """Success thresholds: every float field > 0 (>= 0 for those in allow_zero); 0 or less makes no sense."""
+    for field in dataclasses.fields(instance):
+        value = getattr(instance, field.name)
+        if isinstance(value, float):
+            minimum_ok = value >= 0 if field.name in allow_zero else value > 0
+            _require(minimum_ok, f"{where}.{field.name}",
+                     f"expected a number {'>=' if field.name in allow_zero else '>'} 0, got {value}")
 
 
 def _is_number(value: Any) -> bool:

@@ -37,7 +37,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from msgs_py.semantic import SkillPlan, SkillStep
-from sim_bridge.config import ConfigError, config_dir, load_yaml
+from sim_bridge import validation as vd
+from sim_bridge.config import config_dir, load_yaml
 from sim_bridge.skill_envs import skill_env_classes
 from sim_bridge.skill_envs.base import SkillConfig, SkillEnv, load_skill_config
 from sim_bridge.transforms import tcp_down_rotation
@@ -79,32 +80,49 @@ class ExecutorConfig:
 
 
 def load_executor_config(path: Path | None = None) -> ExecutorConfig:
-    path = path or config_dir() / "executor.yaml"
+    """config/executor.yaml, every value checked (booleans only from YAML booleans, distances finite)."""
+    path = Path(path) if path is not None else config_dir() / "executor.yaml"
     data = load_yaml(path)
-    try:
-        objects: dict[str, dict[str, ObjectBinding]] = {}
-        for task, entries in data["objects"].items():
-            objects[task] = {}
-            for name, entry in entries.items():
-                if entry["kind"] not in KINDS:
-                    raise ConfigError(f"{path.name}: objects.{task}.{name}.kind {entry['kind']!r} unknown "
-                                      f"(known: {', '.join(KINDS)})")
-                objects[task][name] = ObjectBinding(str(entry["attribute"]), str(entry["kind"]))
-        binding, policies = data["binding"], data["policies"]
-        segment = binding.get("move_max_segment_m")
-        return ExecutorConfig(
-            force_penalty=bool(policies["force_penalty"]), deterministic=bool(policies["deterministic"]),
-            objects=objects, place_clearance_m=float(binding["place_clearance_m"]),
-            bowl_clearance_m=float(binding["bowl_clearance_m"]),
-            move_max_segment_m=None if segment is None else float(segment),
-            cup_symmetry_rad=float(binding["cup_symmetry_rad"]),
-            min_target_lift_m=float(binding["min_target_lift_m"]),
-            lower_into_container_m=(None if binding.get("lower_into_container_m") is None
-                                    else float(binding["lower_into_container_m"])),
-            approach=dict(data["scripted_approach"]),
-            settle_steps=int(data["settle_steps"]))
-    except KeyError as error:
-        raise ConfigError(f"{path.name}: missing key {error}") from None
+    w = path.name
+    get = vd.require_key
+    objects: dict[str, dict[str, ObjectBinding]] = {}
+    for task, entries in vd.mapping(get(data, "objects", w), f"{w}: objects").items():
+        objects[task] = {}
+        for name, entry in vd.mapping(entries, f"{w}: objects.{task}").items():
+            at = f"{w}: objects.{task}.{name}"
+            entry = vd.mapping(entry, at)
+            vd.check_keys(entry, ("attribute", "kind"), at)
+            objects[task][name] = ObjectBinding(vd.text(get(entry, "attribute", at), f"{at}.attribute"),
+                                                vd.text(get(entry, "kind", at), f"{at}.kind", choices=KINDS))
+    binding = vd.mapping(get(data, "binding", w), f"{w}: binding")
+    policies = vd.mapping(get(data, "policies", w), f"{w}: policies")
+    approach = vd.mapping(get(data, "scripted_approach", w), f"{w}: scripted_approach")
+    b, a = f"{w}: binding", f"{w}: scripted_approach"
+    for key in ("enabled", "align_yaw_to_handle"):
+        if key in approach:
+            vd.boolean(approach[key], f"{a}.{key}")
+    for key in ("safe_height_m", "grasp_height_m", "gain", "tolerance_m", "tolerance_rad"):
+        if key in approach:
+            vd.number(approach[key], f"{a}.{key}", gt=0)
+    if "max_steps_per_waypoint" in approach:
+        vd.integer(approach["max_steps_per_waypoint"], f"{a}.max_steps_per_waypoint", gt=0)
+    if "handle_offset_m" in approach:
+        vd.number_list(approach["handle_offset_m"], f"{a}.handle_offset_m", length=3)
+    return ExecutorConfig(
+        force_penalty=vd.boolean(get(policies, "force_penalty", f"{w}: policies"), f"{w}: policies.force_penalty"),
+        deterministic=vd.boolean(get(policies, "deterministic", f"{w}: policies"), f"{w}: policies.deterministic"),
+        objects=objects,
+        place_clearance_m=vd.number(get(binding, "place_clearance_m", b), f"{b}.place_clearance_m", ge=0),
+        bowl_clearance_m=vd.number(get(binding, "bowl_clearance_m", b), f"{b}.bowl_clearance_m", ge=0),
+        # null: one Move goal however far / no lowering into containers (documented ablations)
+        move_max_segment_m=vd.number(binding.get("move_max_segment_m"), f"{b}.move_max_segment_m", gt=0,
+                                    allow_none=True),
+        cup_symmetry_rad=vd.number(get(binding, "cup_symmetry_rad", b), f"{b}.cup_symmetry_rad", gt=0),
+        min_target_lift_m=vd.number(get(binding, "min_target_lift_m", b), f"{b}.min_target_lift_m", ge=0),
+        lower_into_container_m=vd.number(binding.get("lower_into_container_m"), f"{b}.lower_into_container_m",
+                                        ge=0, allow_none=True),
+        approach=approach,
+        settle_steps=vd.integer(get(data, "settle_steps", w), f"{w}: settle_steps", ge=0))
 
 
 # ---- scene objects as the skill envs see them ------------------------------------------------------------
