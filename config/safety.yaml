@@ -13,3 +13,9 @@ contact:
 sensors:
   # Consumers (twin_merger_node, policy, executor) flag an input stale after this long without data.
   stale_sensor_ms: 500
+protective_stop:
+  # Like a real UR5's protective stop, checked by the simulated cell every physics substep over every robot
+  # link (sim_bridge/contacts.py): above either limit motion stops (the arm holds, the finger force stops
+  # growing) and the episode / plan ends as protective_stop until the next reset.
+  max_environment_force_n: 150.0     # robot links vs the table / fixed bodies (a UR5 stops near 150 N)
+  max_hand_object_force_n: 40.0      # crush limit: robot links vs movable / articulated objects

@@ -6,6 +6,10 @@ gelsight_mini:
   # TacSL-style compliance: rigid bodies interpenetrate the gel in proportion to force.
   contact_stiffness_n_m: 1200.0
   contact_damping_n_s_m: 20.0
+  # The gel as a Winkler foundation: normal force = k_w x integral of depth over the contact area, one k_w for
+  # every shape; contact_stiffness_n_m is only the nominal per-point value a new contact starts from
+  # (sim_bridge/tactile.py adapts it so PyBullet's point springs follow the Winkler law).
+  winkler_stiffness_n_m3: 1.8e+7
   friction: 1.0
   pad_names: [left, right]
 

@@ -157,6 +157,9 @@ class GelSightConfig:
     contact_damping_n_s_m: float
     friction: float
     pad_names: list[str]
+    # Winkler foundation: normal force = k_w x integral of penetration depth over the contact area (N/m^3).
+    # 1.8e7 keeps a flat face as stiff as the per-point contact_stiffness_n_m made it (measured: 1.77e7).
+    winkler_stiffness_n_m3: float = 1.8e7
 
     def validate(self, where: str) -> None:
         _check_len(self.sensing_area_m, 2, f"{where}.sensing_area_m")

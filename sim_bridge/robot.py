@@ -74,6 +74,9 @@ class UR5TactileGripper:
             # Disable the default velocity motor so that the PD force law alone drives the fingers.
             p.setJointMotorControl2(self.body_id, joint, p.VELOCITY_CONTROL, force=0.0, physicsClientId=client)
         self._finger_target_m = robot.gripper.width_max_m / 2.0
+        self._finger_force_cap_n: list[float] | None = None  # set by a protective stop: forces may not grow
+        self.link_names = {index: name for name, index in self.link_index.items()}
+        self.link_names[-1] = "base_link"
         self._target_tcp = np.eye(4)
         self._target_width_m = robot.gripper.width_max_m
         self.reset(np.asarray(robot.ur5.home_joint_positions_rad), robot.gripper.width_max_m)
@@ -127,7 +130,22 @@ class UR5TactileGripper:
             p.resetJointState(self.body_id, joint, width_m / 2.0, 0.0, physicsClientId=self.client)
         self._target_tcp = self.tcp_matrix()
         self._target_width_m = width_m
+        self._finger_force_cap_n = None
         self._drive(np.asarray(joint_positions, float), width_m)
+
+    def protective_hold(self) -> None:
+        """Protective stop: hold the arm where it is and cap each finger's force at its present value.
+
+        The fingers keep (not release) what they hold, but squeeze no harder; the arm's position targets
+        become the measured joint positions, so it stops pushing into whatever tripped the stop.
+        """
+        q_now = self.joint_positions()
+        self._target_tcp = self.tcp_matrix()
+        p.setJointMotorControlArray(
+            self.body_id, self.arm_joints, p.POSITION_CONTROL, targetPositions=list(q_now),
+            targetVelocities=[0.0] * 6, forces=list(self.config.ur5.joint_max_torque_nm),
+            positionGains=[0.3] * 6, physicsClientId=self.client)
+        self._finger_force_cap_n = [abs(f) for f in self._finger_drive_forces()]
 
     def move_tcp_to(self, target_tcp: np.ndarray) -> tuple[np.ndarray, float]:
         """Joint-space IK solution for a TCP pose (no motion); returns (q, position_error_m)."""
@@ -202,10 +220,15 @@ class UR5TactileGripper:
         the grip force grow with how far the commanded width lies inside the object, as a
         force-controlled gripper does.
         """
-        gripper = self.config.gripper
-        states = p.getJointStates(self.body_id, self.finger_joints, physicsClientId=self.client)
-        forces = [float(np.clip(gripper.finger_stiffness_n_m * (self._finger_target_m - s[0])
-                                - gripper.finger_damping_n_s_m * s[1],
-                                -gripper.max_grip_force_n, gripper.max_grip_force_n)) for s in states]
+        forces = self._finger_drive_forces()
+        if self._finger_force_cap_n is not None:
+            forces = [float(np.clip(f, -cap, cap)) for f, cap in zip(forces, self._finger_force_cap_n, strict=True)]
         p.setJointMotorControlArray(self.body_id, self.finger_joints, p.TORQUE_CONTROL, forces=forces,
                                     physicsClientId=self.client)
+
+    def _finger_drive_forces(self) -> list[float]:
+        gripper = self.config.gripper
+        states = p.getJointStates(self.body_id, self.finger_joints, physicsClientId=self.client)
+        return [float(np.clip(gripper.finger_stiffness_n_m * (self._finger_target_m - s[0])
+                              - gripper.finger_damping_n_s_m * s[1],
+                              -gripper.max_grip_force_n, gripper.max_grip_force_n)) for s in states]

@@ -6,13 +6,22 @@ body in the world. Physics runs at `physics_hz`; one `step` is one control perio
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
 
 from sim_bridge.camera import CameraFrame, D415Sim
 from sim_bridge.config import CellConfig, load_cell_config
+from sim_bridge.contacts import (
+    ContactAccounting,
+    ContactMonitor,
+    ProtectiveStopEvent,
+    ProtectiveStopLimits,
+    SubstepContacts,
+    check_protective_stop,
+    load_protective_stop_limits,
+)
 from sim_bridge.robot import OBJECT_COLLISION_GROUP, CommandResult, UR5TactileGripper
 from sim_bridge.tactile import GelSightMiniSim, TactileReading
 
@@ -22,11 +31,15 @@ TABLE_RGBA = (0.55, 0.42, 0.3, 1.0)
 @dataclass
 class StepResult(CommandResult):
     sim_time_s: float = 0.0
+    contacts: ContactAccounting = field(default_factory=ContactAccounting)  # whole-hand forces of this step
+    protective_stop: bool = False  # the stop is latched (tripped in this step or before; cleared by reset)
 
 
 class SimWorld:
-    def __init__(self, config: CellConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, config: CellConfig | None = None, seed: int = 0,
+                 protective_stop: ProtectiveStopLimits | None = None) -> None:
         self.config = config or load_cell_config()
+        self.protective_stop_limits = protective_stop or load_protective_stop_limits()
         self.rng = np.random.default_rng(seed)
         self.client = p.connect(p.DIRECT)
         control = self.config.robot.control
@@ -41,6 +54,11 @@ class SimWorld:
         self.tactile = GelSightMiniSim(self.client, self.robot.body_id, self.robot.pad_links,
                                        self.config.sensors.gelsight_mini)
         self.camera = D415Sim(self.client, self.config.sensors.d415, self.rng)
+        self.contact_monitor = ContactMonitor(self.client, self.robot.body_id, self.robot.pad_links,
+                                              self.robot.link_names)
+        self.protective_stop_event: ProtectiveStopEvent | None = None
+        self.last_contacts = ContactAccounting()
+        self._substep_contacts: list[SubstepContacts] = []
         self.sim_time_s = 0.0
         self.task_bodies: list[int] = []
 
@@ -85,6 +103,7 @@ class SimWorld:
         for body in self.task_bodies:
             p.removeBody(body, physicsClientId=self.client)
         self.task_bodies = []
+        self.contact_monitor.forget_bodies()
         self.camera.invalidate()
 
     def reset(self, task: str | None = None, seed: int = 0) -> None:
@@ -94,6 +113,8 @@ class SimWorld:
         self.remove_task_bodies()
         self.robot.reset(np.asarray(self.config.robot.ur5.home_joint_positions_rad),
                          self.config.robot.gripper.width_max_m)
+        self.clear_protective_stop()
+        self.tactile.reset_compliance()
         self.sim_time_s = 0.0
         if task is not None:
             from sim_bridge.tasks import make_task  # tasks build on the world, not the other way round
@@ -102,16 +123,53 @@ class SimWorld:
 
     # ---- stepping ------------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> StepResult:
-        """One control period of the 7-D relative TCP command (clipped to the configured bounds)."""
-        result = self.robot.apply_action(np.asarray(action), self.control_dt_s)
+        """One control period of the 7-D relative TCP command (clipped to the configured bounds).
+
+        After a protective stop the command is validated but not executed (the robot holds) until reset.
+        """
+        if self.protective_stop:
+            from sim_bridge.robot import validate_action
+
+            validate_action(action)
+            result = CommandResult(np.zeros(7), False, [])
+        else:
+            result = self.robot.apply_action(np.asarray(action), self.control_dt_s)
+        self._substep_contacts = []
         self.step_physics(self.substeps)
-        return StepResult(result.executed_action, result.clipped, result.clipped_axes, self.sim_time_s)
+        return StepResult(result.executed_action, result.clipped, result.clipped_axes, self.sim_time_s,
+                          self.last_contacts, self.protective_stop)
 
     def step_physics(self, n_steps: int) -> None:
+        """Physics steps; after each, the whole-hand contacts are measured and the protective stop checked.
+
+        Every `substeps` measured substeps form one control step's ContactAccounting (`last_contacts`).
+        """
         for _ in range(n_steps):
             self.robot.apply_finger_forces()
             p.stepSimulation(physicsClientId=self.client)
-        self.sim_time_s += n_steps * self.physics_dt_s
+            self.sim_time_s += self.physics_dt_s
+            contacts = self.contact_monitor.measure()
+            self._substep_contacts.append(contacts)
+            if self.protective_stop_event is None:
+                event = check_protective_stop(contacts, self.protective_stop_limits, self.sim_time_s)
+                if event is not None:
+                    self.protective_stop_event = event
+                    self.robot.protective_hold()
+            if len(self._substep_contacts) >= self.substeps:
+                self.last_contacts = ContactAccounting.from_substeps(self._substep_contacts)
+                self._substep_contacts = []
+                self.tactile.update_compliance()
+
+    @property
+    def protective_stop(self) -> bool:
+        """True once a protective stop has tripped (latched until reset / clear_protective_stop)."""
+        return self.protective_stop_event is not None
+
+    def clear_protective_stop(self) -> None:
+        """Re-enable motion (a reset of the robot: world.reset, or a skill env re-placing the arm)."""
+        self.protective_stop_event = None
+        self._substep_contacts = []
+        self.last_contacts = ContactAccounting()
 
     def hold(self) -> StepResult:
         """One control period holding the current targets (no new command)."""
