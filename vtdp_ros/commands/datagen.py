@@ -39,6 +39,7 @@ def _datagen(args: argparse.Namespace) -> int:
 
     from vtdp_ros.commands.vask import world_rgb
     from vtdp_ros.datagen.generate import PlanFailed, generate
+    from vtdp_ros.datagen.interrupts import Interrupted
     from vtdp_ros.datagen.recording import load_datagen_config
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction
@@ -71,9 +72,13 @@ def _datagen(args: argparse.Namespace) -> int:
             figures = generate(args.task, args.episodes, args.seed, out, planner, config,
                                lambda world: PlanExecutor(world, world.task, executor_config, args.models_dir),
                                progress)
-        except FileExistsError as error:
+        except FileExistsError as error:  # an existing bag, or another live run holds the folder's lock
             print(f"vtdp datagen: error: {error}", file=sys.stderr)
             return 2
+        except Interrupted as stop:  # the open episode's bag is in rejected/, listed as interrupted
+            print(f"vtdp datagen: {stop}; an episode being recorded was closed into {out / 'rejected'} (reason "
+                  f"'interrupted'); finished episodes are kept", file=sys.stderr)
+            return stop.exit_code
         except PlanningFailedError as error:
             print(endpoint_error_message("datagen", vask, error.__cause__), file=sys.stderr)
             return 2

@@ -80,8 +80,13 @@ class Manifest:
         self.filter = dict(filter_config)
         self.entries: dict[str, dict[str, Any]] = {}
         if self.path.is_file():
-            for entry in json.loads(self.path.read_text()).get("episodes", []):
-                self.entries[entry["episode_id"]] = entry
+            try:
+                episodes = json.loads(self.path.read_text()).get("episodes", [])
+                for entry in episodes:
+                    self.entries[entry["episode_id"]] = entry
+            except (ValueError, AttributeError, TypeError, KeyError) as error:
+                raise ValueError(f"{self.path}: not a datagen manifest ({type(error).__name__}: {error}); "
+                                 "move it away or choose another --out") from None
 
     def add(self, entry: ManifestEntry) -> None:
         self.entries[entry.episode_id] = entry.to_dict()
@@ -91,8 +96,18 @@ class Manifest:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         data = {"version": 1, "filter": self.filter, "episodes": list(self.entries.values())}
         tmp = self.path.with_name(f".{MANIFEST}.tmp")
-        tmp.write_text(json.dumps(data, indent=1))
+        # tmp + fsync + rename + fsync of the folder: after a crash or power loss the manifest is the old or
+        # the new one, never a torn file
+        with open(tmp, "w") as handle:
+            handle.write(json.dumps(data, indent=1))
+            handle.flush()
+            os.fsync(handle.fileno())
         os.replace(tmp, self.path)
+        folder = os.open(self.out_dir, os.O_RDONLY)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
 
 
 def place_bag(out_dir: Path, bag_path: Path, kept: bool) -> Path:

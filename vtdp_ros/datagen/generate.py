@@ -3,10 +3,20 @@
 The planner is a callable ``(world, seed) -> SkillPlan``: the CLI passes one that renders the scene and asks
 the VLM (or the loopback keyword planner); tests pass a fixed plan. A planning failure (PlanFailed) is an
 entry without a bag; any other exception from the planner propagates (e.g. an unreachable endpoint).
+
+Data safety: one run at a time per output folder (FolderLock, ``<out>/.vtdp.lock``; a stale lock is taken
+over); under it, leftovers of a process that died while recording (``.partial/``) are repaired into
+``rejected/`` with a manifest entry (reason ``interrupted``) or deleted. SIGINT/SIGTERM stop the run: the
+open episode's bag is closed into ``rejected/`` and listed as ``interrupted``, then :class:`Interrupted`
+propagates. An episode listed as ``interrupted`` is recorded again by a run over its seed (its old bag is
+replaced); any other existing bag is refused.
 """
 
 from __future__ import annotations
 
+import re
+import shutil
+import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -15,8 +25,15 @@ from typing import Any
 import numpy as np
 
 from msgs_py.semantic import SkillPlan
+from vtdp_ros.datagen import interrupts
 from vtdp_ros.datagen.filtering import MANIFEST, REJECTED_DIR, Manifest, ManifestEntry, judge, place_bag
-from vtdp_ros.datagen.recording import DatagenConfig, record_episode
+from vtdp_ros.datagen.interrupts import Interrupted
+from vtdp_ros.datagen.lock import FolderLock
+from vtdp_ros.datagen.recording import DatagenConfig, EpisodeInterrupted, record_episode
+from vtdp_ros.graph.bagging import recover_partials
+
+INTERRUPTED = "interrupted"  # reject reason: SIGINT/SIGTERM, or the process died while recording
+__all__ = ["INTERRUPTED", "Interrupted", "PlanFailed", "Planner", "check_free", "episode_id", "generate"]
 
 
 class PlanFailed(Exception):
@@ -30,12 +47,33 @@ def episode_id(task: str, seed: int) -> str:
     return f"{task}_seed{seed:05d}"
 
 
-def check_free(out_dir: Path, ids: Iterable[str]) -> None:
-    """FileExistsError when a bag of one of these episodes is already in ``out_dir`` (kept or rejected)."""
+def check_free(out_dir: Path, ids: Iterable[str], manifest: Manifest | None = None) -> None:
+    """FileExistsError when a bag of one of these episodes is already in ``out_dir`` (kept or rejected),
+    unless ``manifest`` lists that episode as interrupted (it is recorded again)."""
     for eid in ids:
+        if manifest is not None and manifest.entries.get(eid, {}).get("reject_reason") == INTERRUPTED:
+            continue
         for path in (out_dir / eid, out_dir / REJECTED_DIR / eid):
             if path.exists():
                 raise FileExistsError(f"episode bag exists already: {path} (choose another --out or --seed)")
+
+
+_EPISODE_ID = re.compile(r"^(?P<task>.+)_seed(?P<seed>\d+)$")
+
+
+def _recover(out_dir: Path, manifest: Manifest) -> None:
+    """Leftovers of a process that died while recording: a readable bag into rejected/ with its entry."""
+    for found in recover_partials(out_dir, out_dir / REJECTED_DIR):
+        print(f"datagen: {out_dir / '.partial' / found.episode_id} left by a process that died while recording: "
+              f"{found.action} ({found.detail})", file=sys.stderr, flush=True)
+        if found.path is None:
+            continue
+        match = _EPISODE_ID.match(found.episode_id)
+        steps = found.counts.get("/joint_states", 0)
+        manifest.add(ManifestEntry(
+            found.episode_id, match["task"] if match else "", int(match["seed"]) if match else -1,
+            str(found.path.relative_to(out_dir)), False, INTERRUPTED, False, None, steps, None, None, [],
+            failure=f"the recording process died; {found.action}: {found.detail}"))
 
 
 def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
@@ -48,20 +86,24 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     out_dir = Path(out_dir)
     seeds = [seed + i for i in range(episodes)]
-    check_free(out_dir, [episode_id(task, s) for s in seeds])
-    manifest = Manifest(out_dir, {"max_mean_contact_force_n": config.max_mean_contact_force_n,
-                                  "max_peak_contact_force_n": config.max_peak_contact_force_n,
-                                  "contact_threshold_n": config.contact_threshold_n})
-    entries: list[ManifestEntry] = []
-    started = time.perf_counter()
-    own_world = world is None
-    world = world if world is not None else SimWorld(seed=seed)
-    try:
-        for index in progress(range(episodes)):
-            entries.append(_one(world, task, seeds[index], out_dir, planner, config, executor_factory, manifest))
-    finally:
-        if own_world:
-            world.close()
+    with interrupts.handling_signals(), FolderLock(out_dir, "vtdp datagen run"):
+        with interrupts.deferred():
+            manifest = Manifest(out_dir, {"max_mean_contact_force_n": config.max_mean_contact_force_n,
+                                          "max_peak_contact_force_n": config.max_peak_contact_force_n,
+                                          "contact_threshold_n": config.contact_threshold_n})
+            _recover(out_dir, manifest)
+        check_free(out_dir, [episode_id(task, s) for s in seeds], manifest)
+        entries: list[ManifestEntry] = []
+        started = time.perf_counter()
+        own_world = world is None
+        world = world if world is not None else SimWorld(seed=seed)
+        try:
+            for index in progress(range(episodes)):
+                entries.append(_one(world, task, seeds[index], out_dir, planner, config, executor_factory,
+                                    manifest))
+        finally:
+            if own_world:
+                world.close()
     seconds = time.perf_counter() - started
     kept = [e for e in entries if e.kept]
     rejected: dict[str, int] = {}
@@ -97,17 +139,38 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
                               seconds=time.perf_counter() - started)
         manifest.add(entry)
         return entry
-    recording = record_episode(world, executor, plan, out_dir, eid, task, seed, config)
-    result = recording.result
-    success = bool(result.task_success) if result is not None else False
-    reason = judge(success, recording.mean_contact_force_n, recording.peak_contact_force_n,
-                   config.max_mean_contact_force_n, config.max_peak_contact_force_n, recording.error)
-    path = place_bag(out_dir, recording.bag_path, reason is None)
-    entry = ManifestEntry(
-        eid, task, seed, str(path.relative_to(out_dir)), reason is None, reason, success,
-        result.control_steps if result is not None else None, recording.steps, recording.mean_contact_force_n,
-        recording.peak_contact_force_n, skills,
-        failure=recording.error if recording.error else (result.failure if result is not None else None),
-        seconds=time.perf_counter() - started)
-    manifest.add(entry)
+    with interrupts.deferred():  # from the bag's creation to its manifest entry: a signal waits for a whole step
+        _drop_interrupted(out_dir, manifest, eid)
+        try:
+            recording = record_episode(world, executor, plan, out_dir, eid, task, seed, config)
+        except EpisodeInterrupted as stop:
+            stopped = stop.recording
+            manifest.add(ManifestEntry(
+                eid, task, seed, str(stopped.bag_path.relative_to(out_dir)), False, INTERRUPTED, False, None,
+                stopped.steps, stopped.mean_contact_force_n, stopped.peak_contact_force_n, skills,
+                failure=stopped.error, seconds=time.perf_counter() - started))
+            raise stop.interrupt from None
+        result = recording.result
+        success = bool(result.task_success) if result is not None else False
+        reason = judge(success, recording.mean_contact_force_n, recording.peak_contact_force_n,
+                       config.max_mean_contact_force_n, config.max_peak_contact_force_n, recording.error)
+        path = place_bag(out_dir, recording.bag_path, reason is None)
+        entry = ManifestEntry(
+            eid, task, seed, str(path.relative_to(out_dir)), reason is None, reason, success,
+            result.control_steps if result is not None else None, recording.steps, recording.mean_contact_force_n,
+            recording.peak_contact_force_n, skills,
+            failure=recording.error if recording.error else (result.failure if result is not None else None),
+            seconds=time.perf_counter() - started)
+        manifest.add(entry)
     return entry
+
+
+def _drop_interrupted(out_dir: Path, manifest: Manifest, eid: str) -> None:
+    """An episode recorded again replaces its interrupted bag (check_free let only those through)."""
+    entry = manifest.entries.get(eid)
+    if entry is None or entry.get("reject_reason") != INTERRUPTED or not entry.get("bag"):
+        return
+    old = out_dir / entry["bag"]
+    if old.is_dir():
+        shutil.rmtree(old)
+    print(f"datagen: recording {eid} again (its bag {old} was interrupted)", file=sys.stderr, flush=True)

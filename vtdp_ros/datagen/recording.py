@@ -13,7 +13,9 @@ At every control step (``SimWorld.step``, 20 Hz sim time) the recorder writes, s
 once: the camera extrinsic, the plan (SkillPlan JSON) and the EpisodeEvent ``start``; per plan step the
 SkillStatus transitions (running -> succeeded / failed / aborted); at the end the EpisodeEvent ``end``
 (or ``abort`` when execution raised). The bag is always finished (closed + renamed atomically by
-EpisodeBag); nothing is left under ``.partial/`` unless the process itself dies.
+EpisodeBag); nothing is left under ``.partial/`` unless the process itself dies. A SIGINT/SIGTERM
+(vtdp_ros.datagen.interrupts) is acted on at the next control step, between whole messages: the bag
+gets its ``abort`` event, is closed into ``rejected/`` and :class:`EpisodeInterrupted` carries it out.
 
 The recorder is the executor's ExecutionObserver: ``before_control_step`` sees every command the world is
 about to execute (skills, the Open primitive, the scripted approach, settle steps), and the skill hooks give
@@ -38,6 +40,7 @@ from msgs_py.stamps import seconds_to_ns
 from sim_bridge import validation
 from sim_bridge.config import config_dir
 from sim_bridge.config import load_yaml as load_sim_yaml
+from vtdp_ros.datagen import interrupts
 from vtdp_ros.datagen.cdr import serialize
 from vtdp_ros.graph.bagging import EpisodeBag
 from vtdp_ros.graph.cell import SimCellCore
@@ -198,6 +201,7 @@ class EpisodeRecorder(ExecutionObserver):
 
     # ---- the executor hooks ----
     def before_control_step(self, action: np.ndarray) -> None:
+        interrupts.check()  # a pending SIGINT/SIGTERM stops the episode here, with the bag at a whole step
         self.record_step(np.asarray(action, float))
 
     def skill_started(self, index: int, step: Any) -> None:
@@ -265,6 +269,16 @@ class EpisodeRecorder(ExecutionObserver):
         self._write(T.SKILL_STATUS.name, self.now_ns(), semantic.encode(status))
 
 
+class EpisodeInterrupted(BaseException):  # noqa: N818 - not an error: the run was asked to stop
+    """An interrupt (SIGINT/SIGTERM, KeyboardInterrupt, SystemExit) stopped the episode; its bag is finished
+    in ``rejected/`` (``recording.bag_path``); ``interrupt`` is the original exception, to be re-raised."""
+
+    def __init__(self, recording: Recording, interrupt: BaseException) -> None:
+        super().__init__(str(interrupt) or type(interrupt).__name__)
+        self.recording = recording
+        self.interrupt = interrupt
+
+
 def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, episode_id: str, task: str,
                    seed: int, config: DatagenConfig) -> Recording:
     """Execute ``plan`` with ``executor`` (on ``world``, scene already reset) and record it into
@@ -292,12 +306,12 @@ def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, ep
     except BaseException as exc:  # noqa: BLE001 - any failure of one episode is recorded, not fatal
         error = f"{type(exc).__name__}: {exc}"
         recorder.event(semantic.EpisodeEvent("abort", episode_id, task=task, seed=int(seed), info={"error": error}))
-        if not isinstance(exc, Exception):  # Ctrl-C / exit: finish the bag, put it with the rejected ones, stop
-            rejected = Path(out_dir) / "rejected" / episode_id
-            rejected.parent.mkdir(parents=True, exist_ok=True)
-            bag.finish().rename(rejected)
+        if not isinstance(exc, Exception):  # Ctrl-C / SIGTERM / exit: finish the bag into rejected/, stop
+            path = bag.finish(Path(out_dir) / "rejected" / episode_id)
             _drop_empty_partial(out_dir)
-            raise
+            recording = Recording(episode_id, path, recorder.steps, list(recorder.forces), None, error,
+                                  time.perf_counter() - started, dict(bag.counts))
+            raise EpisodeInterrupted(recording, exc) from exc
     path = bag.finish()
     _drop_empty_partial(out_dir)
     return Recording(episode_id, path, recorder.steps, list(recorder.forces), result, error,

@@ -3,12 +3,19 @@
 A bag is written to ``<out_dir>/.partial/<episode_id>/`` and, once closed, renamed to
 ``<out_dir>/<episode_id>/`` (a same-filesystem directory rename, atomic). A crash while recording
 leaves only a ``.partial`` directory behind; a finished episode is never touched again.
+:func:`recover_partials` (run by the next writer into that folder, under its lock) repairs such a
+leftover: a closed bag is moved as it is, a torn one (no summary, no metadata.yaml: its writer was
+killed) is re-written from its complete MCAP chunks, one with nothing readable is deleted.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
+import shutil
+import struct
 from collections import Counter, deque
+from collections.abc import Iterator
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -38,6 +45,9 @@ class EpisodeBag:
         if self.final_path.exists():
             raise FileExistsError(f"episode bag exists already: {self.final_path}")
         self.partial_path = self.out_dir / ".partial" / episode_id
+        if self.partial_path.exists():  # rosbags' Writer would fail with WriterError
+            raise FileExistsError(f"a stale partial bag is in the way: {self.partial_path} (left by a process that "
+                                  "died while recording; recover_partials() repairs or removes it)")
         self.partial_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = Writer(self.partial_path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
@@ -55,12 +65,16 @@ class EpisodeBag:
         self._writer.write(self._connections[topic], int(timestamp_ns), cdr)
         self.counts[topic] += 1
 
-    def finish(self) -> Path:
-        """Close the bag and move it to its final name; returns that path."""
-        self._writer.close()
-        self.closed = True
-        self.partial_path.rename(self.final_path)
-        return self.final_path
+    def finish(self, final_path: str | Path | None = None) -> Path:
+        """Close the bag and move it to its final name (default ``<out_dir>/<episode_id>``; e.g.
+        ``<out_dir>/rejected/<episode_id>`` for an interrupted one); returns that path."""
+        target = Path(final_path) if final_path is not None else self.final_path
+        if not self.closed:
+            self._writer.close()
+            self.closed = True
+        target.parent.mkdir(parents=True, exist_ok=True)
+        self.partial_path.rename(target)
+        return target
 
     def abandon(self) -> Path:
         """Close without publishing the bag (it stays under .partial/); returns its path."""
@@ -79,6 +93,172 @@ def read_counts(bag_path: str | Path) -> dict[str, int]:
         for connection, _, _ in reader.messages():
             counts[connection.topic] += 1
     return dict(counts)
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclasses.dataclass
+class RecoveredBag:
+    """What :func:`recover_partials` did with one leftover ``.partial/<episode_id>``."""
+
+    episode_id: str
+    path: Path | None          # the readable bag now (None: deleted)
+    action: str                # "moved" (it was closed), "repaired" (re-written from its chunks), "deleted"
+    messages: int              # messages in the readable bag (0 when deleted)
+    detail: str = ""
+    counts: dict[str, int] = dataclasses.field(default_factory=dict)  # per topic, of the readable bag
+
+
+def _records(data: bytes, start: int, end: int) -> Iterator[tuple[int, bytes]]:
+    """(opcode, body) of every complete MCAP record in ``data[start:end]``; stops at a torn one."""
+    pos = start
+    while pos + 9 <= end:
+        opcode = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if pos + 9 + length > end:
+            return
+        yield opcode, data[pos + 9:pos + 9 + length]
+        pos += 9 + length
+
+
+def _string(body: bytes, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", body, pos)
+    return body[pos + 4:pos + 4 + n].decode(), pos + 4 + n
+
+
+def salvage_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]]]:
+    """Channels {id: (topic, msgtype)} and messages [(channel_id, log_time_ns, cdr)] of every complete record
+    of a possibly torn MCAP file (a writer killed before writing its summary)."""
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    data = path.read_bytes()
+    if len(data) < len(_MCAP_MAGIC):
+        raise ValueError(f"{path.name}: {len(data)} bytes (nothing reached the disk)")
+    if not data.startswith(_MCAP_MAGIC):
+        raise ValueError(f"{path}: not an MCAP file")
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    messages: list[tuple[int, int, bytes]] = []
+
+    def visit(blob: bytes, start: int, end: int, nested: bool) -> None:
+        for opcode, body in _records(blob, start, end):
+            if opcode == 0x03:  # schema: id, name (the ROS type), encoding, data
+                (sid,) = struct.unpack_from("<H", body, 0)
+                schemas[sid], _ = _string(body, 2)
+            elif opcode == 0x04:  # channel: id, schema id, topic, message encoding, metadata
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, _ = _string(body, 4)
+                if sid in schemas:
+                    channels[cid] = (topic, schemas[sid])
+            elif opcode == 0x05:  # message: channel id, sequence, log time, publish time, data
+                cid, _, log_ns, _ = struct.unpack_from("<HIQQ", body, 0)
+                messages.append((cid, log_ns, bytes(body[22:])))
+            elif opcode == 0x06 and not nested:  # chunk: start, end, size, crc, compression, records
+                _, _, size, crc = struct.unpack_from("<QQQI", body, 0)
+                compression, pos = _string(body, 28)
+                (compressed_size,) = struct.unpack_from("<Q", body, pos)
+                raw = decompress(body[pos + 8:pos + 8 + compressed_size], compression, size, crc)
+                visit(raw, 0, len(raw), True)
+            elif opcode == 0x02:  # footer: the file was complete
+                return
+
+    visit(data, len(_MCAP_MAGIC), len(data), False)
+    return channels, [m for m in messages if m[0] in channels]
+
+
+def _readable_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic of a closed bag (AnyReader reads it through); raises when it cannot be read."""
+    from rosbags.highlevel import AnyReader
+
+    counts: Counter[str] = Counter()
+    with AnyReader([bag]) as reader:
+        for connection, _, _ in reader.messages():
+            counts[connection.topic] += 1
+    return dict(counts)
+
+
+def recover_partials(out_dir: str | Path, into_dir: str | Path) -> list[RecoveredBag]:
+    """Make every leftover under ``<out_dir>/.partial/`` readable or remove it (call only while no other
+    process writes into ``out_dir``, i.e. under its lock). A readable bag ends up at
+    ``<into_dir>/<episode_id>``; ``.partial/`` itself is removed when empty."""
+    partial_root = Path(out_dir) / ".partial"
+    into_dir = Path(into_dir)
+    results: list[RecoveredBag] = []
+    if not partial_root.is_dir():
+        return results
+    for leftover in sorted(partial_root.iterdir()):
+        eid = leftover.name
+        target = into_dir / eid
+        if leftover.name.startswith(".") or not leftover.is_dir():  # e.g. .recovering/ of a repair that died
+            _remove(leftover)
+            continue
+        if target.exists() or (Path(out_dir) / eid).exists():
+            _remove(leftover)
+            results.append(RecoveredBag(eid, None, "deleted", 0, "a finished bag of this episode exists"))
+            continue
+        try:
+            counts = _readable_counts(leftover)  # closed (metadata.yaml + summary): move it as it is
+        except Exception:  # noqa: BLE001 - torn: repaired below
+            counts = None
+        if counts is not None:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            leftover.rename(target)
+            results.append(RecoveredBag(eid, target, "moved", sum(counts.values()), "a closed bag", counts))
+            continue
+        results.append(_repair(leftover, target))
+    if partial_root.is_dir() and not any(partial_root.iterdir()):
+        partial_root.rmdir()
+    return results
+
+
+def _repair(leftover: Path, target: Path) -> RecoveredBag:
+    eid = leftover.name
+    files = sorted(leftover.glob("*.mcap"))
+    try:
+        if not files:
+            raise ValueError("no .mcap file")
+        channels, messages = salvage_mcap(files[0])
+    except Exception as error:  # noqa: BLE001 - garbage: nothing to keep
+        _remove(leftover)
+        return RecoveredBag(eid, None, "deleted", 0, f"unreadable: {error}")
+    if not messages:
+        _remove(leftover)
+        return RecoveredBag(eid, None, "deleted", 0, "no complete message on disk")
+    store = typestore()
+    scratch = leftover.parent / ".recovering" / eid  # the .mcap inside is named after its folder
+    _remove(scratch)
+    scratch.parent.mkdir(exist_ok=True)
+    writer = Writer(scratch, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    connections, skipped = {}, 0
+    for cid, (topic, msgtype) in channels.items():
+        try:
+            connections[cid] = writer.add_connection(topic, msgtype, typestore=store)
+        except Exception:  # noqa: BLE001 - a type this typestore lacks: its messages are dropped
+            continue
+    kept = 0
+    for cid, log_ns, cdr in sorted(messages, key=lambda m: m[1]):
+        if cid in connections:
+            writer.write(connections[cid], log_ns, cdr)
+            kept += 1
+        else:
+            skipped += 1
+    writer.close()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    scratch.rename(target)
+    scratch.parent.rmdir()
+    _remove(leftover)
+    detail = f"re-written from its complete chunks ({kept} messages" + (f", {skipped} of unknown types dropped)"
+                                                                       if skipped else ")")
+    return RecoveredBag(eid, target, "repaired", kept, detail, _readable_counts(target))
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    elif path.exists() or path.is_symlink():
+        path.unlink(missing_ok=True)
 
 
 class EpisodeWindow:
