@@ -11,6 +11,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import traceback
 
 from vtdp_ros import commands as _commands_pkg
 
@@ -24,14 +25,61 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_USAGE = 2        # bad input: arguments, config files, paths (as argparse uses it)
+EXIT_BUG = 70         # EX_SOFTWARE: an unexpected exception, i.e. a bug
+EXIT_INTERRUPTED = 130
+REPORT_HINT = ("this is a bug in vtdp, not in your input: please report it with the command line and the "
+               "traceback above")
+
+
+def expected_failure(error: BaseException) -> bool:
+    """Failures of the input or the environment (one line, exit 2), as opposed to bugs (traceback).
+
+    The project's error types (sim_bridge.validation.VtdpError: ConfigError, UsageError), ValueError
+    (every typed error of the project derives from it: CheckpointError, PlanBindingError, ...), YAML
+    errors, and OSErrors about a path or the network.
+    """
+    import yaml
+
+    from sim_bridge.validation import VtdpError
+
+    if isinstance(error, (VtdpError, ValueError, yaml.YAMLError)):
+        return True
+    if isinstance(error, OSError):
+        return error.filename is not None or isinstance(error, (ConnectionError, TimeoutError))
+    return False
+
+
+def error_line(command: str, error: BaseException) -> str:
+    """One line: ``vtdp <command>: error: <message>`` (an OSError with its path and reason)."""
+    if isinstance(error, OSError) and error.filename is not None and error.strerror:
+        message = f"{error.strerror}: {error.filename}"
+    else:
+        message = str(error) or type(error).__name__
+    return f"vtdp {command}: error: " + " ".join(message.split())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    command = " ".join(part for part in (args.command, *(getattr(args, key, None) for key in vars(args)
+                                                        if key.endswith("_command"))) if part)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"vtdp {args.command}: error: {error}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print(f"vtdp {command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # stdout closed by the reader (`vtdp ... | head`): nothing left to tell anyone
+        sys.stderr.close()
+        return 1
+    except Exception as error:  # noqa: BLE001 - the one place that sorts expected failures from bugs
+        if expected_failure(error):
+            print(error_line(command, error), file=sys.stderr)
+            return EXIT_USAGE
+        traceback.print_exc()
+        print(f"vtdp {command}: internal error ({type(error).__name__}); {REPORT_HINT}", file=sys.stderr)
+        return EXIT_BUG
 
 
 if __name__ == "__main__":
