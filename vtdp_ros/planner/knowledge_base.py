@@ -311,7 +311,8 @@ def build_messages(config: VASKConfig, library: Mapping[str, SkillEntry], instru
     """OpenAI chat-completions ``messages``: the system prompt, then the instruction with the image."""
     if not instruction.strip():
         raise ValueError("the instruction is empty")
-    text = f"{INSTRUCTION_PREFIX}{instruction.strip()}\n"
+    # One line: an instruction cannot smuggle its own "Task:" or "Instruction:" line into the message.
+    text = f"{INSTRUCTION_PREFIX}{' '.join(instruction.split())}\n"
     if task:
         text += f"{TASK_PREFIX}{task}\n"
     text += "The image shows the current scene from the D415 camera. Plan the skill sequence."

@@ -21,7 +21,7 @@ import re
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
@@ -35,17 +35,27 @@ class RawReply:
     status: int
     body: bytes
     content_type: str = "application/json"
+    headers: tuple[tuple[str, str], ...] = ()  # extra headers, e.g. (("Retry-After", "1"),)
 
 
-def http_error_reply(status: int = 500, message: str = "the loopback server was told to fail") -> RawReply:
-    """An OpenAI-style error answer with ``status``."""
+def http_error_reply(status: int = 500, message: str = "the loopback server was told to fail",
+                     retry_after: str | None = None) -> RawReply:
+    """An OpenAI-style error answer with ``status`` (and a ``Retry-After`` header when given)."""
     body = {"error": {"message": message, "type": "server_error", "code": status}}
-    return RawReply(status, json.dumps(body).encode())
+    return RawReply(status, json.dumps(body).encode(), headers=(("Retry-After", retry_after),) if retry_after else ())
+
+
+@dataclasses.dataclass(frozen=True)
+class Delayed:
+    """An answer sent only after ``delay_s`` (a slow server, for client timeouts)."""
+
+    delay_s: float
+    answer: str | RawReply
 
 
 NOT_JSON_REPLY = RawReply(200, b"<html><body>502 Bad Gateway</body></html>", "text/html")
 
-Responder = Callable[[list[dict[str, Any]]], "str | RawReply"]
+Responder = Callable[[list[dict[str, Any]]], "str | RawReply | Delayed"]
 
 
 # ---- the default responder: keyword rules ----------------------------------------------------------------
@@ -136,12 +146,12 @@ class ScriptedResponder:
     When the script runs out it raises, which the server answers with HTTP 500.
     """
 
-    def __init__(self, answers: Iterable[str | RawReply]) -> None:
+    def __init__(self, answers: Iterable[str | RawReply | Delayed]) -> None:
         self.answers = list(answers)
         self.requests: list[list[dict[str, Any]]] = []
         self._lock = threading.Lock()
 
-    def __call__(self, messages: list[dict[str, Any]]) -> str | RawReply:
+    def __call__(self, messages: list[dict[str, Any]]) -> str | RawReply | Delayed:
         with self._lock:
             self.requests.append(messages)
             if len(self.requests) > len(self.answers):
@@ -188,21 +198,35 @@ class _Handler(BaseHTTPRequestHandler):
             return self._send_json(404, _error(f"no route {self.path}", "not_found"))
         if not isinstance(body, dict) or not isinstance(body.get("messages"), list):
             return self._send_json(400, _error("request body must be JSON with a 'messages' list"))
+        response_format = body.get("response_format")
+        if response_format is not None:
+            kind = response_format.get("type") if isinstance(response_format, dict) else None
+            if kind not in self.server.response_formats:  # as servers without JSON mode / json_schema answer
+                return self._send_json(400, _error(f"response_format type {kind!r} is not supported by this "
+                                                   "server", "invalid_request_error"))
         try:
             answer = self.server.responder(body["messages"])
         except Exception as error:  # the responder's failure is the server's 500, as a real server's would be
             return self._send_json(500, _error(f"responder failed: {error}", "server_error"))
-        if isinstance(answer, RawReply):
-            return self._send(answer.status, answer.body, answer.content_type)
-        self._send_json(200, self.server.completion(body, answer))
+        if isinstance(answer, Delayed):
+            time.sleep(answer.delay_s)
+            answer = answer.answer
+        try:
+            if isinstance(answer, RawReply):
+                return self._send(answer.status, answer.body, answer.content_type, answer.headers)
+            self._send_json(200, self.server.completion(body, answer))
+        except (BrokenPipeError, ConnectionResetError):  # the client gave up waiting (its timeout): fine
+            pass
 
     def _send_json(self, status: int, data: Any) -> None:
         self._send(status, json.dumps(data).encode(), "application/json")
 
-    def _send(self, status: int, body: bytes, content_type: str) -> None:
+    def _send(self, status: int, body: bytes, content_type: str, headers: tuple[tuple[str, str], ...] = ()) -> None:
         self.send_response(status)
         self.send_header("Content-Type", content_type)
         self.send_header("Content-Length", str(len(body)))
+        for name, value in headers:
+            self.send_header(name, value)
         self.end_headers()
         self.wfile.write(body)
 
@@ -216,9 +240,10 @@ class _Server(ThreadingHTTPServer):
     block_on_close = True
 
     def __init__(self, responder: Responder, model: str, requests: list[RecordedRequest],
-                 lock: threading.Lock) -> None:
+                 lock: threading.Lock, response_formats: Collection[str]) -> None:
         super().__init__(("127.0.0.1", 0), _Handler)
         self.responder = responder
+        self.response_formats = frozenset(response_formats)
         self.model = model
         self.created = int(time.time())
         self.requests = requests  # owned by LoopbackVLMServer, so it stays readable after close()
@@ -242,7 +267,11 @@ class _Server(ThreadingHTTPServer):
 class LoopbackVLMServer:
     """The OpenAI-compatible loopback server on 127.0.0.1 (a free port); a context manager."""
 
-    def __init__(self, responder: Responder = keyword_planner, model: str = "loopback-keyword-planner") -> None:
+    def __init__(self, responder: Responder = keyword_planner, model: str = "loopback-keyword-planner",
+                 response_formats: Collection[str] = ("json_schema", "json_object")) -> None:
+        """``response_formats``: the ``response_format`` types it accepts; others get HTTP 400, as from a
+        server without that JSON mode."""
+        self._response_formats = tuple(response_formats)
         self._responder = responder
         self._model = model
         self._server: _Server | None = None
@@ -253,7 +282,7 @@ class LoopbackVLMServer:
     def start(self) -> LoopbackVLMServer:
         if self._server is not None:
             raise RuntimeError("the loopback VLM server is already running")
-        self._server = _Server(self._responder, self._model, self._requests, self._lock)
+        self._server = _Server(self._responder, self._model, self._requests, self._lock, self._response_formats)
         self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
                                         name=f"loopback-vlm-{self.port}")
         self._thread.start()

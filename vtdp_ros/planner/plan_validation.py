@@ -9,16 +9,20 @@ symbolic feasibility of the sequence (the gripper state simulated from ``empty``
 from __future__ import annotations
 
 import json
+import math
 import re
 import uuid
 from collections.abc import Collection, Mapping
 from typing import Any
 
 from msgs_py.semantic import SkillPlan, SkillStep
+from vtdp_ros.planner.knowledge_base import PlanLimits
 from vtdp_ros.skills.library import SkillEntry
 
 START_GRIPPER_STATE = "empty"
 _FENCE = re.compile(r"```[ \t]*(?:json|JSON)?[ \t]*\n?(.*?)```", re.DOTALL)
+_THINK = re.compile(r"<think>.*?</think>", re.DOTALL | re.IGNORECASE)
+_OPEN_THINK = re.compile(r"<think>.*", re.DOTALL | re.IGNORECASE)
 
 
 class PlanValidationError(ValueError):
@@ -30,21 +34,77 @@ class PlanValidationError(ValueError):
         super().__init__(f"plan rejected ({count}):\n" + "\n".join(f"- {p}" for p in problems))
 
 
-def extract_plan_json(text: str) -> dict[str, Any]:
-    """The plan object of an answer: bare JSON, or the first ```json fenced block."""
-    stripped = text.strip()
-    candidates = [stripped] + [m.group(1).strip() for m in _FENCE.finditer(text)]
-    error = None
-    for candidate in candidates:
+class _NonFiniteNumber(ValueError):
+    pass
+
+
+def _reject_constant(name: str) -> Any:
+    # json accepts NaN / Infinity / -Infinity by default; no plan parameter may be one.
+    raise _NonFiniteNumber(f"{name} is not a finite number")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):  # 1e999 parses to inf
+        raise _NonFiniteNumber(f"{text} overflows to {value}")
+    return value
+
+
+def _strict_decoder() -> json.JSONDecoder:
+    return json.JSONDecoder(parse_constant=_reject_constant, parse_float=_finite_float)
+
+
+def strip_thinking(text: str) -> str:
+    """``text`` without reasoning-model ``<think>...</think>`` blocks (an unclosed one runs to the end)."""
+    text = _THINK.sub("", text)
+    if "</think>" in text:  # a server that drops the opening tag: everything before the close is thinking
+        text = text.rsplit("</think>", 1)[1]
+    return _OPEN_THINK.sub("", text)
+
+
+def _embedded_objects(text: str, decoder: json.JSONDecoder) -> list[Any]:
+    """Every JSON object that starts at a ``{`` in prose, outermost first."""
+    found, index = [], text.find("{")
+    while index != -1:
         try:
-            data = json.loads(candidate)
-        except json.JSONDecodeError as exc:
-            error = exc
+            value, end = decoder.raw_decode(text, index)
+        except _NonFiniteNumber:
+            raise
+        except json.JSONDecodeError:
+            index = text.find("{", index + 1)
             continue
-        if not isinstance(data, dict):
-            raise PlanValidationError([f"answer: the JSON is a {type(data).__name__}, expected an object "
-                                       'with "reasoning" and "steps"'])
-        return data
+        found.append(value)
+        index = text.find("{", end)
+    return found
+
+
+def extract_plan_json(text: str, max_chars: int | None = None) -> dict[str, Any]:
+    """The plan object of an answer: bare JSON, a ```json fenced block, or the first object with "steps" inside
+    prose; ``<think>`` blocks are dropped first. NaN / Infinity and answers over ``max_chars`` are rejected."""
+    if max_chars is not None and len(text) > max_chars:
+        raise PlanValidationError([f"answer: {len(text)} characters, over the limit of {max_chars} "
+                                   "(limits.max_text_chars); answer with the JSON plan only"])
+    stripped = strip_thinking(text).strip()
+    decoder = _strict_decoder()
+    candidates = [stripped] + [m.group(1).strip() for m in _FENCE.finditer(stripped)]
+    error: Exception | None = None
+    try:
+        for candidate in candidates:
+            try:
+                data = decoder.decode(candidate)
+            except json.JSONDecodeError as exc:
+                error = exc
+                continue
+            if not isinstance(data, dict):
+                raise PlanValidationError([f"answer: the JSON is a {type(data).__name__}, expected an object "
+                                           'with "reasoning" and "steps"'])
+            return data
+        embedded = [value for value in _embedded_objects(stripped, decoder) if isinstance(value, dict)]
+    except _NonFiniteNumber as exc:
+        raise PlanValidationError([f"answer: {exc}; NaN and Infinity are not allowed, give finite numbers"]) from None
+    with_steps = [value for value in embedded if "steps" in value]
+    if with_steps or embedded:
+        return (with_steps or embedded)[0]
     excerpt = stripped[:200] + ("..." if len(stripped) > 200 else "")
     raise PlanValidationError([f"answer: not JSON ({error}); expected a single JSON object, bare or in a "
                                f"```json block; got: {excerpt!r}"])
@@ -60,18 +120,27 @@ def resolve_skill(name: str, library: Mapping[str, SkillEntry]) -> SkillEntry | 
 
 
 def parse_plan(text: str, library: Mapping[str, SkillEntry], instruction: str, task: str = "",
-               plan_id: str | None = None, scene_objects: Collection[str] | None = None) -> SkillPlan:
+               plan_id: str | None = None, scene_objects: Collection[str] | None = None,
+               limits: PlanLimits | None = None) -> SkillPlan:
     """Validate ``text`` and return the SkillPlan with schema defaults filled in.
 
     ``scene_objects`` (the task's object names, e.g. ``VASKConfig.objects_for(task)``) enables the check
-    of every ``target_object``. Raises PlanValidationError listing every problem found.
+    of every ``target_object``; ``limits`` (default: PlanLimits()) bounds the text, the number of steps
+    and the move targets (the workspace box). Raises PlanValidationError listing every problem found.
     """
-    data = extract_plan_json(text)
+    limits = limits or PlanLimits()
+    if len(instruction) > limits.max_text_chars:
+        raise PlanValidationError([f"instruction: {len(instruction)} characters, over the limit of "
+                                   f"{limits.max_text_chars} (limits.max_text_chars)"])
+    data = extract_plan_json(text, limits.max_text_chars)
     problems: list[str] = []
     steps_data = data.get("steps")
     if not isinstance(steps_data, list) or not steps_data:
         raise PlanValidationError(['steps: missing or empty; expected a non-empty list of '
                                    '{"skill": ..., "params": {...}, "description": ...}'])
+    if len(steps_data) > limits.max_steps:
+        raise PlanValidationError([f"steps: {len(steps_data)} steps, over the limit of {limits.max_steps} "
+                                   "(limits.max_steps); the tasks here need at most 6"])
     steps: list[SkillStep] = []
     resolved: list[SkillEntry | None] = []
     for index, step in enumerate(steps_data):
@@ -79,6 +148,7 @@ def parse_plan(text: str, library: Mapping[str, SkillEntry], instruction: str, t
         resolved.append(skill)
         if parsed is not None:
             steps.append(parsed)
+            problems += _workspace_problems(index, parsed, limits)
     problems += _feasibility_problems(resolved)
     if problems:
         raise PlanValidationError(problems)
@@ -179,6 +249,22 @@ def _value_problem(value: Any, schema: Mapping[str, Any]) -> str | None:
     return None
 
 
+def _workspace_problems(index: int, step: SkillStep, limits: PlanLimits) -> list[str]:
+    """A position parameter (``*_position_m``, 3 numbers) outside the configured workspace box."""
+    problems = []
+    for name, value in step.params.items():
+        if not name.endswith("position_m") or not isinstance(value, list) or len(value) != 3:
+            continue
+        if not all(_is_number(v) for v in value):
+            continue  # the type check already reported it
+        low, high = limits.workspace_min_m, limits.workspace_max_m
+        outside = [axis for axis, v, lo, hi in zip("xyz", value, low, high, strict=True) if not lo <= v <= hi]
+        if outside:
+            problems.append(f"step {index} ({step.skill}).params.{name}: {value} is outside the workspace "
+                            f"(axis {', '.join(outside)}; box min {list(low)}, max {list(high)} m, base frame)")
+    return problems
+
+
 def _feasibility_problems(skills: list[SkillEntry | None]) -> list[str]:
     """Simulate the gripper state through the plan; a step whose skill is unknown makes the state unknown."""
     problems = []
@@ -193,3 +279,14 @@ def _feasibility_problems(skills: list[SkillEntry | None]) -> list[str]:
         # Assume the skill ran anyway, so later steps are judged against its outcome, not a cascade.
         state = skill.gripper_after or state
     return problems
+
+
+def plan_json_schema(library: Mapping[str, SkillEntry]) -> dict[str, Any]:
+    """The answer format as a JSON Schema (for servers with ``response_format: json_schema``): skill ids from the
+    library; parameters are checked by :func:`parse_plan` afterwards, the schema only shapes the answer."""
+    step = {"type": "object", "additionalProperties": False, "required": ["skill", "params"],
+            "properties": {"skill": {"type": "string", "enum": sorted(library)},
+                           "params": {"type": "object"}, "description": {"type": "string"}}}
+    return {"type": "object", "additionalProperties": False, "required": ["reasoning", "steps"],
+            "properties": {"reasoning": {"type": "string"},
+                           "steps": {"type": "array", "minItems": 1, "items": step}}}
