@@ -15,7 +15,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sim_bridge.validation import UsageError
+from vtdp_ros import arguments
 from vtdp_ros.commands.vask import add_endpoint_arguments, endpoint_error_message, planner_endpoint
+from vtdp_ros.datagen.filtering import EXECUTION_ERROR, MANIFEST
 
 TASKS = ["OS", "OP", "CP", "PB"]
 
@@ -23,13 +26,17 @@ TASKS = ["OS", "OP", "CP", "PB"]
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("datagen", help="record VASK demonstrations as rosbag2 and filter them")
     parser.add_argument("--task", required=True, choices=TASKS)
-    parser.add_argument("--episodes", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: <out_root>/<task>)")
+    parser.add_argument("--episodes", type=arguments.positive_int, default=1)
+    parser.add_argument("--seed", type=arguments.seed, default=0,
+                        help="scene seed of the first episode (episode i: seed + i)")
+    parser.add_argument("--out", type=arguments.output_dir, default=None,
+                        help="output folder (default: <out_root>/<task>)")
     parser.add_argument("--instruction", default="", help="default: the task's config instruction")
     add_endpoint_arguments(parser)
-    parser.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
-    parser.add_argument("--config", type=Path, default=None, help="datagen config (default: config/datagen.yaml)")
+    parser.add_argument("--models-dir", type=arguments.existing_dir, default=None,
+                        help="skill checkpoints (default: models/skills)")
+    parser.add_argument("--config", type=arguments.existing_file, default=None,
+                        help="datagen config (default: config/datagen.yaml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=_datagen)
 
@@ -48,10 +55,13 @@ def _datagen(args: argparse.Namespace) -> int:
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
     from vtdp_ros.skills.library import load_skill_library
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     config = load_datagen_config(args.config)
     out = args.out if args.out is not None else Path(config.out_root) / args.task
+    if args.out is None:
+        arguments.check_output_dir(out, "out_root of the datagen config")
+    if args.seed + args.episodes - 1 > arguments.MAX_SEED:
+        raise UsageError(f"--seed {args.seed} + --episodes {args.episodes} runs past the largest seed "
+                         f"{arguments.MAX_SEED}")
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
     executor_config = load_executor_config()
@@ -84,7 +94,19 @@ def _datagen(args: argparse.Namespace) -> int:
             return 2
     figures["planner"] = {"base_url": vask.vlm.base_url, "model": vask.vlm.model, "loopback": loopback}
     print(json.dumps(figures) if args.json else _text(figures))
-    return 0
+    return _infrastructure_exit(figures, out)
+
+
+def _infrastructure_exit(figures: dict[str, Any], out: Path) -> int:
+    """1 when every episode failed to execute at all (a missing checkpoint, a broken models dir): such a run
+    recorded no demonstrations, which must not look like success to a script; the last error is printed."""
+    if figures["rejected"].get(EXECUTION_ERROR, 0) < figures["episodes"]:
+        return 0
+    failures = [e.get("failure") for e in json.loads((out / MANIFEST).read_text()).get("episodes", [])
+                if e.get("reject_reason") == EXECUTION_ERROR and e.get("failure")]
+    print(f"vtdp datagen: error: all {figures['episodes']} episode(s) failed to execute"
+          + (f"; last error: {failures[-1]}" if failures else ""), file=sys.stderr)
+    return 1
 
 
 def _text(figures: dict[str, Any]) -> str:
