@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from vtdp_ros import arguments
+
 LEARNED_SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
 
 
@@ -16,21 +18,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         command = sub.add_parser(name)
         command.add_argument("--skill", required=True, choices=LEARNED_SKILLS)
         command.add_argument("--no-force-penalty", action="store_true", help="the ablation without F_p")
-        command.add_argument("--models-dir", type=Path, default=None)
-        command.add_argument("--seed", type=int, default=0)
+        # train writes checkpoints (a new folder is fine); eval reads them (the folder must exist)
+        command.add_argument("--models-dir", default=None,
+                             type=arguments.output_dir if name == "train" else arguments.existing_dir)
+        command.add_argument("--seed", type=arguments.seed, default=0)
     train = sub.choices["train"]
-    train.add_argument("--steps", type=int, default=None, help="total environment steps (default: config)")
+    train.add_argument("--steps", type=arguments.positive_int, default=None,
+                       help="total environment steps (default: config)")
     train.add_argument("--no-resume", action="store_true", help="start from scratch even if a checkpoint exists")
     train.set_defaults(func=_train)
     evaluate = sub.choices["eval"]
-    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--episodes", type=arguments.positive_int, default=100)
     evaluate.add_argument("--json", action="store_true")
-    evaluate.add_argument("--checkpoint", type=Path, default=None, help="evaluate this file instead")
+    evaluate.add_argument("--checkpoint", type=arguments.existing_file, default=None, help="evaluate this file instead")
     evaluate.set_defaults(func=_eval)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
-    report.add_argument("--models-dir", type=Path, default=None)
-    report.add_argument("--out", type=Path, default=Path("docs/skills"))
-    report.add_argument("--episodes", type=int, default=100)
+    report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
+    report.add_argument("--out", type=arguments.output_dir, default=Path("docs/skills"))
+    report.add_argument("--episodes", type=arguments.positive_int, default=100)
     report.set_defaults(func=_report)
 
 
