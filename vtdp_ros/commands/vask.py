@@ -16,6 +16,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from vtdp_ros import arguments
+
 TASKS = ["OS", "OP", "CP", "PB"]
 RENDER_SCALE = 2  # the D415 profile (424x240) doubled: the VLM gets more pixels than the depth stream has
 
@@ -26,22 +28,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plan = sub.add_parser("plan", help="plan a task from its instruction and the scene's RGB image")
     plan.add_argument("--task", required=True, choices=TASKS)
     plan.add_argument("--instruction", default="", help="default: the task's config instruction")
-    plan.add_argument("--seed", type=int, default=0, help="scene seed for the rendered image")
-    plan.add_argument("--image", type=Path, default=None, help="an RGB scene image (PNG) instead of the simulator")
+    plan.add_argument("--seed", type=arguments.seed, default=0, help="scene seed for the rendered image")
+    plan.add_argument("--image", type=arguments.existing_file, default=None,
+                      help="an RGB scene image (PNG) instead of the simulator")
     add_endpoint_arguments(plan)
     plan.add_argument("--json", action="store_true", help="print one JSON object")
     plan.set_defaults(func=_plan)
 
     run = sub.add_parser("run", help="plan a task with VASK and execute the plan with the trained skill policies")
     run.add_argument("--task", required=True, choices=TASKS)
-    run.add_argument("--episodes", type=int, default=1)
-    run.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
+    run.add_argument("--episodes", type=arguments.positive_int, default=1)
+    run.add_argument("--seed", type=arguments.seed, default=0,
+                     help="scene seed of the first episode (episode i: seed + i)")
     run.add_argument("--instruction", default="", help="default: the task's config instruction")
     add_endpoint_arguments(run)
-    run.add_argument("--models-dir", type=Path, default=None, help="skill checkpoints (default: models/skills)")
-    run.add_argument("--executor-config", type=Path, default=None,
+    run.add_argument("--models-dir", type=arguments.existing_dir, default=None,
+                     help="skill checkpoints (default: models/skills)")
+    run.add_argument("--executor-config", type=arguments.existing_file, default=None,
                      help="executor binding config (default: config/executor.yaml); for ablations")
-    run.add_argument("--episodes-out", type=Path, default=None, help="write every episode's step records (JSON)")
+    run.add_argument("--episodes-out", type=arguments.output_file, default=None,
+                     help="write every episode's step records (JSON)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_run)
 
