@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import numpy as np
+
+from vtdp_ros import arguments
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("demo", help="simulated cell: commanded motion + tactile grasp, with figures")
-    parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder for PNGs and JSON")
-    parser.add_argument("--seed", type=int, default=0)
+    # a string default goes through `type` too, so the default folder is checked like a given one
+    parser.add_argument("--out", type=arguments.output_dir, default="demo_out",
+                        help="output folder for PNGs and JSON")
+    parser.add_argument("--seed", type=arguments.seed, default=0)
     parser.set_defaults(func=run)
 
 

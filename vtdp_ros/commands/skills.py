@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from vtdp_ros import arguments
 
@@ -34,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.set_defaults(func=_eval)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
     report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
-    report.add_argument("--out", type=arguments.output_dir, default=Path("docs/skills"))
+    report.add_argument("--out", type=arguments.output_dir, default="docs/skills")
     report.add_argument("--episodes", type=arguments.positive_int, default=100)
     report.set_defaults(func=_report)
 

@@ -10,7 +10,8 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
+
+from vtdp_ros import arguments
 
 TASKS = ["OS", "OP", "CP", "PB"]
 
@@ -20,17 +21,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = parser.add_subparsers(dest="tasks_command", required=True)
     check = sub.add_parser("check", help="success rate of the privileged reference solution")
     check.add_argument("--task", required=True, choices=TASKS)
-    check.add_argument("--episodes", type=int, default=50)
-    check.add_argument("--seed", type=int, default=0, help="first episode seed (episode i uses seed + i)")
+    check.add_argument("--episodes", type=arguments.positive_int, default=50)
+    check.add_argument("--seed", type=arguments.seed, default=0, help="first episode seed (episode i uses seed + i)")
     check.add_argument("--json", action="store_true", help="print one JSON object")
     check.set_defaults(func=_check)
     render = sub.add_parser("render", help="render a task's initial scene to a PNG")
     render.add_argument("--task", required=True, choices=TASKS)
-    render.add_argument("--out", type=Path, required=True)
-    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--out", type=arguments.output_file, required=True)
+    render.add_argument("--seed", type=arguments.seed, default=0)
     render.add_argument("--view", default="overview", help="overview, front or d415")
-    render.add_argument("--width", type=int, default=960)
-    render.add_argument("--height", type=int, default=640)
+    render.add_argument("--width", type=arguments.positive_int, default=960)
+    render.add_argument("--height", type=arguments.positive_int, default=640)
     render.add_argument("--no-caption", action="store_true")
     render.add_argument("--solved", action="store_true", help="render the reference solution's end state")
     render.set_defaults(func=_render)
