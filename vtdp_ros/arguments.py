@@ -147,3 +147,14 @@ def _writable_problem(directory: Path) -> str | None:
     if not os.access(directory, os.W_OK | os.X_OK):
         return f"cannot write into {directory}: permission denied"
     return None
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number >= 0; nan and inf are refused."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value

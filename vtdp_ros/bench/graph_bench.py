@@ -17,14 +17,15 @@ import threading
 import time
 from pathlib import Path
 
+from vtdp_ros import arguments
 from vtdp_ros.graph.ros_env import DomainLease, configure_ros_env
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration-s", type=float, default=10.0, help="measurement window")
-    parser.add_argument("--warmup-s", type=float, default=2.0, help="ignored start after READY")
+    parser.add_argument("--duration-s", type=arguments.positive_float, default=10.0, help="measurement window")
+    parser.add_argument("--warmup-s", type=arguments.nonnegative_float, default=2.0, help="ignored start after READY")
     parser.add_argument("--config", default="config/graphs/sim.yaml", help="graph config (real-time mode)")
 
 

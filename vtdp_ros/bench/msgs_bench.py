@@ -15,11 +15,12 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from msgs_py import pointcloud2 as pc
 from msgs_py.stamps import make_header
+from vtdp_ros import arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--points", type=int, default=300_000, help="points in the cloud")
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each path; the best counts")
+    parser.add_argument("--points", type=arguments.positive_int, default=300_000, help="points in the cloud")
+    parser.add_argument("--repeats", type=arguments.positive_int, default=3, help="runs of each path; the best counts")
 
 
 def _ours(xyz: np.ndarray, rgb_packed: np.ndarray) -> np.ndarray:

@@ -12,10 +12,11 @@ import time
 import numpy as np
 
 from sim_bridge.world import SimWorld
+from vtdp_ros import arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--frames", type=int, default=60, help="sensor frames to time")
+    parser.add_argument("--frames", type=arguments.positive_int, default=60, help="sensor frames to time")
 
 
 def _timed(function, repeats: int) -> float:
