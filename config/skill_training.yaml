@@ -15,6 +15,13 @@ defaults:
     force_weight_per_n: 0.1
     force_limit_n: 6.0
     force_over_limit_weight_per_n: 0.3
+    # F_p is charged on the whole-hand force (rewards.whole_hand_force_n): per-pad mean pad force, plus the
+    # unsensed hand-object force (fingers, gripper body, wrist) and the force against the table / fixed bodies,
+    # each weighted per newton. unsensed >= 1: a newton through a finger costs at least as much as one
+    # through the pads (1 / n_pads each), so pushing with the fingers cannot lower the penalty.
+    unsensed_force_weight: 1.5
+    environment_force_weight: 1.0
+    protective_stop: 10.0             # on top of `failure` when the protective stop ends the episode
     success: 10.0
     failure: 5.0
   randomization:
@@ -23,7 +30,7 @@ defaults:
 
 skills:
   grasp:
-    max_steps: 60
+    max_steps: 80                     # learned reach: 10-20 cm at <= 1 cm/step, then close, lift 5 cm, hold
     action_axes: [ax, ay, az, arz, ac]
     target_lift_m: 0.05
     hold_steps: 4
@@ -36,8 +43,10 @@ skills:
       object_size_m: [0.03, 0.05]
       object_xy_m: [[0.40, 0.50], [-0.06, 0.06]]
       object_yaw_rad: [-0.4, 0.4]
-      start_offset_xy_m: [-0.03, 0.03]
-      start_height_m: [0.06, 0.12]
+      # Learned reach (paper: -tanh(D_e) does the approach): TCP start 10-20 cm from the block centre.
+      start_distance_m: [0.10, 0.20]
+      start_elevation_rad: [0.6, 1.5708]   # above the horizontal: the tips start clear of the table
+      start_azimuth_rad: [-3.1416, 3.1416]
   move:
     max_steps: 50
     action_axes: [ax, ay, az, ac]
@@ -71,7 +80,7 @@ skills:
       initial_squeeze_m: [0.010, 0.020]
       goal_distance_m: [0.05, 0.12]
   horizontal_pull:
-    max_steps: 50
+    max_steps: 70                     # learned reach of 10-20 cm, clamp, pull 8-14 cm, hold
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015
     hold_steps: 3
@@ -80,4 +89,8 @@ skills:
       slide_friction_n: [2.0, 4.0]
       cabinet_x_m: [0.62, 0.68]
       cabinet_y_m: [-0.05, 0.05]
-      start_offset_m: [-0.004, 0.004]
+      # Learned reach: TCP start 10-20 cm from the handle, in front of (azimuth about the cabinet's front
+      # normal) and above it.
+      start_distance_m: [0.10, 0.20]
+      start_elevation_rad: [0.3, 1.3]
+      start_azimuth_rad: [-0.8, 0.8]

@@ -74,6 +74,7 @@ class UR5TactileGripper:
             # Disable the default velocity motor so that the PD force law alone drives the fingers.
             p.setJointMotorControl2(self.body_id, joint, p.VELOCITY_CONTROL, force=0.0, physicsClientId=client)
         self._finger_target_m = robot.gripper.width_max_m / 2.0
+        self._finger_half_length_m: dict[int, float] = {}
         self._finger_force_cap_n: list[float] | None = None  # set by a protective stop: forces may not grow
         self.link_names = {index: name for name, index in self.link_index.items()}
         self.link_names[-1] = "base_link"
@@ -101,6 +102,23 @@ class UR5TactileGripper:
         state = p.getLinkState(self.body_id, self.link_index[link_name], computeForwardKinematics=True,
                                physicsClientId=self.client)
         return np.asarray(state[4]), np.asarray(state[5])
+
+    def fingertip_pinch_point(self) -> np.ndarray:
+        """Midpoint of the two fingertips' end faces (base frame, m): where a pinch between the tips closes.
+
+        The TCP sits between the pad centres, ~15 mm above the tips; a grasp distance measured from the TCP
+        rewards pushing the tips past the object (into the table under a small block).
+        """
+        tips = []
+        for pad in self.pad_names:
+            link = self.link_index[f"{pad}_finger"]
+            state = p.getLinkState(self.body_id, link, computeForwardKinematics=True, physicsClientId=self.client)
+            if link not in self._finger_half_length_m:
+                shape = p.getCollisionShapeData(self.body_id, link, physicsClientId=self.client)[0]
+                self._finger_half_length_m[link] = float(shape[3][2]) / 2.0  # box z extent, centred on the COM
+            axis_z = np.asarray(p.getMatrixFromQuaternion(state[1])).reshape(3, 3)[:, 2]
+            tips.append(np.asarray(state[0]) + axis_z * self._finger_half_length_m[link])
+        return np.mean(tips, axis=0)
 
     def tcp_matrix(self) -> np.ndarray:
         return forward_kinematics(self.joint_positions(), self.dh, self.tcp_offset)

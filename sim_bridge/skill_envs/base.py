@@ -16,6 +16,7 @@ import numpy as np
 
 from sim_bridge import validation
 from sim_bridge.config import config_dir, load_yaml
+from sim_bridge.contacts import ContactAccounting, ForceStatistics
 from sim_bridge.robot import ACTION_NAMES
 from sim_bridge.skill_envs import rewards
 from sim_bridge.transforms import tcp_down_rotation
@@ -95,6 +96,16 @@ def uniform(rng: np.random.Generator, bounds: list[float]) -> float:
     return float(rng.uniform(bounds[0], bounds[1]))
 
 
+def start_offset(rng: np.random.Generator, randomization: dict[str, Any], heading_rad: float = 0.0) -> np.ndarray:
+    """A learned-reach start: distance start_distance_m from the target, elevation start_elevation_rad above
+    the horizontal, azimuth heading_rad + start_azimuth_rad about base z (m, base frame)."""
+    distance_m = uniform(rng, randomization["start_distance_m"])
+    elevation = uniform(rng, randomization["start_elevation_rad"])
+    azimuth = heading_rad + uniform(rng, randomization["start_azimuth_rad"])
+    return distance_m * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                                  np.sin(elevation)])
+
+
 class SkillEnv(gym.Env):
     """Base class; subclasses implement _setup_scene, _observe_task, _evaluate."""
 
@@ -122,6 +133,8 @@ class SkillEnv(gym.Env):
         self.goal: dict[str, Any] = {}
         self.forces: dict[str, tuple[float, np.ndarray, float]] = {}
         self.episode_contact_forces_n: list[float] = []
+        self.episode_force_stats = ForceStatistics()  # whole-hand forces (sim_bridge.contacts)
+        self.protective_stopped = False
         observation, _ = self.reset(seed=0)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=observation.shape, dtype=np.float32)
 
@@ -174,6 +187,9 @@ class SkillEnv(gym.Env):
         if error_m > 0.003:
             raise RuntimeError(f"start pose unreachable (IK error {error_m:.4f} m) at {position}")
         robot.reset(q, self.world.config.robot.gripper.width_max_m if width_m is None else width_m)
+        # A teleported arm is a fresh start (as an operator re-enabling the robot): a stop tripped while an
+        # earlier set-up attempt squeezed is not this episode's.
+        self.world.clear_protective_stop()
 
     def squeeze_to(self, width_m: float, settle_steps: int = 10) -> None:
         """Initial-state helper: close the compliant fingers to a commanded width and settle."""
@@ -193,31 +209,54 @@ class SkillEnv(gym.Env):
         self.steps = 0
         self.success_streak = 0
         self.episode_contact_forces_n = []
+        self.episode_force_stats = ForceStatistics()
+        self.protective_stopped = False
         self._setup_scene(options or {})
         self.read_forces()
         return self._observation(), {}
 
+    def force_penalty_value(self, contacts: ContactAccounting) -> float:
+        """F_p of this step on the whole-hand force (rewards.whole_hand_force_n), 0 in the no-F_p ablation."""
+        w = self.config.reward
+        force_n = rewards.whole_hand_force_n(contacts.mean_pad_force_n, len(self.world.robot.pad_names),
+                                             contacts.mean_unsensed_force_n, contacts.mean_environment_force_n,
+                                             w["unsensed_force_weight"], w["environment_force_weight"])
+        return rewards.excess_force_penalty(force_n, w["force_free_n"], w["force_weight_per_n"], w["force_limit_n"],
+                                            w["force_over_limit_weight_per_n"], self.config.force_penalty)
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        self.world.step(self.command(np.asarray(action, dtype=float)))
+        result = self.world.step(self.command(np.asarray(action, dtype=float)))
+        contacts = result.contacts
+        self.episode_force_stats.add(contacts)
         self.steps += 1
         self.read_forces()
         for normal_n, in_contact in zip(self.pad_normal_forces(), self.pads_in_contact(), strict=True):
             if in_contact:
                 self.episode_contact_forces_n.append(normal_n)
         progress, achieved, failed = self._evaluate()
-        self.success_streak = self.success_streak + 1 if achieved else 0
+        # Protective stop (part of the environment, both variants): the robot holds; the episode ends failed.
+        stopped = result.protective_stop
+        self.protective_stopped = self.protective_stopped or stopped
+        self.success_streak = self.success_streak + 1 if achieved and not stopped else 0
         success = self.success_streak >= int(self.config.extra.get("hold_steps", 1))
+        failed = failed or stopped
         weights = self.config.reward
         reward = (rewards.time_penalty(weights["time_penalty"]) + progress
-                  + rewards.force_penalty(self.pad_normal_forces(), self.pad_shear_forces(),
-                                          weights["force_free_n"], weights["force_weight_per_n"],
-                                          weights["force_limit_n"], weights["force_over_limit_weight_per_n"],
-                                          self.config.force_penalty)
+                  + self.force_penalty_value(contacts)
                   + rewards.success_bonus(success, weights["success"])
-                  + rewards.failure_penalty(failed, weights["failure"]))
+                  + rewards.failure_penalty(failed, weights["failure"])
+                  + rewards.failure_penalty(stopped, weights["protective_stop"]))
         terminated = success or failed
         truncated = self.steps >= self.config.max_steps and not terminated
-        info = {"is_success": success, "failed": failed, "contact_forces_n": list(self.pad_normal_forces())}
+        info = {"is_success": success, "failed": failed, "contact_forces_n": list(self.pad_normal_forces()),
+                "protective_stop": stopped,
+                "hand_object_force_n": contacts.mean_hand_object_force_n,
+                "pad_force_n": contacts.mean_pad_force_n, "unsensed_force_n": contacts.mean_unsensed_force_n,
+                "environment_force_n": contacts.mean_environment_force_n,
+                "max_hand_object_force_n": contacts.max_hand_object_force_n,
+                "max_environment_force_n": contacts.max_environment_force_n}
+        if stopped and self.world.protective_stop_event is not None:
+            info["protective_stop_event"] = self.world.protective_stop_event.to_dict()
         return self._observation(), float(reward), terminated, truncated, info
 
     def _observation(self) -> np.ndarray:

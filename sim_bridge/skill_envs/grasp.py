@@ -6,7 +6,7 @@ import numpy as np
 
 from sim_bridge import objects
 from sim_bridge.skill_envs import rewards
-from sim_bridge.skill_envs.base import SkillEnv, uniform
+from sim_bridge.skill_envs.base import SkillEnv, start_offset, uniform
 from sim_bridge.transforms import wrap_symmetric
 
 
@@ -26,10 +26,8 @@ class GraspEnv(SkillEnv):
             (uniform(self.rng, [x_lo, x_hi]), uniform(self.rng, [y_lo, y_hi]), 0.0),
             yaw_rad=uniform(self.rng, r["object_yaw_rad"]))
         self.block_start = self.block.position(self.world).copy()
-        start = self.block_start + np.array([uniform(self.rng, r["start_offset_xy_m"]),
-                                             uniform(self.rng, r["start_offset_xy_m"]),
-                                             uniform(self.rng, r["start_height_m"])])
-        self.place_tcp(start)
+        # Learned reach: the TCP starts 10-20 cm from the block (any azimuth, from above the horizontal).
+        self.place_tcp(self.block_start + start_offset(self.rng, r))
         self.goal = {"target_lift_m": float(options.get("target_lift_m", self.config.extra["target_lift_m"]))}
 
     def _relative_yaw(self) -> float:
@@ -45,10 +43,15 @@ class GraspEnv(SkillEnv):
         return np.concatenate([relative * 10, [self._relative_yaw(), self.block.size_m[1] * 10,
                                                (position[2] - self.block_start[2]) * 10], velocity])
 
+    def grasp_distance_m(self) -> float:
+        """D_e: block centre to the fingertip pinch point (not the TCP, 15 mm above the tips: a TCP distance
+        pays the policy for pushing the tips past a small block, into the table)."""
+        return float(np.linalg.norm(self.block.position(self.world) - self.world.robot.fingertip_pinch_point()))
+
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward
         position = self.block.position(self.world)
-        distance_m = float(np.linalg.norm(position - self.world.robot.tcp_matrix()[:3, 3]))
+        distance_m = self.grasp_distance_m()
         lift_m = float(position[2] - self.block_start[2])
         grasped = self.grasped()
         in_contact = self.pads_in_contact()

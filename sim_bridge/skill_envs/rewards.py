@@ -55,6 +55,34 @@ def force_penalty(normal_forces_n: list[float], shear_forces_n: list[float], fre
     return -weight_per_n * max(0.0, mean_n - free_n) - over_limit_weight_per_n * max(0.0, mean_n - limit_n)
 
 
+def whole_hand_force_n(pad_force_n: float, n_pads: int, unsensed_force_n: float, environment_force_n: float,
+                       unsensed_weight: float, environment_weight: float) -> float:
+    """The force F_p is charged on: per-pad mean pad force + weighted unsensed + weighted environment force.
+
+    ``pad_force_n`` is the summed |contact force| on all pads (one pad's share is pad_force_n / n_pads, as the
+    per-pad mean of :func:`force_penalty`); ``unsensed_force_n`` is the hand-object force through every other
+    robot link (fingers, gripper body, wrist: the pads do not see it), ``environment_force_n`` the robot
+    against the table / fixed bodies. A newton through a finger costs ``unsensed_weight`` >= 1, at least as
+    much as a newton through the pads (1 / n_pads each), so moving the push from the pads to the fingers
+    cannot lower the penalty.
+    """
+    if n_pads < 1:
+        raise ValueError(f"n_pads must be >= 1, got {n_pads}")
+    if unsensed_weight < 1.0 or environment_weight < 0.0:
+        raise ValueError(f"unsensed_weight must be >= 1 (the pads' weight per newton is 1/{n_pads}) and "
+                         f"environment_weight >= 0; got {unsensed_weight}, {environment_weight}")
+    return (max(0.0, pad_force_n) / n_pads + unsensed_weight * max(0.0, unsensed_force_n)
+            + environment_weight * max(0.0, environment_force_n))
+
+
+def excess_force_penalty(force_n: float, free_n: float, weight_per_n: float, limit_n: float,
+                         over_limit_weight_per_n: float, enabled: bool = True) -> float:
+    """F_p on one force value (e.g. :func:`whole_hand_force_n`): free up to free_n, linear, steeper above limit_n."""
+    if not enabled:
+        return 0.0
+    return -weight_per_n * max(0.0, force_n - free_n) - over_limit_weight_per_n * max(0.0, force_n - limit_n)
+
+
 def success_bonus(success: bool, weight: float) -> float:
     """S_r: a large one-off reward when the skill's success condition is met."""
     return weight if success else 0.0
