@@ -70,6 +70,12 @@ class SafetyLimits:
     max_pad_normal_force_n: float
     stale_sensor_ms: float
 
+    def __post_init__(self) -> None:
+        # also when built in code: a NaN limit makes every `value > limit` False, i.e. no limit at all
+        for name, value in vars(self).items():
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                v.number(value, f"SafetyLimits.{name}", gt=0)
+
 
 def load_safety(path: str | Path = "config/safety.yaml") -> SafetyLimits:
     """SafetyLimits from config/safety.yaml."""
