@@ -71,6 +71,10 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     validation.integer(validation.require_key(entry, "max_steps", where), f"{where}.max_steps", gt=0)
     validation.string_list(validation.require_key(entry, "action_axes", where), f"{where}.action_axes",
                            allow_empty=False)
+    for key, value in entry.items():
+        if key not in ("max_steps", "action_axes", "reward", "randomization"):
+            # the skill's own settings (target_lift_m, hold_steps, success_radius_m, ...): positive numbers
+            validation.number(value, f"{where}.{key}", gt=0)
     for section, at in ((validation.require_key(defaults, "reward", d), f"{d}.reward"),
                         (entry.get("reward", {}), f"{where}.reward")):
         for key, value in validation.mapping(section, at).items():
