@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -76,28 +77,34 @@ def run_graph(default_config: str, argv: list[str] | None = None, drivers_extern
     from msgs_py.topics import GROUPS
 
     parameters = apply_overrides(config, args.set)
-    params_dir = Path(tempfile.mkdtemp(prefix="vtdp_graph_"))
-    params_file = params_dir / "params.yaml"
-    params_file.write_text(ros_params_yaml(parameters))
-    supervisor = Supervisor()
     stopping = {"reason": None}
 
     def on_signal(signum: int, _frame: object) -> None:
         stopping["reason"] = signal.Signals(signum).name
 
+    # before the temp folder exists: a SIGTERM from here on still runs the cleanup below
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    expect = [spec for group in config.expect_groups for spec in GROUPS[group]]
-    drivers = [spec for group in config.driver_groups for spec in GROUPS[group]]
-    probe = TopicProbe(
-        expect + drivers, require_messages=bool(parameters.get("launcher", {}).get("require_messages", True))
-    )
-    for process in config.processes:
-        supervisor.start(process, params_file)
-        say(f"STARTED {process.name} pid={supervisor.children[-1].proc.pid}")
-    timeout_s = args.startup_timeout_s if args.startup_timeout_s is not None else config.startup_timeout_s
-    deadline, ready, code = time.monotonic() + timeout_s, False, 0
+    remove_stale_params_dirs()
+    params_dir = Path(tempfile.mkdtemp(prefix=f"{PARAMS_PREFIX}{os.getpid()}_"))
+    supervisor = Supervisor()
+    probe = None
+    code = 0
     try:
+        params_file = params_dir / "params.yaml"
+        params_file.write_text(ros_params_yaml(parameters))
+        expect = [spec for group in config.expect_groups for spec in GROUPS[group]]
+        drivers = [spec for group in config.driver_groups for spec in GROUPS[group]]
+        probe = TopicProbe(
+            expect + drivers, require_messages=bool(parameters.get("launcher", {}).get("require_messages", True))
+        )
+        for process in config.processes:
+            if stopping["reason"] is not None:
+                break
+            supervisor.start(process, params_file)
+            say(f"STARTED {process.name} pid={supervisor.children[-1].proc.pid}")
+        timeout_s = args.startup_timeout_s if args.startup_timeout_s is not None else config.startup_timeout_s
+        deadline, ready = time.monotonic() + timeout_s, False
         while stopping["reason"] is None:
             probe.spin_once(0.1)
             dead = supervisor.newly_dead()
@@ -132,12 +139,33 @@ def run_graph(default_config: str, argv: list[str] | None = None, drivers_extern
                     deadline = float("inf")  # report once; keep the non-driver nodes running
     finally:
         say(f"SHUTDOWN {stopping['reason']}")
-        supervisor.shutdown(config.shutdown_grace_s)
-        probe.close()
-        for leftover in params_dir.iterdir():
-            leftover.unlink()
-        params_dir.rmdir()
+        try:
+            supervisor.shutdown(config.shutdown_grace_s)
+            if probe is not None:
+                probe.close()
+        finally:
+            shutil.rmtree(params_dir, ignore_errors=True)
     return code
+
+
+PARAMS_PREFIX = "vtdp_graph_"
+
+
+def remove_stale_params_dirs(root: Path | None = None) -> list[Path]:
+    """Parameter folders of launchers that are gone (``vtdp_graph_<pid>_*``: a kill -9 skips the cleanup)."""
+    removed = []
+    for path in Path(root or tempfile.gettempdir()).glob(f"{PARAMS_PREFIX}*_*"):
+        pid = path.name[len(PARAMS_PREFIX):].split("_", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or not path.is_dir():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+        except PermissionError:
+            pass  # another user's live launcher
+    return removed
 
 
 if __name__ == "__main__":

@@ -69,6 +69,10 @@ class EpisodeBag:
         """Close the bag and move it to its final name (default ``<out_dir>/<episode_id>``; e.g.
         ``<out_dir>/rejected/<episode_id>`` for an interrupted one); returns that path."""
         target = Path(final_path) if final_path is not None else self.final_path
+        if final_path is not None:  # e.g. rejected/<id> of an earlier try of this episode: never merge into it
+            stem, n = target.name, 2
+            while target.exists():
+                target, n = target.with_name(f"{stem}-{n}"), n + 1
         if not self.closed:
             self._writer.close()
             self.closed = True

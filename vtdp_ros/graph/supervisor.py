@@ -1,5 +1,7 @@
 """Process supervision for the launch scripts (no ROS): start node processes in their own process
-groups, notice deaths, shut everything down (SIGINT, then SIGKILL of the whole group)."""
+groups, notice deaths, shut everything down (SIGINT, then SIGKILL of the whole group). Each child
+gets ``VTDP_LAUNCHER_PID`` (this process), so it dies with us even after a kill -9 of the launcher
+(vtdp_ros.graph.lifetime)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vtdp_ros.graph.config import REPO_ROOT, ProcessConfig
+from vtdp_ros.graph.lifetime import LAUNCHER_PID_ENV
 
 
 @dataclass
@@ -42,6 +45,7 @@ class Supervisor:
         self.env = dict(os.environ if env is None else env)
         paths = [str(REPO_ROOT), self.env.get("PYTHONPATH", "")]
         self.env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
+        self.env[LAUNCHER_PID_ENV] = str(os.getpid())
 
     def start(self, config: ProcessConfig, params_file: Path) -> Child:
         proc = subprocess.Popen(node_command(config, params_file), env=self.env, start_new_session=True)

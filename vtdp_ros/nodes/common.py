@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
+from vtdp_ros.graph import lifetime
 from vtdp_ros.graph.ros_env import configure_ros_env
 
 configure_ros_env()
@@ -104,12 +106,26 @@ def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
 
 
 def run_main(factory: Callable[[], Sequence[Node]], argv: list[str] | None = None, threads: int = 1) -> int:
-    """Console-script body: env, rclpy.init with ROS args, build nodes, spin."""
+    """Console-script body: env, rclpy.init with ROS args, build nodes, spin.
+
+    SIGINT/SIGTERM (rclpy's handlers) end the spin and every node is closed and destroyed: exit 0, also
+    when the signal arrives while the nodes are being built. A bad parameter or an unusable path while
+    building them is one line on stderr and exit 2."""
     configure_ros_env()
+    lifetime.die_with_launcher()  # normally armed already by importing vtdp_ros.nodes
+    lifetime.default_signals()  # rclpy.init chains its SIGINT/SIGTERM handling onto the defaults
     rclpy.init(args=sys.argv if argv is None else argv)
     try:
         nodes = factory()
-    except Exception:
+    except Exception as error:
+        stopped = not rclpy.ok()  # a SIGINT/SIGTERM during startup shut the context down
         rclpy.try_shutdown()
+        name = Path(sys.argv[0]).stem
+        if stopped:
+            print(f"{name}: shutdown requested during startup", file=sys.stderr, flush=True)
+            return 0
+        if isinstance(error, (ValueError, OSError)):
+            print(f"{name}: error: {error}", file=sys.stderr, flush=True)
+            return 2
         raise
     return spin_nodes(nodes, threads(nodes) if callable(threads) else threads)

@@ -3,7 +3,11 @@
 Episode events (/vtdp/episode_events): ``start`` opens ``<out_dir>/.partial/<episode_id>``;
 ``end`` keeps recording until the episode's messages have drained (no message published before the
 end event for ``end_grace_s``; at most ``max_drain_s``), then closes and renames the bag to
-``<out_dir>/<episode_id>`` atomically; ``abort`` closes it and leaves it under .partial/. An episode
+``<out_dir>/<episode_id>`` atomically; ``abort`` (or a new ``start`` before the end) closes it into
+``<out_dir>/rejected/<episode_id>``, and so does a shutdown (SIGTERM/SIGINT) mid-episode; a shutdown
+while an ended episode drains finishes it normally. At startup, leftovers of a recorder that died
+(``.partial/``) are repaired into ``rejected/`` or removed (vtdp_ros.graph.bagging.recover_partials),
+under the folder's lock (``.vtdp.lock``; when another live process holds it, recovery is skipped). An episode
 holds the messages published between its start and end events (publisher source timestamps, see
 EpisodeWindow). The recorder acknowledges with ``recorder_opened`` / ``recorder_closed`` events
 (closed carries the path and per-topic counts). Messages are recorded raw (CDR bytes, not
@@ -22,10 +26,12 @@ from msgs_py import semantic
 from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from msgs_py.stamps import header_from_cdr
-from vtdp_ros.graph.bagging import EpisodeBag, EpisodeWindow
+from vtdp_ros.datagen.lock import FolderLock, FolderLocked
+from vtdp_ros.graph.bagging import EpisodeBag, EpisodeWindow, recover_partials
 from vtdp_ros.nodes.common import declare, now_ns, publisher, steady_timer, subscription
 
 DEFAULT_TOPICS = ["group:sim_robot", "group:sim_tactile", "group:sim_camera", "group:merger", "group:commands"]
+REJECTED_DIR = "rejected"  # aborted / interrupted episodes (closed, readable)
 
 
 class RecorderNode(Node):
@@ -60,6 +66,16 @@ class RecorderNode(Node):
         for spec in self.specs:
             qos = spec.qos if spec.qos == "latched" else "record"
             subscription(self, spec, partial(self._on_raw, spec.name), qos=qos, raw=True)
+        self._lock: FolderLock | None = FolderLock(self.out_dir, "recorder_node", warn=self.get_logger().warning)
+        try:
+            self._lock.acquire()
+        except FolderLocked as error:
+            self._lock = None
+            self.get_logger().warning(f"not recovering leftovers: {error}")
+        else:
+            for found in recover_partials(self.out_dir, self.out_dir / REJECTED_DIR):
+                self.get_logger().warning(f"leftover .partial/{found.episode_id} of a recorder that died: "
+                                          f"{found.action} ({found.detail})")
         self.get_logger().info(f"recording {len(self.specs)} topics per episode into {self.out_dir}")
 
     def _on_raw(self, topic: str, data: bytes, info: dict) -> None:
@@ -129,7 +145,7 @@ class RecorderNode(Node):
         self.window.close()
         kind, event = self._pending or ("abort", semantic.EpisodeEvent("abort", bag.episode_id))
         self._pending = None
-        path = bag.finish() if kind == "end" else bag.abandon()
+        path = bag.finish() if kind == "end" else bag.finish(self.out_dir / REJECTED_DIR / bag.episode_id)
         self._announce(
             "recorder_closed",
             event,
@@ -142,10 +158,16 @@ class RecorderNode(Node):
         self.get_logger().info(f"{kind} {event.episode_id}: {info.get('path')}")
 
     def close(self) -> None:
-        """On shutdown an open episode is abandoned (stays under .partial/)."""
+        """On shutdown (no publishing: the context may be gone) an open episode is closed into rejected/,
+        one that has ended and is still draining is finished; then the folder lock is released."""
         if self.bag is not None:
-            self.bag.abandon()
-            self.bag = None
+            bag, self.bag = self.bag, None
+            ended = self._pending is not None and self._pending[0] == "end"
+            path = bag.finish() if ended else bag.finish(self.out_dir / REJECTED_DIR / bag.episode_id)
+            self.get_logger().info(f"shutdown: episode {bag.episode_id} closed into {path}")
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
 
 def main(argv: list[str] | None = None) -> int:
