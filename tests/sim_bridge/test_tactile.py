@@ -1,8 +1,10 @@
 """GelSight Mini simulation: contact patches, depth, and the force decomposition per pad."""
 
 import numpy as np
+import pybullet as p
 import pytest
 
+from sim_bridge.config import load_cell_config
 from sim_bridge.transforms import quat_to_matrix
 from sim_bridge.world import SimWorld
 
@@ -111,3 +113,53 @@ def test_tangential_pull_produces_shear_in_the_pull_direction(world):
         shear = reading.shear_force_n
         assert np.dot(shear, pull_pad[:2]) > 0.5 * np.linalg.norm(shear) > 0
         assert np.linalg.norm(shear) > 0.5
+
+
+def _sphere_penetration_m(world: SimWorld, body: int, radius_m: float, pad: str) -> float:
+    """Geometric penetration of a sphere into a pad's undeformed gel surface (pad frame z = gel normal)."""
+    centre = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=world.client)[0])
+    origin, quat = world.robot.link_pose(f"{pad}_gelsight_pad")
+    height_m = float((quat_to_matrix(quat).T @ (centre - origin))[2])
+    return radius_m - height_m
+
+
+def test_sphere_depth_equals_its_geometric_penetration_up_to_the_gel_thickness(world):
+    radius_m = 0.02
+    body = _static_object_at_tcp(world, "sphere", radius_m)
+    gel = world.config.sensors.gelsight_mini
+    pairs = []
+    for width_m in (0.036, 0.030, 0.024, 0.018, 0.012, 0.008, 0.004):
+        _squeeze_to(world, width_m, settle_steps=15)
+        reading = world.read_tactile()[0]
+        pairs.append((_sphere_penetration_m(world, body, radius_m, reading.pad_name), float(reading.depth_m.max())))
+    pairs = np.asarray(pairs)
+    within = pairs[pairs[:, 0] <= gel.gel_thickness_m]
+    assert within[:, 0].max() > 0.85 * gel.gel_thickness_m  # the presses reach close to the full 3 mm
+    # Linear to the full thickness: no jump to 3 mm once the sphere is ~2 mm deep (the old ray margin bug).
+    assert np.allclose(within[:, 1], within[:, 0], atol=1e-4)
+    deeper = pairs[pairs[:, 0] > gel.gel_thickness_m]
+    assert np.all(deeper[:, 1] == pytest.approx(gel.gel_thickness_m))  # beyond it: saturated, not more
+
+
+@pytest.mark.parametrize("grip_force_n", [3.0, 8.0])
+def test_box_and_sphere_at_the_same_force_follow_one_winkler_stiffness(grip_force_n):
+    # The finger drive saturates at max_grip_force_n when commanded far inside the object, so both shapes
+    # are pressed with exactly that force. The gel must obey normal force = k_w * integral(depth dA) for
+    # both, whatever number of contact points PyBullet reports (a box face: 4, a sphere: 1).
+    config = load_cell_config()
+    config.robot.gripper.max_grip_force_n = grip_force_n
+    gel = config.sensors.gelsight_mini
+    forces, predictions, depths = {}, {}, {}
+    with SimWorld(config, seed=0) as world:
+        for kind, size_m in (("box", 0.04), ("sphere", 0.02)):
+            _static_object_at_tcp(world, kind, size_m)
+            _squeeze_to(world, 0.0, settle_steps=20)
+            readings = world.read_tactile()
+            forces[kind] = np.array([r.normal_force_n for r in readings])
+            predictions[kind] = np.array([gel.winkler_stiffness_n_m3 * r.depth_image.sum() * _taxel_area(world)
+                                          for r in readings])
+            depths[kind] = max(float(r.depth_m.max()) for r in readings)
+    for kind in forces:
+        assert forces[kind] == pytest.approx(grip_force_n, rel=0.1), kind  # pressed with the drive's force
+        assert predictions[kind] == pytest.approx(forces[kind], rel=0.15), kind
+    assert depths["sphere"] > 1.5 * depths["box"]  # the sphere's smaller patch sinks deeper at the same force
