@@ -3,6 +3,9 @@
 Each is a ``type=`` callable; argparse turns its ArgumentTypeError into ``vtdp ...: error: argument --out:
 <message>`` and exit code 2 before the command starts any work. ``check_output_*`` are also callable from
 a command body (raising :class:`sim_bridge.validation.UsageError`) for paths that depend on a config.
+
+Importing this module imports no sim_bridge (whose import loads PyBullet and prints its banner on stderr):
+a bad argument gets exactly one line on stderr.
 """
 
 from __future__ import annotations
@@ -12,8 +15,6 @@ import math
 import os
 import tempfile
 from pathlib import Path
-
-from sim_bridge.validation import UsageError
 
 MAX_SEED = 2**32 - 1  # numpy / PyBullet seeds
 
@@ -100,6 +101,8 @@ def check_output_dir(path: Path, option: str) -> Path:
     """UsageError naming ``option`` when ``path`` cannot be an output folder (for config-derived defaults)."""
     problem = output_dir_problem(Path(path))
     if problem:
+        from sim_bridge.validation import UsageError
+
         raise UsageError(f"{option}: {problem}")
     return Path(path)
 
@@ -107,6 +110,8 @@ def check_output_dir(path: Path, option: str) -> Path:
 def check_output_file(path: Path, option: str) -> Path:
     problem = output_file_problem(Path(path))
     if problem:
+        from sim_bridge.validation import UsageError
+
         raise UsageError(f"{option}: {problem}")
     return Path(path)
 
@@ -158,3 +163,10 @@ def nonnegative_float(text: str) -> float:
     if not math.isfinite(value) or value < 0:
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
     return value
+
+
+def usage_error(message: str) -> Exception:
+    """A :class:`sim_bridge.validation.UsageError` (imported on use; see the module docstring)."""
+    from sim_bridge.validation import UsageError
+
+    return UsageError(message)

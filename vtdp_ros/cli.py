@@ -12,12 +12,21 @@ import importlib
 import pkgutil
 import sys
 import traceback
+import typing
 
 from vtdp_ros import commands as _commands_pkg
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``vtdp datagen: error: argument --episodes: ...``), exit code 2;
+    subcommand parsers inherit the class."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vtdp", description="VT-DP: gentle manipulation on ROS 2")
+    parser = _Parser(prog="vtdp", description="VT-DP: gentle manipulation on ROS 2")
     subparsers = parser.add_subparsers(dest="command", required=True)
     for module_info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{_commands_pkg.__name__}.{module_info.name}")
@@ -39,11 +48,13 @@ def expected_failure(error: BaseException) -> bool:
     (every typed error of the project derives from it: CheckpointError, PlanBindingError, ...), YAML
     errors, and OSErrors about a path or the network.
     """
-    import yaml
-
-    from sim_bridge.validation import VtdpError
-
-    if isinstance(error, (VtdpError, ValueError, yaml.YAMLError)):
+    # looked up, not imported: importing sim_bridge loads PyBullet, whose banner would precede the error line
+    validation, yaml = sys.modules.get("sim_bridge.validation"), sys.modules.get("yaml")
+    if isinstance(error, ValueError):
+        return True
+    if validation is not None and isinstance(error, validation.VtdpError):
+        return True
+    if yaml is not None and isinstance(error, yaml.YAMLError):
         return True
     if isinstance(error, OSError):
         return error.filename is not None or isinstance(error, (ConnectionError, TimeoutError))

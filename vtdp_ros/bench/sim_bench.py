@@ -11,7 +11,6 @@ import time
 
 import numpy as np
 
-from sim_bridge.world import SimWorld
 from vtdp_ros import arguments
 
 
@@ -28,6 +27,8 @@ def _timed(function, repeats: int) -> float:
 
 def run(args: argparse.Namespace) -> dict:
     frames = getattr(args, "frames", 60)
+    from sim_bridge.world import SimWorld  # on use: `vtdp` parses its arguments without loading PyBullet
+
     with SimWorld(seed=0) as world:
         tcp = world.robot.tcp_matrix()[:3, 3]
         world.task_bodies.append(world.add_box([0.04, 0.04, 0.04], [tcp[0], tcp[1], 0.02], mass_kg=0.1))

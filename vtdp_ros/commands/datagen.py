@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sim_bridge.validation import UsageError
 from vtdp_ros import arguments
 from vtdp_ros.commands.vask import add_endpoint_arguments, endpoint_error_message, planner_endpoint
 from vtdp_ros.datagen.filtering import EXECUTION_ERROR, MANIFEST
@@ -60,7 +59,7 @@ def _datagen(args: argparse.Namespace) -> int:
     if args.out is None:
         arguments.check_output_dir(out, "out_root of the datagen config")
     if args.seed + args.episodes - 1 > arguments.MAX_SEED:
-        raise UsageError(f"--seed {args.seed} + --episodes {args.episodes} runs past the largest seed "
+        raise arguments.usage_error(f"--seed {args.seed} + --episodes {args.episodes} runs past the largest seed "
                          f"{arguments.MAX_SEED}")
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
