@@ -53,3 +53,31 @@ def test_force_penalty_grows_with_excess_force_and_is_removed_by_the_ablation_sw
 def test_success_bonus_and_failure_penalty():
     assert rewards.success_bonus(True, 10.0) == 10.0 and rewards.success_bonus(False, 10.0) == 0.0
     assert rewards.failure_penalty(True, 5.0) == -5.0 and rewards.failure_penalty(False, 5.0) == 0.0
+
+
+def test_whole_hand_force_charges_unsensed_and_environment_force():
+    # Per-pad mean of the pad force (two pads), plus the weighted unsensed and environment forces.
+    assert rewards.whole_hand_force_n(8.0, 2, 0.0, 0.0, 1.5, 1.0) == pytest.approx(4.0)
+    assert rewards.whole_hand_force_n(8.0, 2, 2.0, 3.0, 1.5, 1.0) == pytest.approx(4.0 + 3.0 + 3.0)
+    with pytest.raises(ValueError, match="unsensed_weight"):
+        rewards.whole_hand_force_n(1.0, 2, 1.0, 0.0, 0.5, 1.0)
+    with pytest.raises(ValueError, match="n_pads"):
+        rewards.whole_hand_force_n(1.0, 0, 1.0, 0.0, 1.5, 1.0)
+
+
+@pytest.mark.parametrize("total_n", [2.0, 6.0, 20.0])
+def test_pushing_through_the_fingers_never_lowers_the_force_penalty(total_n):
+    # The same total hand-object force, moved from the pads to the rigid fingers, must not cost less.
+    def penalty(pad_n: float, finger_n: float) -> float:
+        force = rewards.whole_hand_force_n(pad_n, 2, finger_n, 0.0, 1.0, 1.0)
+        return rewards.excess_force_penalty(force, 1.5, 0.1, 6.0, 0.3)
+
+    costs = [penalty(total_n * (1 - share), total_n * share) for share in (0.0, 0.25, 0.5, 0.8, 1.0)]
+    assert all(later <= earlier for earlier, later in zip(costs[:-1], costs[1:], strict=True))
+
+
+def test_excess_force_penalty_is_free_then_linear_then_steeper_and_off_in_the_ablation():
+    assert rewards.excess_force_penalty(1.0, 1.5, 0.1, 6.0, 0.3) == 0.0
+    assert rewards.excess_force_penalty(5.0, 1.5, 0.1, 6.0, 0.3) == pytest.approx(-0.35)
+    assert rewards.excess_force_penalty(10.0, 1.5, 0.1, 6.0, 0.3) == pytest.approx(-0.85 - 1.2)
+    assert rewards.excess_force_penalty(10.0, 1.5, 0.1, 6.0, 0.3, enabled=False) == 0.0

@@ -117,3 +117,55 @@ def test_held_object_starts_seated_between_the_pads_even_when_heavy(skill):
                 f"seed {seed}: block {env.seated_offset_m() * 1000:.1f} mm from the pads' centre")
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("skill", ["grasp", "horizontal_pull"])
+def test_reach_is_learned_start_is_10_to_20_cm_from_the_target(skill):
+    env = make_skill_env(skill)
+    try:
+        distances = []
+        for seed in range(12):
+            env.reset(seed=seed)
+            target = (env.block_start if skill == "grasp" else env.cabinet.handle_pose(env.world)[:3, 3])
+            distances.append(float(np.linalg.norm(target - env.world.robot.tcp_matrix()[:3, 3])))
+        assert min(distances) >= 0.10 - 1e-3 and max(distances) <= 0.20 + 1e-3
+        assert max(distances) - min(distances) > 0.04  # randomized, not one fixed start
+        # The time limit leaves room for the reach at the per-step bound plus the skill itself.
+        max_translation_m = env.world.config.robot.control.max_translation_m
+        assert env.config.max_steps >= 0.20 / max_translation_m + 30
+    finally:
+        env.close()
+
+
+def test_grasp_distance_is_measured_from_the_fingertip_pinch_point():
+    env = make_skill_env("grasp")
+    try:
+        env.reset(seed=4)
+        robot = env.world.robot
+        pinch = robot.fingertip_pinch_point()
+        tcp = robot.tcp_matrix()
+        assert np.allclose(pinch, tcp[:3, 3] + 0.015 * tcp[:3, 2], atol=1e-4)  # 15 mm beyond the TCP
+        assert env.grasp_distance_m() == pytest.approx(float(np.linalg.norm(env.block.position(env.world) - pinch)))
+    finally:
+        env.close()
+
+
+def test_pushing_into_the_table_ends_the_episode_as_a_protective_stop():
+    env = make_skill_env("grasp", force_penalty=False)  # the stop is part of the env in both variants
+    try:
+        env.reset(seed=2)
+        down = np.zeros(len(env.config.action_axes))
+        down[env.config.action_axes.index("az")] = 1.0  # tool z points down
+        info, terminated = {}, False
+        for _ in range(env.config.max_steps):
+            _, reward, terminated, truncated, info = env.step(down)
+            if terminated or truncated:
+                break
+        assert terminated and info["protective_stop"] and info["failed"] and not info["is_success"]
+        assert env.protective_stopped
+        assert info["protective_stop_event"]["reason"] in ("environment_force", "hand_object_force")
+        assert reward < -env.config.reward["protective_stop"]
+        env.reset(seed=3)  # a new episode starts enabled
+        assert not env.world.protective_stop
+    finally:
+        env.close()
