@@ -162,17 +162,26 @@ def _from_dict(cls: type[T], data: Any, path: str) -> T:
     return cls(**kwargs)
 
 
+def _reject_constant(name: str) -> Any:
+    raise MessageFormatError("data", f"{name} is not valid JSON (numbers must be finite)")
+
+
 def decode(msg: String | str, expected: type[T] | None = None) -> T:
     """Parse and validate a semantic message; ``expected`` pins the class."""
     text = msg.data if isinstance(msg, String) else msg
+    if not isinstance(text, str):
+        raise MessageFormatError("data", f"expected a JSON string, got {type(text).__name__}")
     try:
-        data = json.loads(text)
+        # NaN / Infinity are not JSON (RFC 8259); Python's parser would let them through into plan parameters
+        data = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as error:
         raise MessageFormatError("data", f"not JSON: {error}") from None
+    except RecursionError:
+        raise MessageFormatError("data", "JSON nested too deeply") from None
     if not isinstance(data, dict):
         raise MessageFormatError("data", "JSON is not an object")
     kind = data.get("kind")
-    if kind not in MESSAGE_TYPES:
+    if not isinstance(kind, str) or kind not in MESSAGE_TYPES:
         raise MessageFormatError("kind", f"unknown kind {kind!r}")
     cls = MESSAGE_TYPES[kind]
     if expected is not None and cls is not expected:

@@ -96,7 +96,10 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
                                      f"({max_mean}), got {max_peak}")
         graph = validation.text(validation.require_key(rec, "merger_graph", f"{name}: recording"),
                                 f"{name}: recording.merger_graph")
-        settings = _merger_settings(graph)
+        try:
+            settings = _merger_settings(graph)
+        except validation.ConfigError as error:
+            raise DatagenConfigError(f"{name}: recording.merger_graph ({graph}): {error}") from None
         threshold = validation.number(
             load_sim_yaml(config_dir() / "skill_training.yaml").get("defaults", {}).get("contact_threshold_n"),
             "skill_training.yaml: defaults.contact_threshold_n", gt=0)
