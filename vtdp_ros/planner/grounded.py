@@ -199,7 +199,10 @@ class Clause:
     subgoal: str | None = None
     how: str = ""                         # "verb 'stack'" or "similarity 0.62 to 'pour the ...'"
     objects: list[str] = dataclasses.field(default_factory=list)   # grounded object names, in order
+    positions: list[int] = dataclasses.field(default_factory=list)  # the word index of each of them
     relation: str = ""                    # in | on | over (place / move destination)
+    relation_at: int = -1                 # the word index of the first destination word
+    unknown: list[str] = dataclasses.field(default_factory=list)  # nouns of a negated clause not in this scene
     heading_rad: float | None = None
     distance_m: float | None = None
 
@@ -234,7 +237,8 @@ class GroundedPlanner:
                                   f"of config/skills.yaml")
         self.embed = embedder or Embedder(load_embedding_model(self.domain.embedding_model))
         self.max_steps = max_steps or config.limits.max_steps
-        self.stats: collections.Counter[str] = collections.Counter()
+        # How grounding went (not `stats`: that name is a chat client's infrastructure counters).
+        self.grounding_stats: collections.Counter[str] = collections.Counter()
         self._push: tuple[str, float, float | None] | None = None  # the push sub-goal's (object, heading, distance)
         # Exemplars: the configured sentences plus the postconditions/description of the skill behind each.
         self._exemplars: list[tuple[str, str]] = []
@@ -283,11 +287,11 @@ class GroundedPlanner:
             raise UnplannableInstructionError("the instruction has no words to plan from", "instruction")
         objects = self.domain.tasks[task]
         for clause in clauses:
-            self._ground_subgoal(clause)
             self._ground_objects(clause, objects, task)
+            self._ground_subgoal(clause, objects)
         return clauses
 
-    def _ground_subgoal(self, clause: Clause) -> None:
+    def _ground_subgoal(self, clause: Clause, objects: Mapping[str, SceneObject]) -> None:
         words = _words(clause.text)
         padded = " " + " ".join(words) + " "
         best: tuple[int, int, str, str] | None = None  # (position, -length, sub-goal, verb)
@@ -301,12 +305,18 @@ class GroundedPlanner:
             clause.subgoal, clause.how = best[2], f"verb '{best[3]}'"
         else:
             texts = [t for _, t in self._exemplars]
-            scores = self.embed(texts) @ self.embed([clause.text])[0]
+            # Aliases replaced by the objects' names ("the cube onto the pedestal" -> "the block onto the
+            # platform"): the exemplars name the objects so, and MiniLM then compares the actions.
+            canonical = clause.text
+            for alias, name in sorted(((a, o.name) for o in objects.values() for a in o.aliases),
+                                      key=lambda p: -len(p[0])):
+                canonical = re.sub(rf"\b{re.escape(alias)}\b", name.replace("_", " "), canonical)
+            scores = self.embed(texts) @ self.embed([canonical])[0]
             index = int(np.argmax(scores))
             if scores[index] >= self.domain.clause_threshold:
                 clause.subgoal = self._exemplars[index][0]
                 clause.how = f"MiniLM similarity {scores[index]:.2f} to '{texts[index]}'"
-                self.stats["clauses_by_similarity"] += 1
+                self.grounding_stats["clauses_by_similarity"] += 1
         tokens = set(words)
         for word in words:
             if word in DIRECTIONS and clause.heading_rad is None:
@@ -318,19 +328,16 @@ class GroundedPlanner:
             value, unit = float(match.group(1)), match.group(2)
             clause.distance_m = value / 100 if unit.startswith("c") else value / 1000 if unit.startswith("m") and \
                 unit != "m" and not unit.startswith("met") else value
-        if tokens & IN_WORDS:
-            clause.relation = "in"
-        elif tokens & ON_WORDS:
-            clause.relation = "on"
-        elif tokens & OVER_WORDS:
-            clause.relation = "over"
+        for index, word in enumerate(words):
+            relation = "in" if word in IN_WORDS else "on" if word in ON_WORDS else "over" if word in OVER_WORDS else ""
+            if relation and word not in DIRECTIONS or relation == "over" and word in ("to",):
+                clause.relation, clause.relation_at = relation, index
+                break
 
     def _ground_objects(self, clause: Clause, objects: Mapping[str, SceneObject], task: str) -> None:
         words = _words(clause.text)
         words = [w[:-1] if w.endswith("s") and len(w) > 3 and not self._is_alias(w, objects) else w for w in words]
         aliases = sorted(((a, o.name) for o in objects.values() for a in o.aliases), key=lambda p: -len(p[0].split()))
-        others = {a: (t, o.name) for t, objs in self.domain.tasks.items() if t != task for o in objs.values()
-                  for a in o.aliases}
         verbs = {w for g in self.domain.subgoals.values() for v in g.verbs for w in v.split()}
         i = 0
         while i < len(words):
@@ -338,6 +345,7 @@ class GroundedPlanner:
             after_determiner = i > 0 and words[i - 1] in DETERMINERS
             if matched is not None:
                 clause.objects.append(matched[1])
+                clause.positions.append(i)
                 i += len(matched[0].split())
                 continue
             if after_determiner:
@@ -347,6 +355,7 @@ class GroundedPlanner:
                 matched = next(((a, name) for a, name in aliases if words[j:j + len(a.split())] == a.split()), None)
                 if matched is not None:
                     clause.objects.append(matched[1])
+                    clause.positions.append(j)
                     i = j + len(matched[0].split())
                     continue
                 noun = words[j]
@@ -354,13 +363,17 @@ class GroundedPlanner:
                         and noun not in self.domain.modifiers:
                     name = self._similar_object(noun, objects)
                     if name is None and not clause.negated:
-                        where = others.get(noun)
-                        elsewhere = f" ({noun} belongs to task {where[0]})" if where else ""
+                        where = sorted(t for t, objs in self.domain.tasks.items() if t != task
+                                       for o in objs.values() if noun in o.aliases)
+                        elsewhere = f" ({noun} is an object of task {', '.join(where)})" if where else ""
                         raise UnplannableInstructionError(
                             f"object '{noun}' is not in the scene of task {task}{elsewhere}; its objects are "
                             f"{', '.join(objects)}. Nothing planned (no other object is substituted).", noun)
-                    if name is not None:
+                    if name is None:
+                        clause.unknown.append(noun)
+                    else:
                         clause.objects.append(name)
+                        clause.positions.append(j)
                 i = j + 1
                 continue
             i += 1
@@ -373,7 +386,7 @@ class GroundedPlanner:
         scores = self.embed([a for _, a in phrases]) @ self.embed([noun])[0]
         index = int(np.argmax(scores))
         if scores[index] >= self.domain.object_threshold:
-            self.stats["objects_by_similarity"] += 1
+            self.grounding_stats["objects_by_similarity"] += 1
             return phrases[index][0]
         return None
 
@@ -396,11 +409,13 @@ class GroundedPlanner:
         positive = [c for c in clauses if not c.negated]
         for clause in clauses:
             if clause.subgoal is None:
-                if clause.negated:
-                    continue
+                if clause.negated or not clause.objects:
+                    continue  # "please", "carefully now": nothing to ground, nothing asked
                 raise UnplannableInstructionError(
                     f"goal '{clause.text}' matches no sub-goal the skills can reach (pour, open, place, push, pick, "
                     f"move, release)", clause.text)
+            if clause.negated and clause.unknown and not clause.objects:
+                continue  # "... instead of the drawer" in a scene without one: nothing here to forbid
             mentioned = [resolve(n) for n in clause.objects]
             subgoal = clause.subgoal
             if subgoal == "release" and clause.relation in ("in", "on"):
@@ -445,8 +460,21 @@ class GroundedPlanner:
                 facts = {f"open:{target.name}"}
                 last_container = target.name
             elif subgoal in ("place", "move"):
-                destinations = [o for o in mentioned if o.name != item]
-                target = destinations[-1] if destinations else None
+                # Before the destination word: what is moved; after it: where to ("stack the platform on the
+                # block" must not become the block on the platform).
+                split = clause.relation_at if clause.relation_at >= 0 else len(_words(clause.text))
+                before = [resolve(n) for n, at in zip(clause.objects, clause.positions, strict=True) if at < split]
+                after = [resolve(n) for n, at in zip(clause.objects, clause.positions, strict=True) if at > split]
+                if before and clause.relation_at >= 0:
+                    if before[0].kind not in ("free", "vessel") and not clause.negated:
+                        raise UnplannableInstructionError(
+                            f"goal '{clause.text}' cannot be reached: the {before[0].name} is not something the "
+                            "skills can pick up and move", before[0].name)
+                    item = before[0].name
+                target = after[-1] if after else None
+                if target is None and clause.relation_at < 0:
+                    destinations = [o for o in mentioned if o.name != item]
+                    target = destinations[-1] if destinations else None
                 relation = clause.relation
                 if target is None and not clause.negated:
                     if last_container is not None and relation in ("in", ""):
@@ -513,9 +541,8 @@ class GroundedPlanner:
         if goals & forbidden:
             both = sorted(goals & forbidden)
             raise UnplannableInstructionError(f"goal {', '.join(both)} is both asked for and forbidden", both[0])
-        if any(g.startswith("pushed:") for g in goals):
-            final_gripper = "empty"
-        if any(g.startswith(("on:", "in:")) for g in goals):
+        # End with the gripper empty (nothing left clamped or held) unless a goal is to hold something.
+        if not any(g.startswith(("held:", "above:", "poured:")) for g in goals):
             final_gripper = "empty"
         return goals, forbidden, final_gripper
 
@@ -532,7 +559,7 @@ class GroundedPlanner:
         while frontier:
             state, path = frontier.popleft()
             if self._reached(state, goals, final_gripper):
-                self.stats["states_expanded"] += expanded
+                self.grounding_stats["states_expanded"] += expanded
                 return [self._step(action, objects, goals, push) for action in path]
             if len(path) >= self.max_steps:
                 continue
