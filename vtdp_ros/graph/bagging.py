@@ -78,6 +78,10 @@ class EpisodeBag:
             self.closed = True
         target.parent.mkdir(parents=True, exist_ok=True)
         self.partial_path.rename(target)
+        try:
+            self.partial_path.parent.rmdir()  # .partial/ itself, once no bag is open in it
+        except OSError:
+            pass
         return target
 
     def abandon(self) -> Path:
