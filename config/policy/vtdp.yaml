@@ -1,0 +1,45 @@
+# VT-DP, paper-sized (vtdp_ros/policy/config.py validates every key). 13,267,751 parameters in all
+# (`vtdp bench policy --json` prints params_m): observation encoders 0.62 M, the transformer's observation
+# encoder 7.90 M (runs once per prediction; its output and the decoder's cross-attention K/V are cached) and
+# the noise-prediction decoder 4.75 M (runs at each of the 10 DDIM steps).
+method: vtdp                 # vtdp | dp3 | rgb_tactile | rgb (oracle_demos = vtdp on reference demos)
+horizon: 8
+n_obs_steps: 2
+n_pred_actions: 5            # the chunk from the current step on
+n_action_steps: 2            # executed before the next prediction
+encoder:
+  point_mlp: [64, 128, 512]  # DP3 per-point MLP (LayerNorm + ReLU), max-pool
+  point_out: 256
+  tactile_mlp: [64, 128, 512]
+  tactile_out: 256
+  state_mlp: [32]
+  state_out: 256
+  image_channels: [32, 64, 128]
+  image_out: 256
+  image_size: 96
+transformer:
+  n_emb: 256
+  n_heads: 4
+  n_cond_layers: 10
+  n_layers: 4
+  ffn_mult: 4
+  dropout: 0.1
+diffusion:
+  num_train_timesteps: 100   # DDPM training
+  num_inference_steps: 10    # DDIM inference
+  beta_schedule: squaredcos_cap_v2
+  prediction_type: epsilon
+  clip_sample: true
+train:
+  batch_size: 128
+  lr: 1.0e-4
+  weight_decay: 1.0e-3
+  epochs: 300
+  warmup_steps: 500
+  ema_decay: 0.995
+  val_ratio: 0.1
+  checkpoint_every_epochs: 20
+  val_every_epochs: 5
+  seed: 0
+  num_threads: 2
+  max_steps_per_epoch: 0

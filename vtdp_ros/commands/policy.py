@@ -1,0 +1,73 @@
+"""`vtdp policy {train,eval}`: train a diffusion policy on a zarr dataset; evaluate it closed loop in-process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+TASKS = ["OS", "OP", "CP", "PB"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("policy", help="VT-DP: train and evaluate diffusion policies")
+    sub = parser.add_subparsers(dest="policy_command", required=True)
+
+    train = sub.add_parser("train", help="train (or resume) a policy on a zarr dataset")
+    train.add_argument("--config", type=Path, required=True, help="config/policy/*.yaml")
+    train.add_argument("--data", type=Path, required=True, help="zarr dataset (vtdp dataset build)")
+    train.add_argument("--out", type=Path, required=True, help="run folder (resumes from its latest checkpoint)")
+    train.add_argument("--method", default=None, help="override the config's method (vtdp, dp3, rgb_tactile, rgb)")
+    train.add_argument("--device", default="auto", help="cpu, cuda or auto")
+    train.add_argument("--epochs", type=int, default=None, help="override train.epochs")
+    train.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
+    train.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    train.set_defaults(func=_train)
+
+    ev = sub.add_parser("eval", help="closed-loop evaluation in the PyBullet task scene (in-process)")
+    ev.add_argument("--task", required=True, choices=TASKS)
+    ev.add_argument("--method", required=True, help="vtdp, dp3, rgb_tactile, rgb or oracle_demos (label)")
+    ev.add_argument("--checkpoint", type=Path, required=True, help="policy .safetensors")
+    ev.add_argument("--episodes", type=int, default=30)
+    ev.add_argument("--seed", type=int, default=1000, help="scene seed of episode 0 (episode i: seed + i)")
+    ev.add_argument("--max-steps", type=int, default=None, help="control steps per episode (default: task's)")
+    ev.add_argument("--threads", type=int, default=2, help="torch threads")
+    ev.add_argument("--json", action="store_true", help="print one JSON object")
+    ev.set_defaults(func=_eval)
+
+
+def _device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name not in ("cpu", "cuda"):
+        raise ValueError(f"--device must be cpu, cuda or auto, got {name!r}")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: CUDA is not available here")
+    return name
+
+
+def _train(args: argparse.Namespace) -> int:
+    from vtdp_ros.policy.config import load_policy_config
+    from vtdp_ros.policy.train import train
+
+    config = load_policy_config(args.config, args.method)
+    summary = train(config, args.data, args.out, _device(args.device), args.epochs, progress=not args.no_progress)
+    print(json.dumps(summary) if args.json else f"done: {summary}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from vtdp_ros.eval.closed_loop import evaluate
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
+                       args.threads)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for key, value in figures.items():
+            print(f"{key:<24} {value}")
+    return 0

@@ -1,0 +1,207 @@
+"""The diffusion policy: normalizer, per-modality encoders, transformer denoiser, DDPM/DDIM schedulers.
+
+One class serves every method of the modality table (config.METHOD_OBS_KEYS picks the encoders); the
+registry maps method names to it. ``predict_action`` is the fast path (observation encoded once, the
+decoder's cross-attention K/V cached across the denoising steps, inference_mode); ``predict_action_reference``
+is the eager baseline that re-encodes the observation at every denoising step.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vtdp_ros.policy.config import METHOD_OBS_KEYS, PolicyConfig
+from vtdp_ros.policy.denoiser import TransformerDenoiser
+from vtdp_ros.policy.encoders import ImageEncoder, PointEncoder, StateEncoder
+
+CLOUD_KEYS = ("point_cloud", "tactile_point_cloud")
+
+
+class Normalizer(nn.Module):
+    """Per-dimension min-max to [-1, 1] (clouds: per coordinate over all points); stats live in buffers so they
+    travel inside the checkpoint. A dimension with (almost) no range is only centred."""
+
+    def __init__(self, dims: dict[str, int]) -> None:
+        super().__init__()
+        self.keys = sorted(dims)
+        for key, dim in dims.items():
+            self.register_buffer(f"{key}_scale", torch.ones(dim))
+            self.register_buffer(f"{key}_offset", torch.zeros(dim))
+
+    def fit(self, data: dict[str, np.ndarray]) -> None:
+        for key in self.keys:
+            array = np.asarray(data[key], np.float64)
+            flat = array.reshape(-1, array.shape[-1])
+            low, high = flat.min(0), flat.max(0)
+            span = high - low
+            small = span < 1e-6
+            scale = np.where(small, 1.0, 2.0 / np.where(small, 1.0, span))
+            offset = np.where(small, -(low + high) / 2.0, -1.0 - low * scale)
+            getattr(self, f"{key}_scale").copy_(torch.as_tensor(scale, dtype=torch.float32))
+            getattr(self, f"{key}_offset").copy_(torch.as_tensor(offset, dtype=torch.float32))
+
+    def normalize(self, key: str, x: torch.Tensor) -> torch.Tensor:
+        return x * getattr(self, f"{key}_scale") + getattr(self, f"{key}_offset")
+
+    def unnormalize(self, key: str, x: torch.Tensor) -> torch.Tensor:
+        return (x - getattr(self, f"{key}_offset")) / getattr(self, f"{key}_scale")
+
+
+def make_schedulers(config: PolicyConfig) -> tuple[Any, Any]:
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    d = config.diffusion
+    common = {"num_train_timesteps": d.num_train_timesteps, "beta_schedule": d.beta_schedule,
+              "prediction_type": d.prediction_type, "clip_sample": d.clip_sample}
+    return DDPMScheduler(**common), DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0)
+
+
+class DiffusionPolicy(nn.Module):
+    """p(action chunk | last n_obs_steps observations) by denoising diffusion."""
+
+    def __init__(self, config: PolicyConfig, shapes: dict[str, list[int]]) -> None:
+        super().__init__()
+        config.validate()
+        self.config, self.shapes = config, {k: list(v) for k, v in shapes.items()}
+        for key in (*config.obs_keys, "action"):
+            if key not in shapes:
+                raise ValueError(f"shapes lacks {key!r} (method {config.method} reads {config.obs_keys})")
+        e, t = config.encoder, config.transformer
+        self.action_dim = int(shapes["action"][-1])
+        encoders, dims = {}, {"action": self.action_dim}
+        for key in config.obs_keys:
+            if key == "point_cloud":
+                encoders[key] = PointEncoder(shapes[key][-1], e.point_mlp, e.point_out)
+            elif key == "tactile_point_cloud":
+                encoders[key] = PointEncoder(shapes[key][-1], e.tactile_mlp, e.tactile_out)
+            elif key == "state":
+                encoders[key] = StateEncoder(shapes[key][-1], e.state_mlp, e.state_out)
+            elif key == "img":
+                encoders[key] = ImageEncoder(e.image_channels, e.image_out)
+            if key != "img":
+                dims[key] = int(shapes[key][-1])
+        out_dims = {"point_cloud": e.point_out, "tactile_point_cloud": e.tactile_out, "state": e.state_out,
+                    "img": e.image_out}
+        self.encoders = nn.ModuleDict(encoders)
+        self.to_token = nn.ModuleDict({k: nn.Linear(out_dims[k], t.n_emb) for k in config.obs_keys})
+        self.normalizer = Normalizer(dims)
+        self.denoiser = TransformerDenoiser(
+            self.action_dim, config.horizon, config.n_obs_steps * len(config.obs_keys), t.n_emb, t.n_heads,
+            t.n_cond_layers, t.n_layers, t.ffn_mult, t.dropout)
+        self.train_scheduler, self.infer_scheduler = make_schedulers(config)
+
+    # ---- observation -------------------------------------------------------------------------------
+    def cond_tokens(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(B, n_obs, ...) per key, raw units -> (B, n_obs * n_modalities, n_emb)."""
+        n_obs = self.config.n_obs_steps
+        tokens = []
+        for key in self.config.obs_keys:
+            x = obs[key]
+            if x.shape[1] != n_obs:
+                raise ValueError(f"obs[{key!r}] has {x.shape[1]} steps, the policy takes n_obs_steps={n_obs}")
+            batch = x.shape[0]
+            x = x.reshape(batch * n_obs, *x.shape[2:])
+            if key == "img":
+                x = x.float().permute(0, 3, 1, 2) / 127.5 - 1.0
+            else:
+                x = self.normalizer.normalize(key, x.float())
+            tokens.append(self.to_token[key](self.encoders[key](x)).reshape(batch, n_obs, -1))
+        return torch.cat(tokens, dim=1)
+
+    # ---- training ----------------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
+        """Noise-prediction MSE on a batch of windows {key: (B, horizon, ...)}."""
+        obs = {k: batch[k][:, : self.config.n_obs_steps] for k in self.config.obs_keys}
+        action = self.normalizer.normalize("action", batch["action"].float())
+        noise = torch.randn(action.shape, generator=generator, device=action.device)
+        steps = torch.randint(0, self.config.diffusion.num_train_timesteps, (action.shape[0],),
+                              generator=generator, device=action.device)
+        noisy = self.train_scheduler.add_noise(action, noise, steps)
+        prediction = self.denoiser(noisy, steps, self.cond_tokens(obs))
+        target = noise if self.config.diffusion.prediction_type == "epsilon" else action
+        return torch.nn.functional.mse_loss(prediction, target)
+
+    # ---- inference ---------------------------------------------------------------------------------
+    def _sample(self, obs: dict[str, torch.Tensor], step_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                generator: torch.Generator | None) -> dict[str, torch.Tensor]:
+        batch = next(iter(obs.values())).shape[0]
+        device = next(self.parameters()).device
+        x = torch.randn((batch, self.config.horizon, self.action_dim), generator=generator, device=device)
+        scheduler = self.infer_scheduler
+        scheduler.set_timesteps(self.config.diffusion.num_inference_steps)
+        for t in scheduler.timesteps:
+            x = scheduler.step(step_fn(x, t), t, x).prev_sample
+        action = self.normalizer.unnormalize("action", x)
+        start = self.config.n_obs_steps - 1
+        return {"action_pred": action, "chunk": action[:, start:start + self.config.n_pred_actions],
+                "action": action[:, start:start + self.config.n_action_steps]}
+
+    def predict_action(self, obs: dict[str, torch.Tensor],
+                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Fast path: encode once, cache the memory's K/V, 10 DDIM steps of the decoder only."""
+        with torch.inference_mode():
+            kv = self.denoiser.memory(self.cond_tokens(obs))
+            return self._sample(obs, lambda x, t: self.denoiser.denoise(x, t, kv), generator)
+
+    def predict_action_reference(self, obs: dict[str, torch.Tensor],
+                                 generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Eager baseline: the whole network, observation encoders included, at every denoising step."""
+        with torch.no_grad():
+            return self._sample(obs, lambda x, t: self.denoiser(x, t.reshape(1), self.cond_tokens(obs)), generator)
+
+
+POLICY_REGISTRY: dict[str, type[DiffusionPolicy]] = {method: DiffusionPolicy for method in METHOD_OBS_KEYS}
+# oracle_demos is VT-DP trained on demos of the privileged scripted reference: a data source, not a model.
+DATA_SOURCE_METHODS = {"oracle_demos": "vtdp"}
+
+
+def model_method(method: str) -> str:
+    """The model a method name trains ("oracle_demos" -> "vtdp")."""
+    method = DATA_SOURCE_METHODS.get(method, method)
+    if method not in POLICY_REGISTRY:
+        known = sorted(POLICY_REGISTRY) + sorted(DATA_SOURCE_METHODS)
+        raise ValueError(f"unknown policy method {method!r}; known: {known}")
+    return method
+
+
+def make_policy(config: PolicyConfig, shapes: dict[str, list[int]]) -> DiffusionPolicy:
+    return POLICY_REGISTRY[model_method(config.method)](config, shapes)
+
+
+def parameter_count(module: nn.Module) -> int:
+    return int(sum(p.numel() for p in module.parameters()))
+
+
+def parameter_breakdown(policy: DiffusionPolicy) -> dict[str, int]:
+    d = policy.denoiser
+    return {"obs_encoders": parameter_count(policy.encoders) + parameter_count(policy.to_token),
+            "cond_encoder": parameter_count(d.cond_encoder) + parameter_count(d.cond_norm) + d.cond_pos.numel(),
+            "decoder": parameter_count(d) - parameter_count(d.cond_encoder) - parameter_count(d.cond_norm)
+            - d.cond_pos.numel(), "total": parameter_count(policy)}
+
+
+class EMA:
+    """Exponential moving average of a policy's weights, warmed up as in diffusion_policy (decay grows with
+    the step count up to ``max_decay``)."""
+
+    def __init__(self, policy: DiffusionPolicy, max_decay: float) -> None:
+        self.model = copy.deepcopy(policy).eval().requires_grad_(False)
+        self.max_decay, self.steps = max_decay, 0
+
+    def decay(self) -> float:
+        return min(self.max_decay, (1 + self.steps) / (10 + self.steps))
+
+    @torch.no_grad()
+    def update(self, policy: DiffusionPolicy) -> None:
+        decay = self.decay()
+        for ema_p, p in zip(self.model.parameters(), policy.parameters(), strict=True):
+            ema_p.mul_(decay).add_(p.detach(), alpha=1.0 - decay)
+        for ema_b, b in zip(self.model.buffers(), policy.buffers(), strict=True):
+            ema_b.copy_(b)
+        self.steps += 1
