@@ -118,6 +118,8 @@ class SkillEnv(gym.Env):
     # False: reset keeps the world as it is and _setup_scene binds to objects already there (the executor
     # runs a skill inside a task scene this way).
     rebuilds_scene = True
+    # The family of the object the skill acts on (evaluation reports success per family).
+    object_family = "block"
 
     def __init__(self, force_penalty: bool = True, world: SimWorld | None = None,
                  config: SkillConfig | None = None) -> None:

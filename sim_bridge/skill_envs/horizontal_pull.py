@@ -11,6 +11,7 @@ from sim_bridge.skill_envs.base import SkillEnv, start_offset, uniform
 
 class HorizontalPullEnv(SkillEnv):
     skill_name = "horizontal_pull"
+    object_family = "handle"
 
     def _setup_scene(self, options: dict) -> None:
         r = self.config.randomization

@@ -141,3 +141,36 @@ def test_movable_and_fixed_links_are_classified(world):
     assert monitor.is_movable(cabinet.body_id, cabinet.drawer_link)   # behind the prismatic joint
     assert monitor.is_movable(cabinet.body_id, cabinet.handle_link)   # fixed to the drawer
     assert p.getNumJoints(cabinet.body_id, physicsClientId=world.client) == 2
+
+
+def test_sim_cell_command_path_latches_and_reports_the_stop(world):
+    # The sim graph's command path (SimCellCore + the latch sim_robot_node keeps): a twist driving the
+    # fingertips into the table trips the world's stop; the latch then holds every command and reports it.
+    from vtdp_ros.graph.cell import SimCellCore
+    from vtdp_ros.graph.config import load_safety
+    from vtdp_ros.graph.safety import ProtectiveStopLatch
+
+    world.reset(seed=0)
+    _place_tcp(world, [0.45, 0.0, 0.025])
+    core = SimCellCore(world, load_safety(), "lockstep")
+    latch = ProtectiveStopLatch()
+    down_tool0 = np.array([0.0, 0.0, 0.15])  # tool0 z points down: 0.15 m/s into the table
+    for _ in range(20):
+        linear, angular = latch.hold_if_latched(down_tool0, np.zeros(3))
+        core.step_command(linear, angular)
+        event = world.protective_stop_event
+        if latch.update(None if event is None else event.to_dict()):
+            break
+    assert latch.latched and latch.event["reason"] == "environment_force"
+    name, level, message, values = latch.diagnostic_status()
+    assert name == "protective_stop" and level == "error" and "PROTECTIVE STOP" in message
+    assert float(values["force_n"]) > 150.0
+    linear, angular = latch.hold_if_latched(down_tool0, np.zeros(3))
+    assert not linear.any() and not angular.any()
+    z_before = world.robot.tcp_matrix()[2, 3]
+    report = core.step_command(down_tool0, np.zeros(3))  # even a command that bypassed the latch: the world holds
+    assert not np.asarray(report.executed).any()
+    assert world.robot.tcp_matrix()[2, 3] == pytest.approx(z_before, abs=1e-3)
+    core.reset(None, 0)
+    latch.reset()
+    assert not world.protective_stop and not latch.latched

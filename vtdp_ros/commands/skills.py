@@ -30,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--episodes", type=arguments.positive_int, default=100)
     evaluate.add_argument("--json", action="store_true")
     evaluate.add_argument("--checkpoint", type=arguments.existing_file, default=None, help="evaluate this file instead")
+    evaluate.add_argument("--save", action="store_true",
+                          help="write eval.json (+ force arrays) into the run folder; default: print only")
     evaluate.set_defaults(func=_eval)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
     report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
@@ -51,7 +53,8 @@ def _eval(args: argparse.Namespace) -> int:
     from vtdp_ros.skills.evaluate import evaluate_skill
 
     figures = evaluate_skill(args.skill, force_penalty=not args.no_force_penalty, episodes=args.episodes,
-                             models_dir=args.models_dir, checkpoint=args.checkpoint, seed=args.seed)
+                             models_dir=args.models_dir, checkpoint=args.checkpoint, seed=args.seed,
+                             save=args.save)
     if args.json:
         print(json.dumps(figures))
     else:

@@ -121,3 +121,46 @@ class CommandWatchdog:
         if self._last_t_s is None or now_s - self._last_t_s > self.stale_s:
             return np.zeros(6), self._last_t_s is not None
         return self._action6.copy(), False
+
+
+class ProtectiveStopLatch:
+    """The cell's protective stop in the command path: once the world reports one, it stays latched.
+
+    The simulated world trips it itself (sim_bridge.contacts: environment force > 150 N or hand-object
+    force > 40 N in a physics substep) and stops executing commands; the command path latches the event
+    too, sends only holds while latched, and reports it (diagnostics, step flags) until the cell is reset,
+    as a real UR5 needs an operator after a protective stop.
+    """
+
+    FLAG = "protective_stop"
+
+    def __init__(self) -> None:
+        self.event: dict | None = None
+
+    @property
+    def latched(self) -> bool:
+        return self.event is not None
+
+    def update(self, event: dict | None) -> bool:
+        """Take the world's event (None: none); True exactly when this call latched a new stop."""
+        if self.event is None and event is not None:
+            self.event = dict(event)
+            return True
+        return False
+
+    def hold_if_latched(self, linear_mps: np.ndarray, angular_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The twist to execute: zeros while latched."""
+        if self.latched:
+            return np.zeros(3), np.zeros(3)
+        return np.asarray(linear_mps, float), np.asarray(angular_radps, float)
+
+    def reset(self) -> None:
+        self.event = None
+
+    def diagnostic_status(self) -> tuple[str, str, str, dict]:
+        """(name, level, message, values) for /diagnostics."""
+        if self.event is None:
+            return ("protective_stop", "ok", "not tripped", {})
+        message = (f"PROTECTIVE STOP: {self.event.get('reason')} {self.event.get('force_n')} N > "
+                   f"{self.event.get('limit_n')} N at {self.event.get('link')}; reset the cell")
+        return ("protective_stop", "error", message, dict(self.event))

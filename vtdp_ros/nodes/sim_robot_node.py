@@ -21,6 +21,7 @@ from msgs_py.stamps import ns_to_time, seconds_to_ns
 from vtdp_ros.graph.cell import SimCellCore, StepReport
 from vtdp_ros.graph.cell_messages import robot_state_messages
 from vtdp_ros.graph.config import load_safety
+from vtdp_ros.graph.safety import ProtectiveStopLatch
 from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, subscription
 
 StepListener = Callable[[float, bool], None]  # (sim_time_s, force_publish)
@@ -44,6 +45,7 @@ class SimRobotNode(Node):
         self._diag_pub = diagnostics_publisher(self)
         self.rejected = 0
         self._last_flags: set[str] = set()
+        self.protective_stop = ProtectiveStopLatch()
         subscription(self, T.TWIST_CMD, self._on_twist)
         self._gripper_sub = subscription(self, T.GRIPPER_CMD, self._on_gripper)
         self.create_service(T.SIM_RESET.srv_class, T.SIM_RESET.name, self._on_reset)
@@ -63,6 +65,7 @@ class SimRobotNode(Node):
         except MessageFormatError as error:
             self._reject(error)
             return
+        linear, angular = self.protective_stop.hold_if_latched(linear, angular)
         if self.lockstep:
             self._take_pending_gripper()
             self._after_step(self.core.step_command(linear, angular, on_substep=self._on_substep))
@@ -102,12 +105,22 @@ class SimRobotNode(Node):
         if force:
             for listener in self.listeners:
                 listener(self.core.world.sim_time_s, True)
+        event = getattr(self.core.world, "protective_stop_event", None)
+        newly_stopped = self.protective_stop.update(None if event is None else event.to_dict())
+        if newly_stopped:
+            self.get_logger().error(self.protective_stop.diagnostic_status()[2])
         flags = set(report.flags) if report else set()
-        if flags != self._last_flags:
+        if self.protective_stop.latched:
+            flags.add(ProtectiveStopLatch.FLAG)
+            if report is not None and ProtectiveStopLatch.FLAG not in report.flags:
+                report.flags.append(ProtectiveStopLatch.FLAG)  # the step result says it too
+        if flags != self._last_flags or newly_stopped:
             self._last_flags = flags
-            level = "warn" if any(f.startswith(("contact", "stale")) for f in flags) else "ok"
+            level = ("error" if ProtectiveStopLatch.FLAG in flags
+                     else "warn" if any(f.startswith(("contact", "stale")) for f in flags) else "ok")
             status = ("command_safety", level, ",".join(sorted(flags)) or "nominal", {"rejected": self.rejected})
-            self._diag_pub.publish(diagnostics(self, self.stamp_ns(), [status]))
+            statuses = [status, self.protective_stop.diagnostic_status()]
+            self._diag_pub.publish(diagnostics(self, self.stamp_ns(), statuses))
 
     def publish_state(self) -> None:
         s = self.core.robot_state()
@@ -121,6 +134,7 @@ class SimRobotNode(Node):
         seed = int(self.get_parameter("seed").value)
         try:
             self.core.reset(task, seed)
+            self.protective_stop.reset()  # world.reset re-enabled the robot
         except Exception as error:  # a task that fails to build must not take the cell down
             response.success, response.message = False, f"reset failed: {error}"
             self.get_logger().error(response.message)

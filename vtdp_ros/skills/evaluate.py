@@ -1,7 +1,11 @@
 """Seeded, randomized evaluation of a trained skill: success rate and contact-force statistics.
 
 Contact force is measured as in the paper: on both pads, over contact periods only (a pad's normal
-force enters the statistics at every step where that pad is in contact).
+force enters the statistics at every step where that pad is in contact). The whole hand is measured
+too (sim_bridge.contacts): "mean_hand_force_n" is the mean hand-object force (pads + fingers + gripper +
+wrist vs the task object) over the control steps with any hand-object contact, "max_hand_force_n" its
+largest physics-substep value; "protective_stops" counts the episodes ended by the protective stop.
+Nothing is written unless ``save`` (the CLI's --save): evaluating must not overwrite the committed figures.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from sim_bridge.contacts import ForceStatistics
 from sim_bridge.skill_envs import make_skill_env
 from vtdp_ros.skills.checkpoints import load_policy, run_dir, variant_name
 
@@ -19,11 +24,14 @@ EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the training rese
 
 
 def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, models_dir: Path | None = None,
-                   checkpoint: Path | None = None, seed: int = 0, save: bool = True,
+                   checkpoint: Path | None = None, seed: int = 0, save: bool = False,
                    progress_bar: bool = True) -> dict:
     model = load_policy(skill, force_penalty, models_dir, checkpoint)
     env = make_skill_env(skill, force_penalty=force_penalty)
     successes, lengths, forces = [], [], []
+    hand = ForceStatistics()
+    stops = 0
+    by_family: dict[str, list[bool]] = {}
     try:
         for episode in tqdm(range(episodes), desc=f"eval {skill}", unit="ep", disable=not progress_bar):
             observation, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes + episode)
@@ -33,8 +41,12 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
                 observation, _, terminated, truncated, info = env.step(action)
                 done = terminated or truncated
             successes.append(bool(info.get("is_success", False)))
+            by_family.setdefault(env.object_family, []).append(successes[-1])
             lengths.append(env.steps)
             forces.extend(env.episode_contact_forces_n)
+            hand.extend(env.episode_force_stats)
+            stops += int(env.protective_stopped)
+        action_axes = list(env.config.action_axes)
     finally:
         env.close()
     force_array = np.asarray(forces, dtype=float)
@@ -47,9 +59,16 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
         "p95_contact_force_n": round(float(np.percentile(force_array, 95)), 4) if force_array.size else 0.0,
         "max_contact_force_n": round(float(force_array.max()), 4) if force_array.size else 0.0,
         "mean_episode_steps": round(float(np.mean(lengths)), 2),
+        "mean_hand_force_n": round(hand.mean_hand_force_n, 4),
+        "max_hand_force_n": round(hand.max_hand_force_n, 4),
+        "protective_stops": stops,
+        "action_dims": len(action_axes),
+        "action_axes": action_axes,
+        "success_by_family": {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())},
     }
     if save and checkpoint is None:
         out = run_dir(skill, force_penalty, models_dir)
         (out / "eval.json").write_text(json.dumps(figures, indent=2))
         np.save(out / "eval_contact_forces_n.npy", force_array.astype(np.float32))
+        np.save(out / "eval_hand_forces_n.npy", np.asarray(hand.contact_step_means_n, dtype=np.float32))
     return figures

@@ -14,6 +14,17 @@ SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
 PAPER_SUCCESS = {"grasp": 0.98, "rotate": 0.96, "move": 0.89, "lateral_move": 0.92, "horizontal_pull": 0.95}
 
 
+def _action_axes(skill: str) -> list[str]:
+    from sim_bridge.skill_envs.base import load_skill_config
+
+    return list(load_skill_config(skill).action_axes)
+
+
+def _fmt(value: float | int | None, digits: int = 3) -> str:
+    """Figures of older eval.json files may lack the whole-hand keys: shown as n/a."""
+    return "n/a" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
 def _eval_figures(skill: str, force_penalty: bool, models_dir: Path | None, episodes: int) -> dict | None:
     out = run_dir(skill, force_penalty, models_dir)
     if not checkpoint_path(skill, force_penalty, models_dir).exists():
@@ -21,7 +32,7 @@ def _eval_figures(skill: str, force_penalty: bool, models_dir: Path | None, epis
     if not (out / "eval.json").exists():
         from vtdp_ros.skills.evaluate import evaluate_skill
 
-        evaluate_skill(skill, force_penalty, episodes, models_dir)
+        evaluate_skill(skill, force_penalty, episodes, models_dir, save=True)
     figures = json.loads((out / "eval.json").read_text())
     figures["forces"] = np.load(out / "eval_contact_forces_n.npy")
     return figures
@@ -42,12 +53,21 @@ def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 
             if figures is not None:
                 rows.append(figures)
         box_data.append((skill, with_fp, without_fp))
-    lines = ["| skill | variant | episodes | success rate | paper | mean force (N) | p95 force (N) | max force (N) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| skill | variant | action dims | episodes | success rate | paper | mean pad force (N) | "
+             "p95 pad force (N) | max pad force (N) | mean hand force (N) | max hand force (N) | protective stops |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['skill']} | {r['variant']} | {r['episodes']} | {r['success_rate']:.2f} | "
-                     f"{PAPER_SUCCESS[r['skill']]:.2f} | {r['mean_contact_force_n']:.3f} | "
-                     f"{r['p95_contact_force_n']:.3f} | {r['max_contact_force_n']:.3f} |")
+        axes = r.get("action_axes") or _action_axes(r["skill"])
+        lines.append(f"| {r['skill']} | {r['variant']} | {len(axes)} ({', '.join(axes)}) | {r['episodes']} | "
+                     f"{r['success_rate']:.2f} | {PAPER_SUCCESS[r['skill']]:.2f} | {r['mean_contact_force_n']:.3f} | "
+                     f"{r['p95_contact_force_n']:.3f} | {r['max_contact_force_n']:.3f} | "
+                     f"{_fmt(r.get('mean_hand_force_n'))} | {_fmt(r.get('max_hand_force_n'))} | "
+                     f"{_fmt(r.get('protective_stops'))} |")
+    lines.append("")
+    lines.append("Action dims: the skill's active axes of the paper's 7-D TCP command {ax, ay, az, arx, ary, arz, ac} "
+                 "(the other axes are held at zero); the paper's skills act on the full 7-D command. Pad force: both "
+                 "GelSight pads, contact periods only (as the paper); hand force: every robot link vs the task "
+                 "object, control steps with any such contact.")
     lines.append("")
     lines.append("Force reduction with F_p (mean contact force, vs the no-F_p ablation):")
     for skill, with_fp, without_fp in box_data:
