@@ -10,6 +10,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from sim_bridge.tasks import load_task_config
 from vtdp_ros.cli import main
@@ -58,13 +59,73 @@ def test_an_unreachable_endpoint_exits_2_naming_the_url(tmp_path, capsys) -> Non
     image = tmp_path / "scene.png"
     cv2.imwrite(str(image), np.zeros((30, 40, 3), np.uint8))
     url = f"http://127.0.0.1:{_free_port()}/v1"
-    code = main(["vask", "plan", "--task", "OS", "--image", str(image), "--base-url", url, "--json"])
+    code = main(["vask", "plan", "--task", "OS", "--image", str(image), "--base-url", url, "--model", "m", "--json"])
     captured = capsys.readouterr()
     assert code == 2 and captured.out == ""
     assert f"cannot reach the VLM at {url}/chat/completions" in captured.err and "--loopback" in captured.err
+    assert "--planner grounded" in captured.err
+
+
+def _image(tmp_path):
+    image = tmp_path / "scene.png"
+    cv2.imwrite(str(image), np.zeros((30, 40, 3), np.uint8))
+    return str(image)
+
+
+def test_the_default_planner_is_offline_and_grounded(tmp_path, capsys) -> None:
+    code = main(["vask", "plan", "--task", "CP", "--image", _image(tmp_path), "--instruction",
+                 "Slide the drawer out, then place the item inside", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    report = json.loads(captured.out)
+    assert report["planner"] == "grounded" and report["vlm"]["base_url"] is None and not report["vlm"]["loopback"]
+    assert [s["skill"] for s in report["steps"]] == ["horizontal_pull", "open", "grasp", "move", "open"]
+    assert report["rejected_plans"] == 0 and report["infrastructure"] == {}
+
+
+def test_an_unknown_object_exits_2_naming_it(tmp_path, capsys) -> None:
+    code = main(["vask", "plan", "--task", "OS", "--image", _image(tmp_path), "--instruction",
+                 "Stack the banana onto the platform"])
+    captured = capsys.readouterr()
+    assert code == 2 and captured.out == ""
+    assert "cannot plan task OS: object 'banana' is not in the scene of task OS" in captured.err
+
+
+def test_endpoint_without_an_endpoint_exits_2_saying_what_to_give(tmp_path, capsys) -> None:
+    code = main(["vask", "plan", "--task", "OS", "--image", _image(tmp_path), "--planner", "endpoint"])
+    err = capsys.readouterr().err
+    assert code == 2 and "no VLM endpoint configured" in err and "--base-url and --model" in err
+
+
+def test_loopback_contradicting_planner_exits_2(tmp_path, capsys) -> None:
+    code = main(["vask", "plan", "--task", "OS", "--image", _image(tmp_path), "--loopback", "--planner", "grounded"])
+    assert code == 2 and "--loopback means --planner keyword" in capsys.readouterr().err
+
+
+def test_api_key_env_and_timeout_reach_the_endpoint(tmp_path, capsys, monkeypatch) -> None:
+    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
+
+    monkeypatch.setenv("MY_VLM_KEY", "sk-from-env")
+    with LoopbackVLMServer(keyword_planner) as server:
+        code = main(["vask", "plan", "--task", "PB", "--image", _image(tmp_path), "--planner", "endpoint",
+                     "--base-url", server.base_url, "--model", "served-model", "--api-key-env", "MY_VLM_KEY",
+                     "--timeout-s", "7.5", "--json"])
+        requests = server.requests
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    report = json.loads(captured.out)
+    assert report["planner"] == "endpoint" and report["vlm"]["model"] == "served-model"
+    assert requests[0].headers["Authorization"] == "Bearer sk-from-env"
+    assert requests[0].body["model"] == "served-model" and requests[0].body["response_format"]["type"] == "json_schema"
+    assert [s["skill"] for s in report["steps"]] == ["grasp", "move", "rotate", "rotate"]
 
 
 def test_an_unreadable_image_exits_2(tmp_path, capsys) -> None:
     missing = tmp_path / "nope.png"
-    assert main(["vask", "plan", "--task", "OS", "--image", str(missing), "--loopback"]) == 2
-    assert f"cannot read {missing}" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as caught:  # argparse checks the path (arguments.existing_file)
+        main(["vask", "plan", "--task", "OS", "--image", str(missing), "--loopback"])
+    assert caught.value.code == 2 and f"no such file: {missing}" in capsys.readouterr().err
+    garbage = tmp_path / "garbage.png"
+    garbage.write_bytes(b"not a png")
+    assert main(["vask", "plan", "--task", "OS", "--image", str(garbage), "--loopback"]) == 2
+    assert f"cannot read {garbage}" in capsys.readouterr().err

@@ -1,7 +1,8 @@
 """`vtdp datagen`: VASK demonstration generation, one rosbag2 (MCAP) per episode, filtered as in the paper.
 
-Per episode: reset the task scene (seed + i), plan with VASK from the instruction and the scene's RGB (the VLM
-endpoint of config/vask.yaml, or ``--loopback``: the local keyword planner, a rule table, not a VLM), execute
+Per episode: reset the task scene (seed + i), plan with VASK from the instruction and the scene's RGB (``--planner``:
+grounded by default, offline; smollm2; keyword / ``--loopback``: the keyword rule-table fixture, not a VLM;
+endpoint: an OpenAI-compatible VLM), execute
 with the trained skills while recording every control step (vtdp_ros.datagen.recording), then keep the
 episode only if the task succeeded with low contact force (config/datagen.yaml); rejected bags go to
 ``<out>/rejected/``; ``<out>/manifest.json`` lists every episode. No ROS graph is involved.
@@ -16,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from vtdp_ros import arguments
-from vtdp_ros.commands.vask import add_endpoint_arguments, endpoint_error_message, planner_endpoint
+from vtdp_ros.commands.vask import add_endpoint_arguments, endpoint_error_message, planner_backend
 from vtdp_ros.datagen.filtering import EXECUTION_ERROR, MANIFEST
 
 TASKS = ["OS", "OP", "CP", "PB"]
@@ -64,7 +65,8 @@ def _datagen(args: argparse.Namespace) -> int:
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
     executor_config = load_executor_config()
-    with planner_endpoint(args, load_vask_config()) as (vask, client, loopback):
+    with planner_backend(args, load_vask_config(), library) as backend:
+        vask, client = backend.config, backend.client
 
         def planner(world: Any, seed: int) -> Any:
             try:
@@ -91,7 +93,7 @@ def _datagen(args: argparse.Namespace) -> int:
         except PlanningFailedError as error:
             print(endpoint_error_message("datagen", vask, error.__cause__), file=sys.stderr)
             return 2
-    figures["planner"] = {"base_url": vask.vlm.base_url, "model": vask.vlm.model, "loopback": loopback}
+    figures["planner"] = backend.info()
     print(json.dumps(figures) if args.json else _text(figures))
     return _infrastructure_exit(figures, out)
 

@@ -2,8 +2,9 @@
 
 Without ``--image`` the task's scene (task, seed) is reset in a fresh simulator and seen through the
 simulated D415 with the textured TinyRenderer view (sim_bridge.tasks.render.render_view, the code path of
-`vtdp tasks render --view d415`). ``--loopback`` answers with the local keyword planner
-(vtdp_ros.planner.loopback_vlm): a rule table standing in for the VLM, not a VLM. No ROS is involved.
+`vtdp tasks render --view d415`). ``--planner`` picks the backend (vtdp_ros.planner.backends): grounded
+(the default, offline), smollm2 (offline local LLM), keyword (``--loopback``: the loopback keyword rule
+table, a test fixture, not a VLM) or endpoint (an OpenAI-compatible VLM). No ROS is involved.
 """
 
 from __future__ import annotations
@@ -53,34 +54,57 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def add_endpoint_arguments(parser: argparse.ArgumentParser) -> None:
-    """--loopback / --base-url / --model, shared by every command that talks to the VLM."""
+    """--planner / --loopback / --base-url / --model / --api-key-env / --timeout-s, shared by every command that
+    plans."""
+    from vtdp_ros.planner.knowledge_base import PLANNERS
+
+    parser.add_argument("--planner", choices=PLANNERS, default=None,
+                        help="planner backend (default: config/vask.yaml planner, grounded: offline). grounded: "
+                             "MiniLM grounding + search; smollm2: local SmolLM2-135M, constrained decoding; "
+                             "keyword: the loopback rule-table fixture; endpoint: an OpenAI-compatible VLM")
     parser.add_argument("--loopback", action="store_true",
-                        help="plan with the local keyword planner (a rule table, not a VLM) instead of the endpoint")
-    parser.add_argument("--base-url", default=None, help="VLM endpoint (default: config/vask.yaml vlm.base_url)")
-    parser.add_argument("--model", default=None, help="model name (default: config/vask.yaml vlm.model)")
+                        help="same as --planner keyword (the local keyword rule table, not a VLM)")
+    parser.add_argument("--base-url", default=None,
+                        help="VLM endpoint for --planner endpoint (default: config/vask.yaml vlm.base_url; "
+                             "giving it implies --planner endpoint)")
+    parser.add_argument("--model", default=None, help="model name at the endpoint (default: vlm.model)")
+    parser.add_argument("--api-key-env", default=None,
+                        help="environment variable holding the endpoint's API key (default: vlm.api_key_env)")
+    parser.add_argument("--timeout-s", type=float, default=None,
+                        help="per-request timeout of the endpoint in seconds (default: vlm.timeout_s)")
+
+
+def planner_name(args: argparse.Namespace, config: Any) -> str:
+    """The backend the arguments ask for: --planner, else --loopback (keyword), else --base-url (endpoint),
+    else config/vask.yaml's ``planner``."""
+    chosen = getattr(args, "planner", None)
+    if getattr(args, "loopback", False):
+        if chosen not in (None, "keyword"):
+            raise ValueError(f"--loopback means --planner keyword; it contradicts --planner {chosen}")
+        return "keyword"
+    if chosen:
+        return chosen
+    return "endpoint" if getattr(args, "base_url", None) else config.planner
+
+
+@contextlib.contextmanager
+def planner_backend(args: argparse.Namespace, config: Any, library: Any = None) -> Iterator[Any]:
+    """The PlannerBackend (vtdp_ros.planner.backends) for the command's arguments, open for the block."""
+    from vtdp_ros.planner.backends import open_planner
+    from vtdp_ros.skills.library import load_skill_library
+
+    changes = {"base_url": getattr(args, "base_url", None), "model": getattr(args, "model", None),
+               "api_key_env": getattr(args, "api_key_env", None), "timeout_s": getattr(args, "timeout_s", None)}
+    with open_planner(planner_name(args, config), config, library or load_skill_library(), **changes) as backend:
+        yield backend
 
 
 @contextlib.contextmanager
 def planner_endpoint(args: argparse.Namespace, config: Any) -> Iterator[tuple[Any, Any, bool]]:
-    """(config with the endpoint applied, its ChatCompletionsClient, loopback?) for the command's arguments.
-
-    With --loopback the local keyword planner (a rule table, not a VLM) is served for the duration.
-    """
-    from vtdp_ros.planner.loopback_vlm import LoopbackVLMServer, keyword_planner
-    from vtdp_ros.planner.service import with_endpoint
-    from vtdp_ros.planner.vlm_client import ChatCompletionsClient
-
-    server = LoopbackVLMServer(keyword_planner).start() if args.loopback else None
-    try:
-        if server is not None:
-            changes = {"base_url": server.base_url, "model": server.model}
-        else:
-            changes = {k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v}
-        config = with_endpoint(config, **changes)
-        yield config, ChatCompletionsClient.from_endpoint(config.vlm), server is not None
-    finally:
-        if server is not None:
-            server.close()
+    """(config with the endpoint applied, the planner's client, loopback?) for the command's arguments
+    (the older triple form of :func:`planner_backend`)."""
+    with planner_backend(args, config) as backend:
+        yield backend.config, backend.client, backend.loopback
 
 
 def endpoint_error_message(command: str, config: Any, cause: BaseException) -> str:
@@ -89,9 +113,13 @@ def endpoint_error_message(command: str, config: Any, cause: BaseException) -> s
 
     what = "cannot reach the VLM at" if isinstance(cause, VLMConnectionError) else "the VLM failed at"
     return (f"vtdp {command}: error: {what} {config.vlm.base_url}/chat/completions: {cause}\n"
-            "  Start an OpenAI-compatible vision server there, point vlm.base_url in config/vask.yaml "
-            "(or --base-url) at one, or add --loopback to plan with the local keyword planner "
-            "(a rule table, not a VLM).")
+            "  Start an OpenAI-compatible vision server there, point --base-url (or vlm.base_url in "
+            "config/vask.yaml) at one, or plan offline: --planner grounded (the default), --planner smollm2, "
+            "or --loopback (the keyword rule-table fixture, not a VLM).")
+
+
+def unplannable_message(command: str, task: str, error: BaseException) -> str:
+    return f"vtdp {command}: error: cannot plan task {task}: {error}"
 
 
 def scene_rgb(task: str, seed: int):  # noqa: ANN201 - numpy array
@@ -123,45 +151,50 @@ def read_rgb(path: Path):  # noqa: ANN201 - numpy array
 def _plan(args: argparse.Namespace) -> int:
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction
-    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
-    from vtdp_ros.planner.vlm_client import VLMError
+    from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
     from vtdp_ros.skills.library import load_skill_library
 
     instruction = task_instruction(args.task, args.instruction)
     rgb = read_rgb(args.image) if args.image is not None else scene_rgb(args.task, args.seed)
     library = load_skill_library()
-    with planner_endpoint(args, load_vask_config()) as (config, client, loopback):
+    # A ConfigError (e.g. --planner endpoint with no endpoint) or an UnplannableInstructionError is a ValueError:
+    # the CLI prints it on one line and exits 2.
+    with planner_backend(args, load_vask_config(), library) as backend:
+        config = backend.config
         try:
-            result = plan_task(instruction, rgb, client, library, config, task=args.task)
+            result = plan_task(instruction, rgb, backend.client, library, config, task=args.task)
+        except UnplannableInstructionError as error:
+            print(unplannable_message("vask plan", args.task, error), file=sys.stderr)
+            return 2
         except PlanningFailedError as error:
-            if isinstance(error.__cause__, VLMError):
+            if error.infrastructure_failure:
                 print(endpoint_error_message("vask plan", config, error.__cause__), file=sys.stderr)
             else:
-                print(f"vtdp vask plan: error: no valid plan for task {args.task} from "
-                      f"{config.vlm.base_url}/chat/completions: {error}", file=sys.stderr)
+                print(f"vtdp vask plan: error: no valid plan for task {args.task} from {backend.describe()}: "
+                      f"{error}", file=sys.stderr)
             return 2
-    report = _report(args.task, result, config.vlm.base_url, config.vlm.model, loopback)
-    print(json.dumps(report) if args.json else _text(report))
+    report = _report(args.task, result, backend)
+    print(json.dumps(report) if args.json else _text(report, backend.describe()))
     return 0
 
 
-def _report(task: str, result: Any, base_url: str, model: str, loopback: bool) -> dict[str, Any]:
+def _report(task: str, result: Any, backend: Any) -> dict[str, Any]:
     plan = result.plan
     return {"task": task, "instruction": plan.instruction, "plan_id": plan.plan_id, "attempts": result.attempts,
             "steps": [{"skill": s.skill, "params": s.params, "description": s.description} for s in plan.steps],
-            "reasoning": result.reasoning, "vlm": {"base_url": base_url, "model": model, "loopback": loopback}}
+            "reasoning": result.reasoning, "planner": backend.name, "vlm": backend.info(),
+            "rejected_plans": result.rejected_plans, "infrastructure": result.infrastructure}
 
 
-def _text(report: dict[str, Any]) -> str:
-    vlm = report["vlm"]
-    source = (f"{vlm['model']} at {vlm['base_url']}" + (" (loopback keyword planner: a rule table, not a VLM)"
-                                                        if vlm["loopback"] else ""))
+def _text(report: dict[str, Any], source: str) -> str:
     lines = [f"task {report['task']}: {report['instruction']}", f"planner: {source}",
              f"plan {report['plan_id']} ({report['attempts']} attempt(s)):"]
     for index, step in enumerate(report["steps"], 1):
         lines.append(f"  {index}. {step['skill']:<16} {json.dumps(step['params'])}  {step['description']}")
     if report["reasoning"]:
         lines.append(f"reasoning: {report['reasoning']}")
+    if report["infrastructure"]:
+        lines.append("endpoint events: " + ", ".join(f"{k} x{v}" for k, v in report["infrastructure"].items()))
     return "\n".join(lines)
 
 
@@ -172,7 +205,7 @@ def _run(args: argparse.Namespace) -> int:
     from sim_bridge.world import SimWorld
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction
-    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
+    from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
     from vtdp_ros.planner.vlm_client import VLMConnectionError
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config, summarize
     from vtdp_ros.skills.library import load_skill_library
@@ -183,7 +216,9 @@ def _run(args: argparse.Namespace) -> int:
     library = load_skill_library()
     executor_config = load_executor_config(args.executor_config)
     episodes: list[dict[str, Any]] = []
-    with planner_endpoint(args, load_vask_config()) as (config, client, loopback):
+    infrastructure: dict[str, int] = {}
+    with planner_backend(args, load_vask_config(), library) as backend:
+        config, client = backend.config, backend.client
         with SimWorld(seed=args.seed) as world:
             for episode in tqdm(range(args.episodes), desc=f"vask run {args.task}", unit="ep", file=sys.stderr):
                 seed = args.seed + episode
@@ -191,19 +226,28 @@ def _run(args: argparse.Namespace) -> int:
                 rgb = world_rgb(world)
                 try:
                     result = plan_task(instruction, rgb, client, library, config, task=args.task)
+                except UnplannableInstructionError as error:  # deterministic: every episode would fail so
+                    print(unplannable_message("vask run", args.task, error), file=sys.stderr)
+                    return 2
                 except PlanningFailedError as error:
+                    for key, count in error.infrastructure.items():
+                        infrastructure[key] = infrastructure.get(key, 0) + count
                     if isinstance(error.__cause__, VLMConnectionError):
                         print(endpoint_error_message("vask run", config, error.__cause__), file=sys.stderr)
                         return 2
-                    episodes.append({"seed": seed, "planned": False, "result": None, "failure": "plan_failed",
+                    # An endpoint error status after retries is infrastructure, counted apart from bad plans.
+                    failure = "vlm_error" if error.infrastructure_failure else "plan_failed"
+                    episodes.append({"seed": seed, "planned": False, "result": None, "failure": failure,
                                      "plan_error": str(error)})
                     continue
+                for key, count in result.infrastructure.items():
+                    infrastructure[key] = infrastructure.get(key, 0) + count
                 executor = PlanExecutor(world, world.task, executor_config, args.models_dir)
                 outcome = executor.execute(result.plan)
                 episodes.append({"seed": seed, "planned": True, "result": outcome, "failure": outcome.failure,
                                  "plan": [{"skill": s.skill, "params": s.params} for s in result.plan.steps]})
     figures = summarize(args.task, episodes)
-    figures["planner"] = {"base_url": config.vlm.base_url, "model": config.vlm.model, "loopback": loopback}
+    figures["planner"] = {**backend.info(), "infrastructure": infrastructure}
     figures["seeds"] = [args.seed, args.seed + args.episodes - 1]
     if args.episodes_out is not None:
         args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
@@ -218,7 +262,8 @@ def _run(args: argparse.Namespace) -> int:
 def _run_text(figures: dict[str, Any]) -> str:
     first, last = figures["seeds"]
     lines = [f"task {figures['task']}: {figures['episodes']} episode(s), seeds {first}..{last}"
-             + (" (loopback keyword planner: a rule table, not a VLM)" if figures["planner"]["loopback"] else ""),
+             + (" (loopback keyword planner: a rule table, not a VLM)" if figures["planner"]["loopback"] else
+                f" (planner: {figures['planner']['planner']})"),
              f"  plan success rate   {figures['plan_success_rate']:.2f}",
              f"  task success rate   {figures['task_success_rate']:.2f}",
              f"  success path length {figures['mean_success_path_length_steps']} steps",
