@@ -60,12 +60,15 @@ binding:
   cup_symmetry_rad: 0.5235987755982988   # 12-gon cup: looks the same every 30 deg (blocks: 90 deg)
 
 # Scripted helper motions (NOT learned skills; recorded as such in every step record and in the JSON):
-# a Cartesian proportional approach that puts the TCP where the learned skill's training episodes start.
+# a Cartesian proportional approach that only puts the TCP into the learned skill's training start
+# distribution (config/skill_training.yaml: 10-20 cm from the object / handle); the learned policy reaches.
 scripted_approach:
   enabled: true
   safe_height_m: 0.20           # rise to this TCP height before travelling sideways
-  grasp_height_m: 0.09          # TCP this far above the object's centre (grasp trains from 6-12 cm)
-  handle_offset_m: [0.0, 0.0, 0.0]   # TCP at the drawer handle's centre (horizontal_pull trains within 4 mm)
+  grasp_height_m: 0.15          # TCP this far above the object's centre (grasp trains from 10-20 cm away)
+  # TCP offset from the drawer handle's centre in the cabinet frame (front = -x): 15 cm away at 45 deg
+  # elevation in front (horizontal_pull trains from 10-20 cm, elevation 0.3-1.3 rad, azimuth +-0.8 rad).
+  handle_offset_m: [-0.106, 0.0, 0.106]
   align_yaw_to_handle: true     # TCP x along the cabinet's x (the pull skill was trained with both at yaw 0)
   gain: 0.5                     # fraction of the remaining error commanded per step (clipped by the world)
   tolerance_m: 0.002

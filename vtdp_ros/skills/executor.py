@@ -39,6 +39,7 @@ from scipy.spatial.transform import Rotation
 from msgs_py.semantic import SkillPlan, SkillStep
 from sim_bridge import validation as vd
 from sim_bridge.config import config_dir, load_yaml
+from sim_bridge.contacts import ForceStatistics
 from sim_bridge.skill_envs import skill_env_classes
 from sim_bridge.skill_envs.base import SkillConfig, SkillEnv, load_skill_config
 from sim_bridge.transforms import tcp_down_rotation
@@ -224,6 +225,7 @@ class StepMeter:
             self.before_step(np.asarray(action, float))
         result = self._original(action)
         self.steps += 1
+        self.hand.add(result.contacts)  # whole-hand forces (sim_bridge.contacts), every control step
         forces = self.world.tactile.read_forces()
         for pad in self.pads:
             normal_n = float(forces[pad][0])
@@ -232,9 +234,13 @@ class StepMeter:
         return result
 
     def take(self) -> tuple[int, dict[str, list[float]]]:
-        """(steps, {pad: contact normal forces}) since the last take; starts a new count."""
+        """(steps, {pad: contact normal forces}) since the last take; starts a new count.
+
+        The whole-hand force statistics of the same steps are left in ``taken_hand``.
+        """
         taken = (getattr(self, "steps", 0), getattr(self, "forces", {pad: [] for pad in self.pads}))
-        self.steps, self.forces = 0, {pad: [] for pad in self.pads}
+        self.taken_hand = getattr(self, "hand", ForceStatistics())
+        self.steps, self.forces, self.hand = 0, {pad: [] for pad in self.pads}, ForceStatistics()
         return taken
 
     def close(self) -> None:
@@ -247,12 +253,13 @@ class StepRecord:
     index: int                     # plan step index (a helper carries the index of the step it serves)
     skill: str
     kind: str                      # "learned (SAC)", "primitive", "scripted helper"
-    outcome: str                   # success | timeout | dropped | knocked_away | unreachable | not_run
+    outcome: str  # success | timeout | dropped | knocked_away | unreachable | protective_stop | not_run
     steps: int = 0
     target_object: str | None = None
     goal: dict[str, Any] = dataclasses.field(default_factory=dict)
     segments: int = 1
     contact_forces_n: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    hand_forces: ForceStatistics = dataclasses.field(default_factory=ForceStatistics)  # whole hand
 
     @property
     def scripted(self) -> bool:
@@ -264,7 +271,9 @@ class StepRecord:
                   for pad, v in self.contact_forces_n.items()}
         return {"index": self.index, "skill": self.skill, "kind": self.kind, "scripted": self.scripted,
                 "outcome": self.outcome, "steps": self.steps, "segments": self.segments,
-                "target_object": self.target_object, "goal": _jsonable(self.goal), "contact_forces_n": forces}
+                "target_object": self.target_object, "goal": _jsonable(self.goal), "contact_forces_n": forces,
+                "mean_hand_force_n": round(self.hand_forces.mean_hand_force_n, 4),
+                "max_hand_force_n": round(self.hand_forces.max_hand_force_n, 4)}
 
 
 class ExecutionObserver:
@@ -298,6 +307,22 @@ class EpisodeResult:
     settle_steps: int              # hold steps after the plan, before the task was judged
     failure: str | None            # why the task did not succeed (None when it did)
     step_failure: str | None = None  # the first step that did not succeed (execution stopped there)
+    protective_stop: dict[str, Any] | None = None  # the world's protective-stop event, when one tripped
+
+    @property
+    def learned_steps(self) -> int:
+        return sum(r.steps for r in self.records if r.kind == "learned (SAC)")
+
+    @property
+    def primitive_steps(self) -> int:
+        return sum(r.steps for r in self.records if r.kind == "primitive")
+
+    def hand_forces(self) -> ForceStatistics:
+        """Whole-hand force statistics over the whole execution (sim_bridge.contacts)."""
+        stats = ForceStatistics()
+        for record in self.records:
+            stats.extend(record.hand_forces)
+        return stats
 
     def contact_forces_n(self) -> list[float]:
         """Both pads' normal forces over the contact periods of the whole execution."""
@@ -308,8 +333,12 @@ class EpisodeResult:
         return {"task": self.task, "plan_id": self.plan_id, "task_success": self.task_success,
                 "failure": self.failure, "step_failure": self.step_failure, "control_steps": self.control_steps,
                 "scripted_steps": self.scripted_steps,
+                "learned_steps": self.learned_steps, "primitive_steps": self.primitive_steps,
                 "settle_steps": self.settle_steps,
                 "mean_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
+                "mean_hand_force_n": round(self.hand_forces().mean_hand_force_n, 4),
+                "max_hand_force_n": round(self.hand_forces().max_hand_force_n, 4),
+                "protective_stop": self.protective_stop,
                 "steps": [r.to_dict() for r in self.records]}
 
 
@@ -456,7 +485,7 @@ class PlanExecutor:
             control_steps = sum(r.steps for r in records)
             settle = 0
             success = self.task.success()
-            while not success and settle < self.config.settle_steps:
+            while not success and settle < self.config.settle_steps and not self.world.protective_stop:
                 self.world.hold()
                 settle += 1
                 success = self.task.success()
@@ -467,12 +496,17 @@ class PlanExecutor:
         # been cut off, so it does not count as a success.
         over_budget = control_steps > self.task.max_steps
         task_success = bool(success) and not over_budget
+        stop = self.world.protective_stop_event
+        if stop is not None:
+            task_success = False  # a protective stop ends the episode (the cell needs an operator), whatever the scene
         failure = None
         if not task_success:
-            failure = (f"over_task_max_steps({self.task.max_steps})" if over_budget and success
+            failure = ("protective_stop" if stop is not None
+                       else f"over_task_max_steps({self.task.max_steps})" if over_budget and success
                        else step_failure or "task_predicate_false")
         return EpisodeResult(self.task.name, plan.plan_id, records, task_success, control_steps,
-                             sum(r.steps for r in records if r.scripted), settle, failure, step_failure)
+                             sum(r.steps for r in records if r.scripted), settle, failure, step_failure,
+                             None if stop is None else stop.to_dict())
 
     @staticmethod
     def _kind_of(skill: str) -> str:
@@ -487,7 +521,9 @@ class PlanExecutor:
             open_primitive(self.world, float(params.get("retreat_m", 0.05)))
             self.held = None
             steps, forces = meter.take()
-            return [StepRecord(index, "open", "primitive", "success", steps, contact_forces_n=forces)]
+            outcome = "protective_stop" if self.world.protective_stop else "success"
+            return [StepRecord(index, "open", "primitive", outcome, steps, contact_forces_n=forces,
+                               hand_forces=meter.taken_hand)]
         if step.skill == "grasp":
             name, target, kind = self.resolve(params["target_object"], GRASP_KINDS, where)
             approach = self._approach(index, name, target.position(self.world)
@@ -513,7 +549,8 @@ class PlanExecutor:
             name, cabinet, _ = self.resolve(name, ("drawer_handle",), where)
             handle = cabinet.handle_pose(self.world)
             yaw = _yaw_of(cabinet.base_pose(self.world)) if self.config.approach["align_yaw_to_handle"] else 0.0
-            offset = np.asarray(self.config.approach["handle_offset_m"], float)
+            # handle_offset_m is in the cabinet's frame (its front faces -x), as the pull env samples its starts
+            offset = cabinet.base_pose(self.world)[:3, :3] @ np.asarray(self.config.approach["handle_offset_m"], float)
             approach = self._approach(index, name, handle[:3, 3] + offset, yaw, meter)
             helpers = [approach] if approach is not None else []
             if approach is not None and approach.outcome != "success":
@@ -571,14 +608,17 @@ class PlanExecutor:
         while not (terminated or truncated):
             action, _ = model.predict(observation, deterministic=self.config.deterministic)
             observation, _, terminated, truncated, info = env.step(action)
-        if info.get("is_success"):
+        if info.get("protective_stop") or self.world.protective_stop:
+            outcome = "protective_stop"  # the plan is aborted there (execute stops at the first non-success)
+        elif info.get("is_success"):
             outcome = "success"
         elif info.get("failed"):
             outcome = "knocked_away" if skill == "grasp" else "dropped"
         else:
             outcome = "timeout"
         steps, forces = meter.take()
-        return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces)
+        return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces,
+                          meter.taken_hand)
 
     def _move(self, index: int, params: dict[str, Any], held: Any, meter: StepMeter, where: str) -> StepRecord:
         name, body, kind = None, None, None
@@ -597,6 +637,7 @@ class PlanExecutor:
             if lowered[2] < goal[2]:
                 waypoints.append(lowered)
         total_steps, forces = 0, {pad: [] for pad in self.world.robot.pad_names}
+        hand = ForceStatistics()
         outcome = "success"
         for waypoint in waypoints:
             def bind(env: SkillEnv, point: np.ndarray = waypoint) -> None:
@@ -606,13 +647,14 @@ class PlanExecutor:
 
             record = self._run_policy(index, "move", bind, meter, name, {})
             total_steps += record.steps
+            hand.extend(record.hand_forces)
             for pad, values in record.contact_forces_n.items():
                 forces[pad].extend(values)
             if record.outcome != "success":
                 outcome = record.outcome
                 break
         return StepRecord(index, "move", "learned (SAC)", outcome, total_steps, name, {"target_position_m": goal},
-                          len(waypoints), forces)
+                          len(waypoints), forces, hand)
 
     def move_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         """Up to the travel height first, then across, then to the goal; legs split at move_max_segment_m."""
@@ -699,13 +741,18 @@ class PlanExecutor:
                 command[3:6] = float(cfg["gain"]) * rotation_error
                 command[6] = control.max_gripper_delta_m  # open (bounded by the gripper's width limit)
                 self.world.step(command)
+                if self.world.protective_stop:
+                    break
+            if self.world.protective_stop:
+                outcome = "protective_stop"
+                break
             if not reached:
                 outcome = "unreachable"
                 break
         steps, forces = meter.take()
         return StepRecord(index, APPROACH, "scripted helper", outcome, steps, target_object,
                           {"tcp_position_m": np.asarray(position, float), "tcp_yaw_rad": yaw_rad}, len(waypoints),
-                          forces)
+                          forces, meter.taken_hand)
 
 
 # ---- a whole run: plan + execute, many episodes -------------------------------------------------------------
@@ -733,6 +780,14 @@ def summarize(task: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
             late[result.step_failure] = late.get(result.step_failure, 0) + 1
     control = [r.control_steps for r in results]
     scripted = [r.scripted_steps for r in results]
+    hand = ForceStatistics()
+    for result in results:
+        hand.extend(result.hand_forces())
+    total_steps = sum(control)
+
+    def share(steps: int) -> float:
+        return round(steps / total_steps, 4) if total_steps else 0.0
+
     return {
         "task": task, "episodes": n,
         "plan_success_rate": round(len(planned) / n, 4) if n else 0.0,
@@ -740,11 +795,21 @@ def summarize(task: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "mean_success_path_length_steps": (round(float(np.mean([r.control_steps for r in successes])), 2)
                                            if successes else None),
         "mean_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
+        # Whole hand (pads + fingers + gripper + wrist vs movable objects), contact periods of the control steps.
+        "mean_hand_force_n": round(hand.mean_hand_force_n, 4) if hand.contact_step_means_n else None,
+        "max_hand_force_n": round(hand.max_hand_force_n, 4),
+        "protective_stops": sum(1 for r in results if r.protective_stop is not None),
+        # Who produced the control steps (plan execution, settle steps excluded): learned policies, the
+        # scripted approach helper, primitives (Open).
+        "learned_step_share": share(sum(r.learned_steps for r in results)),
+        "scripted_step_share": share(sum(scripted)),
+        "primitive_step_share": share(sum(r.primitive_steps for r in results)),
         "skill_step_success": {k: round(float(np.mean(v)), 4) for k, v in sorted(per_skill.items())},
         "failures": dict(sorted(failures.items())),
         "step_failures_in_successful_episodes": dict(sorted(late.items())),
         "scripted_helpers": {"names": [APPROACH], "share_of_control_steps": (round(sum(scripted) / sum(control), 4)
                                                                             if sum(control) else 0.0),
-                             "note": "approach[scripted] is a Cartesian P-controller to the learned skill's "
-                                     "training start pose (above the object / at the handle), not a learned skill"},
+                             "note": "approach[scripted] is a Cartesian P-controller into the learned skill's "
+                                     "training start distribution (10-20 cm from the object / handle), not a "
+                                     "learned skill"},
     }
