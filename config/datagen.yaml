@@ -15,6 +15,12 @@ filter:
   # object is seated or put down. Measured (vtdp datagen --loopback, 10 episodes each): successful OS/CP
   # episodes peak at 4.9-8.2 N. 10 N (~1.7x the F_p p95) keeps those and rejects hard squeezes / impacts.
   max_peak_contact_force_n: 10.0
+  # Whole hand (every robot link vs the task objects, sim_bridge/contacts.py; both pads summed plus the
+  # fingers / gripper body): mean over the control steps with hand-object contact, and the largest substep.
+  # Initial values, not yet measured on retrained skills: 2 pads x the 5 N pad limit + 2 N for shear and
+  # unsensed force; the peak at the protective stop's 40 N crush limit. null: off.
+  max_mean_hand_force_n: 12.0
+  max_peak_hand_force_n: 40.0
 
 recording:
   # The twin merger's settings (crop box, 256 visual + 128 tactile points) are read from this graph config's

@@ -21,12 +21,16 @@ TASK_FAILED = "task_failed"
 NO_CONTACT = "no_contact"
 MEAN_FORCE = "mean_contact_force_above_max"
 PEAK_FORCE = "peak_contact_force_above_max"
+HAND_MEAN_FORCE = "mean_hand_force_above_max"
+HAND_PEAK_FORCE = "peak_hand_force_above_max"
 MANIFEST = "manifest.json"
 REJECTED_DIR = "rejected"
 
 
 def judge(task_success: bool, mean_force_n: float | None, peak_force_n: float | None, max_mean_n: float | None,
-          max_peak_n: float | None, error: str | None = None, planned: bool = True) -> str | None:
+          max_peak_n: float | None, error: str | None = None, planned: bool = True, *,
+          hand_mean_n: float | None = None, hand_peak_n: float | None = None,
+          max_hand_mean_n: float | None = None, max_hand_peak_n: float | None = None) -> str | None:
     """The reject reason, or None when the episode is kept. Checked in this order: planning, execution
     error, task success, contact (a success without any contact is not a manipulation demo), mean, peak.
     A limit of None switches that force check off (null in config/datagen.yaml)."""
@@ -42,6 +46,11 @@ def judge(task_success: bool, mean_force_n: float | None, peak_force_n: float | 
         return MEAN_FORCE
     if max_peak_n is not None and peak_force_n > max_peak_n:
         return PEAK_FORCE
+    # The whole hand (sim_bridge.contacts): force through the fingers / gripper body counts too.
+    if max_hand_mean_n is not None and hand_mean_n is not None and hand_mean_n > max_hand_mean_n:
+        return HAND_MEAN_FORCE
+    if max_hand_peak_n is not None and hand_peak_n is not None and hand_peak_n > max_hand_peak_n:
+        return HAND_PEAK_FORCE
     return None
 
 
@@ -61,10 +70,13 @@ class ManifestEntry:
     plan_skills: list[str]
     failure: str | None = None         # the executor's failure / the error / the planning error
     seconds: float = 0.0
+    mean_hand_force_n: float | None = None  # whole hand, control steps with hand-object contact
+    peak_hand_force_n: float | None = None  # whole hand, largest physics substep
+    protective_stop: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         data = dataclasses.asdict(self)
-        for key in ("mean_contact_force_n", "peak_contact_force_n"):
+        for key in ("mean_contact_force_n", "peak_contact_force_n", "mean_hand_force_n", "peak_hand_force_n"):
             if data[key] is not None:
                 data[key] = round(float(data[key]), 4)
         data["seconds"] = round(float(data["seconds"]), 2)

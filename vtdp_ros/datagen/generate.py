@@ -111,9 +111,15 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
         if entry.reject_reason:
             rejected[entry.reject_reason] = rejected.get(entry.reject_reason, 0) + 1
     forces = [e.mean_contact_force_n for e in kept if e.mean_contact_force_n is not None]
+    hand = [e.mean_hand_force_n for e in entries if e.mean_hand_force_n is not None]
+    hand_kept = [e.mean_hand_force_n for e in kept if e.mean_hand_force_n is not None]
     return {"task": task, "episodes": episodes, "recorded": sum(e.bag is not None for e in entries),
             "kept": len(kept), "kept_rate": round(len(kept) / episodes, 4), "rejected": dict(sorted(rejected.items())),
             "mean_contact_force_n_kept": round(float(np.mean(forces)), 4) if forces else None,
+            # whole hand (sim_bridge.contacts): mean over the episodes' contact-step means; stops: episodes ended
+            "mean_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
+            "mean_hand_force_n_kept": round(float(np.mean(hand_kept)), 4) if hand_kept else None,
+            "protective_stops": sum(e.protective_stop for e in entries),
             "out": str(out_dir), "manifest": str(out_dir / MANIFEST),
             "seconds_per_episode": round(seconds / episodes, 2)}
 
@@ -152,15 +158,21 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
             raise stop.interrupt from None
         result = recording.result
         success = bool(result.task_success) if result is not None else False
+        hand = result.hand_forces() if result is not None else None
+        hand_mean = hand.mean_hand_force_n if hand is not None and hand.contact_step_means_n else None
+        hand_peak = hand.max_hand_force_n if hand is not None and hand.contact_step_means_n else None
         reason = judge(success, recording.mean_contact_force_n, recording.peak_contact_force_n,
-                       config.max_mean_contact_force_n, config.max_peak_contact_force_n, recording.error)
+                       config.max_mean_contact_force_n, config.max_peak_contact_force_n, recording.error,
+                       hand_mean_n=hand_mean, hand_peak_n=hand_peak, max_hand_mean_n=config.max_mean_hand_force_n,
+                       max_hand_peak_n=config.max_peak_hand_force_n)
         path = place_bag(out_dir, recording.bag_path, reason is None)
         entry = ManifestEntry(
             eid, task, seed, str(path.relative_to(out_dir)), reason is None, reason, success,
             result.control_steps if result is not None else None, recording.steps, recording.mean_contact_force_n,
             recording.peak_contact_force_n, skills,
             failure=recording.error if recording.error else (result.failure if result is not None else None),
-            seconds=time.perf_counter() - started)
+            seconds=time.perf_counter() - started, mean_hand_force_n=hand_mean, peak_hand_force_n=hand_peak,
+            protective_stop=bool(result is not None and result.protective_stop is not None))
         manifest.add(entry)
     return entry
 

@@ -70,6 +70,9 @@ class DatagenConfig:
     camera_points_every_n_steps: int
     tactile_depth_images: bool
     contact_threshold_n: float
+    # Whole-hand force filter (every robot link vs the task objects, sim_bridge.contacts); None: off.
+    max_mean_hand_force_n: float | None = None
+    max_peak_hand_force_n: float | None = None
 
 
 def load_datagen_config(path: Path | None = None) -> DatagenConfig:
@@ -84,7 +87,11 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
         validation.check_keys(data, ("version", "out_root", "filter", "recording"), name)
         flt = validation.mapping(validation.require_key(data, "filter", name), f"{name}: filter")
         rec = validation.mapping(validation.require_key(data, "recording", name), f"{name}: recording")
-        validation.check_keys(flt, ("max_mean_contact_force_n", "max_peak_contact_force_n"), f"{name}: filter")
+        validation.check_keys(flt, ("max_mean_contact_force_n", "max_peak_contact_force_n", "max_mean_hand_force_n",
+                                    "max_peak_hand_force_n"), f"{name}: filter")
+        hand_mean, hand_peak = (
+            validation.number(flt.get(key), f"{name}: filter.{key}", gt=0, allow_none=True)
+            for key in ("max_mean_hand_force_n", "max_peak_hand_force_n"))
         validation.check_keys(rec, ("merger_graph", "camera_points_every_n_steps", "tactile_depth_images"),
                               f"{name}: recording")
         max_mean, max_peak = (
@@ -112,7 +119,7 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
             tactile_depth_images=validation.boolean(
                 validation.require_key(rec, "tactile_depth_images", f"{name}: recording"),
                 f"{name}: recording.tactile_depth_images"),
-            contact_threshold_n=threshold)
+            contact_threshold_n=threshold, max_mean_hand_force_n=hand_mean, max_peak_hand_force_n=hand_peak)
     except DatagenConfigError:
         raise
     except validation.ConfigError as error:
