@@ -32,3 +32,6 @@ recording:
   camera_points_every_n_steps: 0
   # GelSight 32FC1 penetration depth images per pad and step (the pad clouds carry the same contact).
   tactile_depth_images: false
+  # The D415 colour frame area-resized to N x N rgb8 on /vtdp/policy/rgb every step, for the RGB policy variants
+  # (vtdp dataset build stores it as data/img). 0 = off. Cost: see the README's VT-DP section.
+  policy_rgb_size_px: 0

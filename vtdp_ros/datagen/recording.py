@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from msgs_py import geometry, pointcloud2, semantic
+from msgs_py import geometry, images, pointcloud2, semantic
 from msgs_py import topics as T
 from msgs_py.semantic import SkillPlan
 from msgs_py.stamps import seconds_to_ns
@@ -54,6 +54,7 @@ from vtdp_ros.graph.cloud_ops import CropRegion
 from vtdp_ros.graph.config import load_safety, load_yaml
 from vtdp_ros.graph.merger import MergerSettings, TwinMerger
 from vtdp_ros.graph.safety import action_to_twist
+from vtdp_ros.policy.dataset import POLICY_RGB_TOPIC, policy_rgb
 from vtdp_ros.skills.executor import ExecutionObserver
 
 
@@ -73,6 +74,7 @@ class DatagenConfig:
     # Whole-hand force filter (every robot link vs the task objects, sim_bridge.contacts); None: off.
     max_mean_hand_force_n: float | None = None
     max_peak_hand_force_n: float | None = None
+    policy_rgb_size_px: int = 0  # D415 colour at the policy resolution on POLICY_RGB_TOPIC every step (0 = off)
 
 
 def load_datagen_config(path: Path | None = None) -> DatagenConfig:
@@ -92,8 +94,8 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
         hand_mean, hand_peak = (
             validation.number(flt.get(key), f"{name}: filter.{key}", gt=0, allow_none=True)
             for key in ("max_mean_hand_force_n", "max_peak_hand_force_n"))
-        validation.check_keys(rec, ("merger_graph", "camera_points_every_n_steps", "tactile_depth_images"),
-                              f"{name}: recording")
+        validation.check_keys(rec, ("merger_graph", "camera_points_every_n_steps", "tactile_depth_images",
+                                    "policy_rgb_size_px"), f"{name}: recording")
         max_mean, max_peak = (
             validation.number(validation.require_key(flt, key, f"{name}: filter"), f"{name}: filter.{key}",
                               gt=0, allow_none=True)
@@ -119,7 +121,9 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
             tactile_depth_images=validation.boolean(
                 validation.require_key(rec, "tactile_depth_images", f"{name}: recording"),
                 f"{name}: recording.tactile_depth_images"),
-            contact_threshold_n=threshold, max_mean_hand_force_n=hand_mean, max_peak_hand_force_n=hand_peak)
+            contact_threshold_n=threshold, max_mean_hand_force_n=hand_mean, max_peak_hand_force_n=hand_peak,
+            policy_rgb_size_px=validation.integer(rec.get("policy_rgb_size_px", 0),
+                                                  f"{name}: recording.policy_rgb_size_px", ge=0))
     except DatagenConfigError:
         raise
     except validation.ConfigError as error:
@@ -155,7 +159,10 @@ def recorded_topics(config: DatagenConfig) -> dict[str, str]:
         specs += [pads.points, pads.contact, pads.pose] + ([pads.depth] if config.tactile_depth_images else [])
     if config.camera_points_every_n_steps:
         specs.append(T.CAMERA_POINTS)
-    return {s.name: s.msg_type for s in specs}
+    topics = {s.name: s.msg_type for s in specs}
+    if config.policy_rgb_size_px:
+        topics[POLICY_RGB_TOPIC] = "sensor_msgs/msg/Image"
+    return topics
 
 
 def per_step_topics(config: DatagenConfig) -> list[str]:
@@ -261,6 +268,9 @@ class EpisodeRecorder(ExecutionObserver):
                 frame_.T_base_camera[:3, :3]).as_quat())
         visual = self.merger.visual(frame_.points_camera, seed=stamp % (2**32))
         self._write(T.POLICY_VISUAL.name, stamp, pointcloud2.xyz_to_msg(visual, T.BASE_FRAME, stamp))
+        if self.config.policy_rgb_size_px:
+            rgb = policy_rgb(frame_.rgb, self.config.policy_rgb_size_px)
+            self._write(POLICY_RGB_TOPIC, stamp, images.image_to_msg(rgb, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
         every = self.config.camera_points_every_n_steps
         if every and self.steps % every == 0:
             self._write(T.CAMERA_POINTS.name, stamp, camera_points_message(frame_, stamp))
