@@ -40,5 +40,5 @@ train:
   checkpoint_every_epochs: 5
   val_every_epochs: 5
   seed: 0
-  num_threads: 2
+  num_threads: 1               # 1 beats 2 on this shared 2-core machine (OpenMP threads wait on each other under load)
   max_steps_per_epoch: 0

@@ -1,4 +1,4 @@
-"""`vtdp bench {sim,msgs,graph}`: benchmarks that print their figures (JSON with --json).
+"""`vtdp bench {sim,msgs,graph,policy}`: benchmarks that print their figures (JSON with --json).
 
 Each benchmark lives in vtdp_ros/bench/<name>_bench.py and exposes ``add_arguments(parser)`` and
 ``run(args) -> dict``; this module only wires them into the CLI.
@@ -14,6 +14,7 @@ BENCHMARKS = {
     "sim": "vtdp_ros.bench.sim_bench",
     "msgs": "vtdp_ros.bench.msgs_bench",
     "graph": "vtdp_ros.bench.graph_bench",
+    "policy": "vtdp_ros.bench.policy_bench",
 }
 
 

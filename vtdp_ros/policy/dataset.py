@@ -61,6 +61,17 @@ def state_vector(tcp_position_m: np.ndarray, tcp_quat_xyzw: np.ndarray, gripper_
                            [float(gripper_width_m)], *pads]).astype(np.float32)
 
 
+def policy_rgb(rgb: np.ndarray, size_px: int) -> np.ndarray:
+    """The D415 colour frame (H, W, 3) uint8 at the policy resolution (size_px x size_px, area-resized: the
+    whole view is kept, the aspect is not)."""
+    import cv2
+
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be (H, W, 3), got {rgb.shape}")
+    return np.ascontiguousarray(cv2.resize(rgb.astype(np.uint8), (size_px, size_px), interpolation=cv2.INTER_AREA))
+
+
 def reading_wrench(reading: Any) -> np.ndarray:
     """A sim TactileReading as the (6,) pad wrench of its contact_wrench message."""
     shear = np.asarray(reading.shear_force_n, float).reshape(2)

@@ -89,11 +89,18 @@ class TransformerDenoiser(nn.Module):
         memory = self.cond_norm(self.cond_encoder(cond_tokens + self.cond_pos))
         return [layer.memory_kv(memory) for layer in self.layers]
 
-    def denoise(self, noisy_action: torch.Tensor, t: torch.Tensor, kv: list[KV]) -> torch.Tensor:
-        """One noise prediction given the cached memory."""
-        if t.ndim == 0:
-            t = t.expand(noisy_action.shape[0])
-        time = self.time_mlp(timestep_embedding(t, self.n_emb))
+    def time_embedding(self, t: torch.Tensor) -> torch.Tensor:
+        """(B,) diffusion steps -> (B, n_emb); observation-independent, so the fast path computes it once for
+        all inference steps."""
+        return self.time_mlp(timestep_embedding(t, self.n_emb))
+
+    def denoise(self, noisy_action: torch.Tensor, t: torch.Tensor | None, kv: list[KV],
+                time: torch.Tensor | None = None) -> torch.Tensor:
+        """One noise prediction given the cached memory (and optionally the precomputed step embedding)."""
+        if time is None:
+            if t.ndim == 0:
+                t = t.expand(noisy_action.shape[0])
+            time = self.time_embedding(t)
         x = self.action_in(noisy_action) + self.action_pos + time[:, None, :]
         for layer, layer_kv in zip(self.layers, kv, strict=True):
             x = layer(x, layer_kv)

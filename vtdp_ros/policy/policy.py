@@ -128,32 +128,45 @@ class DiffusionPolicy(nn.Module):
         return torch.nn.functional.mse_loss(prediction, target)
 
     # ---- inference ---------------------------------------------------------------------------------
-    def _sample(self, obs: dict[str, torch.Tensor], step_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    def _sample(self, obs: dict[str, torch.Tensor], step_fn: Callable[[torch.Tensor, int], torch.Tensor],
                 generator: torch.Generator | None) -> dict[str, torch.Tensor]:
         batch = next(iter(obs.values())).shape[0]
         device = next(self.parameters()).device
         x = torch.randn((batch, self.config.horizon, self.action_dim), generator=generator, device=device)
         scheduler = self.infer_scheduler
-        scheduler.set_timesteps(self.config.diffusion.num_inference_steps)
-        for t in scheduler.timesteps:
-            x = scheduler.step(step_fn(x, t), t, x).prev_sample
+        for i, t in enumerate(self.inference_timesteps()):
+            x = scheduler.step(step_fn(x, i), t, x).prev_sample
         action = self.normalizer.unnormalize("action", x)
         start = self.config.n_obs_steps - 1
         return {"action_pred": action, "chunk": action[:, start:start + self.config.n_pred_actions],
                 "action": action[:, start:start + self.config.n_action_steps]}
 
+    def inference_timesteps(self) -> torch.Tensor:
+        self.infer_scheduler.set_timesteps(self.config.diffusion.num_inference_steps)
+        return self.infer_scheduler.timesteps
+
     def predict_action(self, obs: dict[str, torch.Tensor],
                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Fast path: encode once, cache the memory's K/V, 10 DDIM steps of the decoder only."""
+        """Fast path: encode the observation once, cache the memory's K/V and the step embeddings, then run only
+        the decoder at each DDIM step."""
         with torch.inference_mode():
             kv = self.denoiser.memory(self.cond_tokens(obs))
-            return self._sample(obs, lambda x, t: self.denoiser.denoise(x, t, kv), generator)
+            device = next(self.parameters()).device
+            times = self.denoiser.time_embedding(self.inference_timesteps().to(device))
+            return self._sample(obs, lambda x, i: self.denoiser.denoise(x, None, kv, times[i:i + 1]), generator)
 
     def predict_action_reference(self, obs: dict[str, torch.Tensor],
                                  generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Eager baseline: the whole network, observation encoders included, at every denoising step."""
+        timesteps = self.inference_timesteps()
+        device = next(self.parameters()).device
+
+        def step(x: torch.Tensor, i: int) -> torch.Tensor:
+            t = timesteps[i].reshape(1).to(device).expand(x.shape[0])
+            return self.denoiser(x, t, self.cond_tokens(obs))
+
         with torch.no_grad():
-            return self._sample(obs, lambda x, t: self.denoiser(x, t.reshape(1), self.cond_tokens(obs)), generator)
+            return self._sample(obs, step, generator)
 
 
 POLICY_REGISTRY: dict[str, type[DiffusionPolicy]] = {method: DiffusionPolicy for method in METHOD_OBS_KEYS}

@@ -1,0 +1,85 @@
+"""`vtdp bench policy`: action-chunk predictions per second of VT-DP, fast path vs the eager reference.
+
+Both figures use the same randomly initialised weights (speed does not depend on training), batch 1, 2
+observation steps, 10 DDIM steps, fp32, ``--threads`` torch threads. inference_hz = full denoisings of an
+action chunk per second through ``predict_action`` (observation encoded once, cached memory K/V and step
+embeddings, inference_mode); reference_hz = ``predict_action_reference`` (eager, the observation re-encoded
+at every denoising step, nothing cached). The two paths' actions are compared with the same noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from sim_bridge.config import config_dir
+
+SHAPES = {"point_cloud": [256, 3], "tactile_point_cloud": [128, 3], "state": [22], "action": [7], "img": [96, 96, 3]}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, default=None, help="paper-sized (default config/policy/vtdp.yaml)")
+    parser.add_argument("--cpu-config", type=Path, default=None, help="default config/policy/cpu_vtdp.yaml")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--seconds", type=float, default=4.0, help="measuring time per figure")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+
+
+def _obs(batch: int, n_obs: int, device: str) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {"point_cloud": torch.rand(batch, n_obs, 256, 3, generator=g).to(device),
+            "tactile_point_cloud": torch.rand(batch, n_obs, 128, 3, generator=g).to(device),
+            "state": torch.rand(batch, n_obs, 22, generator=g).to(device)}
+
+
+def _rate(fn: Any, obs: dict[str, torch.Tensor], seconds: float, device: str) -> float:
+    for _ in range(3):
+        fn(obs)
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    sync()
+    count, started = 0, time.perf_counter()
+    while time.perf_counter() - started < seconds or count < 5:
+        fn(obs)
+        count += 1
+    sync()
+    return count / (time.perf_counter() - started)
+
+
+def measure(config_path: Path, seconds: float, device: str = "cpu") -> dict[str, Any]:
+    from vtdp_ros.policy.config import load_policy_config
+    from vtdp_ros.policy.policy import make_policy, parameter_breakdown
+
+    config = load_policy_config(config_path)
+    torch.manual_seed(0)
+    policy = make_policy(config, SHAPES).to(device).eval()
+    obs = _obs(1, config.n_obs_steps, device)
+    fast = policy.predict_action(obs, torch.Generator(device=device).manual_seed(1))["action_pred"]
+    slow = policy.predict_action_reference(obs, torch.Generator(device=device).manual_seed(1))["action_pred"]
+    inference_hz = _rate(policy.predict_action, obs, seconds, device)
+    reference_hz = _rate(policy.predict_action_reference, obs, seconds, device)
+    breakdown = parameter_breakdown(policy)
+    return {"params_m": round(breakdown["total"] / 1e6, 3), "params": breakdown["total"],
+            "inference_hz": round(inference_hz, 2), "reference_hz": round(reference_hz, 2),
+            "speedup": round(inference_hz / reference_hz, 2),
+            "fast_vs_reference_max_abs_diff": float((fast - slow).abs().max()),
+            "config": str(config_path), "ddim_steps": config.diffusion.num_inference_steps,
+            "n_obs_steps": config.n_obs_steps, "params_by_part": breakdown}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    device = getattr(args, "device", "cpu")
+    threads = int(getattr(args, "threads", 2))
+    seconds = float(getattr(args, "seconds", 4.0))
+    torch.set_num_threads(threads)
+    paper = getattr(args, "config", None) or config_dir() / "policy" / "vtdp.yaml"
+    cpu = getattr(args, "cpu_config", None) or config_dir() / "policy" / "cpu_vtdp.yaml"
+    figures = measure(paper, seconds, device)
+    figures["cpu"] = measure(cpu, seconds, device)
+    figures.update({"threads": threads, "device": device, "batch": 1, "dtype": "float32",
+                    "load_average_1min": round(os.getloadavg()[0], 2), "cpu_count": os.cpu_count()})
+    return figures

@@ -1,0 +1,167 @@
+"""In-process closed-loop evaluation of a policy in the PyBullet task scene (no ROS graph).
+
+Per control step the observation is built exactly as the demo recorder builds it (vtdp_ros.datagen.recording):
+the sim cell's robot state and tactile readings (SimCellCore), the TwinMerger with the lockstep graph's
+settings for the policy clouds (visual cloud seeded by the stamp), the same proprioception vector as the
+dataset. Commands take the graph's path: action -> TwistStamped + gripper width target (what policy_node
+publishes) -> SimCellCore.step_command, i.e. through the safety filter, one control step each.
+Episode i uses scene seed ``seed + i``; the demos use seeds 0..69, so evaluation seeds start above them.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from msgs_py.stamps import seconds_to_ns
+from vtdp_ros.graph.safety import action_to_twist
+from vtdp_ros.policy.dataset import policy_rgb, reading_wrench, state_vector
+
+DEMO_SEEDS = range(0, 70)
+
+
+class PolicyObserver:
+    """The recorder's observation path, for a live SimCellCore."""
+
+    def __init__(self, core: Any, merger_settings: Any, image_size_px: int | None) -> None:
+        from vtdp_ros.graph.merger import TwinMerger
+
+        self.core = core
+        self.merger = TwinMerger(merger_settings)
+        self.image_size_px = image_size_px
+        self._extrinsic: np.ndarray | None = None
+
+    def observe(self) -> tuple[dict[str, np.ndarray], list[float]]:
+        """(observation of the current step, both pads' normal forces)."""
+        stamp = seconds_to_ns(float(self.core.world.sim_time_s))
+        state = self.core.robot_state()
+        self.merger.set_tcp(state.tcp_position_m)
+        merged, wrenches, forces = None, {}, []
+        for reading in self.core.tactile():
+            position, quat = reading.pad_pose_base
+            self.merger.set_pad_pose(reading.pad_name, position, quat, stamp)
+            merged = self.merger.add_pad_points(reading.pad_name, stamp, reading.points_pad)
+            wrenches[reading.pad_name] = reading_wrench(reading)
+            forces.append(float(reading.normal_force_n))
+        if merged is None:
+            raise RuntimeError("tactile merge incomplete (pads missing)")
+        frame = self.core.capture_camera()
+        if self._extrinsic is None or not np.array_equal(self._extrinsic, frame.T_base_camera):
+            self._extrinsic = frame.T_base_camera.copy()
+            self.merger.set_camera_pose(frame.T_base_camera[:3, 3],
+                                        Rotation.from_matrix(frame.T_base_camera[:3, :3]).as_quat())
+        obs = {"point_cloud": self.merger.visual(frame.points_camera, seed=stamp % (2**32)).astype(np.float32),
+               "tactile_point_cloud": np.asarray(merged, np.float32),
+               "state": state_vector(state.tcp_position_m, state.tcp_quat_xyzw, state.gripper_width_m, wrenches)}
+        if self.image_size_px:
+            obs["img"] = policy_rgb(frame.rgb, self.image_size_px)
+        return obs, forces
+
+
+def command(core: Any, action7: np.ndarray) -> Any:
+    """One control step of a 7-D action through the graph's command path (twist + gripper width target)."""
+    action7 = np.asarray(action7, float)
+    linear, angular = action_to_twist(action7[:6], core.control_dt_s, core.tcp_offset_m)
+    core.set_gripper_target(float(core.world.robot.target_gripper_width_m()) + float(action7[6]))
+    return core.step_command(linear, angular)
+
+
+def hand_contact_available(world: Any) -> bool:
+    """Whether sim_bridge offers whole-hand contact accounting (another part of the project adds it)."""
+    return hasattr(world, "hand_contact_force_n")
+
+
+def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
+                max_steps: int | None, contact_threshold_n: float, generator: torch.Generator) -> dict[str, Any]:
+    """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out."""
+    config = policy.config
+    core.reset(task, seed)
+    max_steps = max_steps or int(world.task.max_steps)
+    image_size = config.encoder.image_size if "img" in config.obs_keys else None
+    observer = PolicyObserver(core, observer_settings, image_size)
+    history: collections.deque = collections.deque(maxlen=config.n_obs_steps)
+    contact_forces, hand_forces, predict_s, flags = [], [], [], collections.Counter()
+    steps, success, queue = 0, False, []
+    device = next(policy.parameters()).device
+    while steps < max_steps:
+        obs, forces = observer.observe()
+        contact_forces += [f for f in forces if f > contact_threshold_n]
+        if hand_contact_available(world):
+            hand_forces.append(float(world.hand_contact_force_n()))
+        if not history:  # edge padding, as the sampler pads an episode's first window
+            history.extend([obs] * config.n_obs_steps)
+        else:
+            history.append(obs)
+        if not queue:
+            batch = {k: torch.from_numpy(np.stack([h[k] for h in history])[None]).to(device) for k in config.obs_keys}
+            started = time.perf_counter()
+            actions = policy.predict_action(batch, generator)["action"][0].cpu().numpy()
+            predict_s.append(time.perf_counter() - started)
+            queue = list(actions)
+        report = command(core, queue.pop(0))
+        flags.update(f for f in report.flags if not f.startswith("clipped_"))
+        steps += 1
+        if world.task.success():
+            success = True
+            break
+    return {"seed": seed, "success": success, "steps": steps, "contact_forces_n": contact_forces,
+            "hand_forces_n": hand_forces, "predict_s": predict_s, "safety_flags": dict(flags)}
+
+
+def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
+             threads: int = 2) -> dict[str, Any]:
+    """The eval JSON of ``vtdp policy eval``."""
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.datagen.recording import load_datagen_config
+    from vtdp_ros.graph.cell import SimCellCore
+    from vtdp_ros.graph.config import load_safety
+    from vtdp_ros.policy.checkpoint import load_policy
+    from vtdp_ros.policy.policy import model_method
+
+    overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
+    if overlap:
+        raise ValueError(f"--seed {seed}: evaluation seeds {overlap[0]}..{overlap[-1]} overlap the demo seeds "
+                         f"{DEMO_SEEDS.start}..{DEMO_SEEDS.stop - 1}; use --seed >= {DEMO_SEEDS.stop}")
+    torch.set_num_threads(threads)
+    policy = load_policy(checkpoint)
+    if model_method(method) != policy.config.method:
+        raise ValueError(f"--method {method} needs a {model_method(method)} checkpoint; {checkpoint} is "
+                         f"{policy.config.method}")
+    datagen = load_datagen_config()
+    generator = torch.Generator().manual_seed(seed)
+    results = []
+    with SimWorld(seed=seed) as world:
+        core = SimCellCore(world, load_safety(), "lockstep")
+        for i in range(episodes):
+            results.append(run_episode(world, core, policy, datagen.merger, task, seed + i, max_steps,
+                                       datagen.contact_threshold_n, generator))
+    return summarize(task, method, results)
+
+
+def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str, Any]:
+    successes = [r for r in results if r["success"]]
+    forces = [f for r in results for f in r["contact_forces_n"]]
+    hand = [f for r in results for f in r["hand_forces_n"]]
+    predict = [s for r in results for s in r["predict_s"]]
+    flags: collections.Counter = collections.Counter()
+    for r in results:
+        flags.update(r["safety_flags"])
+    return {
+        "task": task, "method": method, "episodes": len(results),
+        "success_rate": round(len(successes) / len(results), 4) if results else 0.0,
+        "avg_success_path_length": round(float(np.mean([r["steps"] for r in successes])), 2) if successes else None,
+        "avg_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
+        "avg_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
+        "protective_stops": None,  # needs sim_bridge's whole-hand contact accounting (not present yet)
+        "inference_hz": round(len(predict) / float(np.sum(predict)), 2) if predict else None,
+        "seeds": [r["seed"] for r in results], "successes": [bool(r["success"]) for r in results],
+        "safety_filter_flags": dict(sorted(flags.items())),
+        "notes": "contact force: both pads' normal force over contact periods (as datagen); hand force and "
+                 "protective stops are null until sim_bridge reports whole-hand contact",
+    }
