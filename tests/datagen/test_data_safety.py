@@ -295,4 +295,14 @@ def test_signals_are_deferred_while_files_are_written():
                 interrupts.check()  # a safe point: raises here
                 reached.append("never")
         assert reached == ["after the signal"]
+    with interrupts.handling_signals():  # an executing episode: at once, but never inside a bag write
+        reached = []
+        with pytest.raises(interrupts.Interrupted, match="SIGTERM"):
+            with interrupts.deferred(), interrupts.responsive():
+                with interrupts.deferred():
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(0.2)
+                    reached.append("write finished")
+                reached.append("never")
+        assert reached == ["write finished"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored

@@ -1,10 +1,12 @@
 """SIGINT / SIGTERM for datagen: stop promptly without ever leaving a half-written bag or manifest.
 
 While no file is being written, a signal raises :class:`Interrupted` at once (planning, scene reset,
-loading skills). Inside :func:`deferred` (an episode's bag is open, the manifest is being replaced)
-it is only noted; the recorder calls :func:`check` at every control step, a point where the bag holds
-whole messages, and the exception is raised there (or when the deferred block ends). Either way the
-episode's bag is closed into rejected/ with a manifest entry before the process exits.
+loading skills). Inside :func:`deferred` (an episode's bag is being created or finished, the manifest
+is being replaced) it is only noted and raised when the outermost block ends, or earlier by
+:func:`check` at a safe point. While an episode executes, :func:`responsive` switches back to raising
+at once, except inside a bag write (the bag's guard is :func:`deferred` again), so the bag always
+holds whole messages. Either way the episode's bag is closed into rejected/ with a manifest entry
+before the process exits.
 """
 
 from __future__ import annotations
@@ -81,6 +83,17 @@ def deferred() -> Iterator[None]:
         _STATE.depth -= 1
     if _STATE.depth == 0:
         check()
+
+
+@contextlib.contextmanager
+def responsive() -> Iterator[None]:
+    """Inside a deferred block: raise at once again (a pending signal on entry), except in nested deferred()."""
+    saved, _STATE.depth = _STATE.depth, 0
+    try:
+        check()
+        yield
+    finally:
+        _STATE.depth = saved
 
 
 @contextlib.contextmanager

@@ -305,24 +305,27 @@ def record_episode(world: Any, executor: Any, plan: SkillPlan, out_dir: Path, ep
     ``out_dir/<episode_id>`` (finished bag). An exception from execution is caught: the bag gets an
     ``abort`` event and is finished all the same; the Recording carries the error."""
     started = time.perf_counter()
-    bag = EpisodeBag(out_dir, episode_id, recorded_topics(config))
+    # a SIGINT/SIGTERM waits while the bag is created or written (its guard) and acts at once otherwise
+    bag = EpisodeBag(out_dir, episode_id, recorded_topics(config), guard=interrupts.deferred)
     recorder = EpisodeRecorder(world, bag, config)
     result, error = None, None
     try:
-        recorder.event(semantic.EpisodeEvent("start", episode_id, task=task, seed=int(seed),
-                                             info={"plan_id": plan.plan_id}))
-        recorder.plan(plan)
-        result = executor.execute(plan, observer=recorder)
-        if result is not None:
-            for record in result.records:
-                if record.outcome == "not_run":
-                    recorder.status(record.index, record.skill, "aborted", "not run: an earlier plan step failed")
-        forces = recorder.forces
-        recorder.event(semantic.EpisodeEvent(
-            "end", episode_id, task=task, seed=int(seed), success=bool(result.task_success),
-            info={"failure": result.failure, "control_steps": result.control_steps, "recorded_steps": recorder.steps,
-                  "mean_contact_force_n": float(np.mean(forces)) if forces else None,
-                  "peak_contact_force_n": float(np.max(forces)) if forces else None}))
+        with interrupts.responsive():
+            recorder.event(semantic.EpisodeEvent("start", episode_id, task=task, seed=int(seed),
+                                                 info={"plan_id": plan.plan_id}))
+            recorder.plan(plan)
+            result = executor.execute(plan, observer=recorder)
+            if result is not None:
+                for record in result.records:
+                    if record.outcome == "not_run":
+                        recorder.status(record.index, record.skill, "aborted", "not run: an earlier plan step failed")
+            forces = recorder.forces
+            recorder.event(semantic.EpisodeEvent(
+                "end", episode_id, task=task, seed=int(seed), success=bool(result.task_success),
+                info={"failure": result.failure, "control_steps": result.control_steps,
+                      "recorded_steps": recorder.steps,
+                      "mean_contact_force_n": float(np.mean(forces)) if forces else None,
+                      "peak_contact_force_n": float(np.max(forces)) if forces else None}))
     except BaseException as exc:  # noqa: BLE001 - any failure of one episode is recorded, not fatal
         error = f"{type(exc).__name__}: {exc}"
         recorder.event(semantic.EpisodeEvent("abort", episode_id, task=task, seed=int(seed), info={"error": error}))

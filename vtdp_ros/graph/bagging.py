@@ -15,7 +15,8 @@ import re
 import shutil
 import struct
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -36,7 +37,9 @@ def typestore():  # noqa: ANN201 - rosbags Typestore
 class EpisodeBag:
     """An open episode bag: :meth:`write` CDR bytes per topic, then :meth:`finish` or :meth:`abandon`."""
 
-    def __init__(self, out_dir: str | Path, episode_id: str, topics: dict[str, str]) -> None:
+    def __init__(self, out_dir: str | Path, episode_id: str, topics: dict[str, str],
+                 guard: Callable[[], AbstractContextManager[object]] = nullcontext) -> None:
+        """``guard``: a context manager around every write and the finish (datagen: signals wait for it)."""
         if not _SAFE_ID.match(episode_id) or episode_id.startswith("."):
             raise ValueError(f"episode_id must match {_SAFE_ID.pattern} and not start with '.', got {episode_id!r}")
         self.out_dir = Path(out_dir)
@@ -57,13 +60,15 @@ class EpisodeBag:
         }
         self.counts: Counter[str] = Counter()
         self.closed = False
+        self._guard = guard
 
     def write(self, topic: str, timestamp_ns: int, cdr: bytes) -> None:
         """Append one serialized (CDR, with encapsulation header) message."""
         if self.closed:
             raise RuntimeError(f"episode {self.episode_id} is closed")
-        self._writer.write(self._connections[topic], int(timestamp_ns), cdr)
-        self.counts[topic] += 1
+        with self._guard():
+            self._writer.write(self._connections[topic], int(timestamp_ns), cdr)
+            self.counts[topic] += 1
 
     def finish(self, final_path: str | Path | None = None) -> Path:
         """Close the bag and move it to its final name (default ``<out_dir>/<episode_id>``; e.g.
@@ -73,11 +78,12 @@ class EpisodeBag:
             stem, n = target.name, 2
             while target.exists():
                 target, n = target.with_name(f"{stem}-{n}"), n + 1
-        if not self.closed:
-            self._writer.close()
-            self.closed = True
-        target.parent.mkdir(parents=True, exist_ok=True)
-        self.partial_path.rename(target)
+        with self._guard():
+            if not self.closed:
+                self._writer.close()
+                self.closed = True
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self.partial_path.rename(target)
         try:
             self.partial_path.parent.rmdir()  # .partial/ itself, once no bag is open in it
         except OSError:
