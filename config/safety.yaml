@@ -19,3 +19,7 @@ protective_stop:
   # growing) and the episode / plan ends as protective_stop until the next reset.
   max_environment_force_n: 150.0     # robot links vs the table / fixed bodies (a UR5 stops near 150 N)
   max_hand_object_force_n: 40.0      # crush limit: robot links vs movable / articulated objects
+  # 1: any single physics substep (4.2 ms) over a limit stops. Rigid-link contacts in PyBullet are impulsive
+  # (a clamp-and-pull step of 4-9 N mean peaks at 48-66 N in one substep); N > 1 checks the mean of the
+  # last N substeps instead (a real UR5 estimates force from filtered joint currents).
+  window_substeps: 1

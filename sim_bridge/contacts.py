@@ -161,6 +161,7 @@ class ProtectiveStopLimits:
 
     max_environment_force_n: float = 150.0
     max_hand_object_force_n: float = 40.0
+    window_substeps: int = 1   # 1: any single substep over a limit stops; N: the mean of the last N substeps
 
 
 def load_protective_stop_limits(directory: Path | None = None) -> ProtectiveStopLimits:
@@ -172,11 +173,17 @@ def load_protective_stop_limits(directory: Path | None = None) -> ProtectiveStop
     unknown = set(section) - {f.name for f in dataclasses.fields(ProtectiveStopLimits)}
     if unknown:
         raise ConfigError(f"{path.name}: protective_stop has unknown key(s) {sorted(unknown)}")
-    values = {}
+    values: dict[str, float | int] = {}
     for key, value in section.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
             raise ConfigError(f"{path.name}: protective_stop.{key} must be a number > 0, got {value!r}")
-        values[key] = float(value)
+        if key == "window_substeps":
+            if int(value) != value:
+                raise ConfigError(f"{path.name}: protective_stop.window_substeps must be an integer >= 1, "
+                                  f"got {value!r}")
+            values[key] = int(value)
+        else:
+            values[key] = float(value)
     return ProtectiveStopLimits(**values)
 
 
@@ -193,6 +200,18 @@ class ProtectiveStopEvent:
     def to_dict(self) -> dict:
         return {"reason": self.reason, "force_n": round(self.force_n, 3), "limit_n": self.limit_n,
                 "link": self.link, "sim_time_s": round(self.sim_time_s, 4)}
+
+
+def windowed_mean(window: list[SubstepContacts]) -> SubstepContacts:
+    """The mean of consecutive substeps (the links named are those of the latest substep)."""
+    last = window[-1]
+    return SubstepContacts(
+        pad_force_n=float(np.mean([c.pad_force_n for c in window])),
+        unsensed_force_n=float(np.mean([c.unsensed_force_n for c in window])),
+        environment_force_n=float(np.mean([c.environment_force_n for c in window])),
+        pad_normal_force_n=float(np.mean([c.pad_normal_force_n for c in window])),
+        pad_shear_force_n=float(np.mean([c.pad_shear_force_n for c in window])),
+        environment_link=last.environment_link, unsensed_link=last.unsensed_link)
 
 
 def check_protective_stop(contacts: SubstepContacts, limits: ProtectiveStopLimits,

@@ -76,6 +76,7 @@ class UR5TactileGripper:
         self._finger_target_m = robot.gripper.width_max_m / 2.0
         self._finger_half_length_m: dict[int, float] = {}
         self._finger_force_cap_n: list[float] | None = None  # set by a protective stop: forces may not grow
+        self.stopped = False  # protective stop: commands are not executed until reset / clear_protective_hold
         self.link_names = {index: name for name, index in self.link_index.items()}
         self.link_names[-1] = "base_link"
         self._target_tcp = np.eye(4)
@@ -148,7 +149,7 @@ class UR5TactileGripper:
             p.resetJointState(self.body_id, joint, width_m / 2.0, 0.0, physicsClientId=self.client)
         self._target_tcp = self.tcp_matrix()
         self._target_width_m = width_m
-        self._finger_force_cap_n = None
+        self.clear_protective_hold()
         self._drive(np.asarray(joint_positions, float), width_m)
 
     def protective_hold(self) -> None:
@@ -164,6 +165,11 @@ class UR5TactileGripper:
             targetVelocities=[0.0] * 6, forces=list(self.config.ur5.joint_max_torque_nm),
             positionGains=[0.3] * 6, physicsClientId=self.client)
         self._finger_force_cap_n = [abs(f) for f in self._finger_drive_forces()]
+        self.stopped = True
+
+    def clear_protective_hold(self) -> None:
+        self._finger_force_cap_n = None
+        self.stopped = False
 
     def move_tcp_to(self, target_tcp: np.ndarray) -> tuple[np.ndarray, float]:
         """Joint-space IK solution for a TCP pose (no motion); returns (q, position_error_m)."""
@@ -196,8 +202,14 @@ class UR5TactileGripper:
         return CommandResult(executed, bool(clipped_axes), clipped_axes)
 
     def apply_action(self, action: np.ndarray, dt_s: float) -> CommandResult:
-        """Set joint targets for one control step of the relative TCP-frame command."""
+        """Set joint targets for one control step of the relative TCP-frame command.
+
+        After a protective stop the command is validated but not executed (every caller: SimWorld.step and
+        the sim cell's substep path alike) until reset.
+        """
         action = validate_action(action)
+        if self.stopped:
+            return CommandResult(np.zeros(7), False, [])
         result = self.clip_action(action)
         delta = np.eye(4)
         delta[:3, :3] = rotvec_to_matrix(result.executed_action[3:6])

@@ -6,6 +6,7 @@ body in the world. Physics runs at `physics_hz`; one `step` is one control perio
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,7 @@ from sim_bridge.contacts import (
     SubstepContacts,
     check_protective_stop,
     load_protective_stop_limits,
+    windowed_mean,
 )
 from sim_bridge.robot import OBJECT_COLLISION_GROUP, CommandResult, UR5TactileGripper
 from sim_bridge.tactile import GelSightMiniSim, TactileReading
@@ -57,6 +59,8 @@ class SimWorld:
         self.contact_monitor = ContactMonitor(self.client, self.robot.body_id, self.robot.pad_links,
                                               self.robot.link_names)
         self.protective_stop_event: ProtectiveStopEvent | None = None
+        # window_substeps 1 (default): any single substep over a limit stops; > 1: their moving mean
+        self._stop_window: deque[SubstepContacts] = deque(maxlen=self.protective_stop_limits.window_substeps)
         self.last_contacts = ContactAccounting()
         self._substep_contacts: list[SubstepContacts] = []
         self.sim_time_s = 0.0
@@ -127,13 +131,7 @@ class SimWorld:
 
         After a protective stop the command is validated but not executed (the robot holds) until reset.
         """
-        if self.protective_stop:
-            from sim_bridge.robot import validate_action
-
-            validate_action(action)
-            result = CommandResult(np.zeros(7), False, [])
-        else:
-            result = self.robot.apply_action(np.asarray(action), self.control_dt_s)
+        result = self.robot.apply_action(np.asarray(action), self.control_dt_s)  # a no-op while stopped
         self._substep_contacts = []
         self.step_physics(self.substeps)
         return StepResult(result.executed_action, result.clipped, result.clipped_axes, self.sim_time_s,
@@ -150,8 +148,10 @@ class SimWorld:
             self.sim_time_s += self.physics_dt_s
             contacts = self.contact_monitor.measure()
             self._substep_contacts.append(contacts)
+            self._stop_window.append(contacts)
             if self.protective_stop_event is None:
-                event = check_protective_stop(contacts, self.protective_stop_limits, self.sim_time_s)
+                checked = contacts if len(self._stop_window) == 1 else windowed_mean(list(self._stop_window))
+                event = check_protective_stop(checked, self.protective_stop_limits, self.sim_time_s)
                 if event is not None:
                     self.protective_stop_event = event
                     self.robot.protective_hold()
@@ -168,6 +168,8 @@ class SimWorld:
     def clear_protective_stop(self) -> None:
         """Re-enable motion (a reset of the robot: world.reset, or a skill env re-placing the arm)."""
         self.protective_stop_event = None
+        self.robot.clear_protective_hold()
+        self._stop_window.clear()
         self._substep_contacts = []
         self.last_contacts = ContactAccounting()
 

@@ -49,7 +49,9 @@ class HeldObjectSkillEnv(SkillEnv):
                 for _ in range(3):
                     self.world.hold()
                 self.read_forces()
-                if self.grasped() and self.seated_offset_m() <= self.max_setup_offset_m:
+                # a set-up squeeze that tripped the protective stop (crush limit) is not a start either
+                if (self.grasped() and self.seated_offset_m() <= self.max_setup_offset_m
+                        and not self.world.protective_stop):
                     self.no_contact_steps = 0
                     return
         self.no_contact_steps = 0  # rare: the last attempt stands; the episode then starts near failure

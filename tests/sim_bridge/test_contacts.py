@@ -121,7 +121,7 @@ def test_pad_force_splits_into_normal_and_shear(world):
 
 
 def test_protective_stop_limits_load_and_reject_bad_values(tmp_path):
-    assert load_protective_stop_limits() == ProtectiveStopLimits(150.0, 40.0)
+    assert load_protective_stop_limits() == ProtectiveStopLimits(150.0, 40.0, 1)
     (tmp_path / "safety.yaml").write_text("protective_stop: {max_environment_force_n: -1}\n")
     with pytest.raises(ConfigError, match="max_environment_force_n"):
         load_protective_stop_limits(tmp_path)
@@ -174,3 +174,17 @@ def test_sim_cell_command_path_latches_and_reports_the_stop(world):
     core.reset(None, 0)
     latch.reset()
     assert not world.protective_stop and not latch.latched
+
+
+def test_protective_stop_window_checks_the_moving_mean(tmp_path):
+    from sim_bridge.contacts import SubstepContacts, check_protective_stop, windowed_mean
+
+    (tmp_path / "safety.yaml").write_text("protective_stop: {window_substeps: 3}\n")
+    limits = load_protective_stop_limits(tmp_path)
+    assert limits.window_substeps == 3 and limits.max_hand_object_force_n == 40.0
+    spike = [SubstepContacts(pad_force_n=5.0), SubstepContacts(pad_force_n=5.0), SubstepContacts(pad_force_n=60.0)]
+    assert check_protective_stop(spike[-1], limits, 0.0).reason == "hand_object_force"  # one substep alone trips
+    assert check_protective_stop(windowed_mean(spike), limits, 0.0) is None  # mean 23.3 N: no stop
+    (tmp_path / "safety.yaml").write_text("protective_stop: {window_substeps: 1.5}\n")
+    with pytest.raises(ConfigError, match="window_substeps"):
+        load_protective_stop_limits(tmp_path)
