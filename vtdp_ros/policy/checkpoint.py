@@ -35,7 +35,7 @@ def save_checkpoint(path: Path, policy: DiffusionPolicy, ema: DiffusionPolicy | 
         for name, tensor in module.state_dict().items():
             tensor = tensor.detach().cpu()
             half = fp16 and tensor.is_floating_point()
-            tensors[f"{prefix}.{name}"] = (tensor.half() if half else tensor).contiguous()
+            tensors[f"{prefix}.{name}"] = (tensor.half() if half else tensor).contiguous().clone()
     meta = {"format": FORMAT, "config": policy.config.to_dict(), "shapes": policy.shapes, "fp16": fp16,
             "info": info or {}}
     save_file(tensors, str(path), metadata={"vtdp": json.dumps(meta)})

@@ -1,0 +1,36 @@
+"""In-process closed-loop evaluation: the eval JSON of a (random, tiny) policy over a few control steps, the
+observation matches the dataset layout, and evaluation seeds may not overlap the demo seeds."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tests.policy.test_model import SHAPES, TINY
+from vtdp_ros.eval.closed_loop import evaluate
+from vtdp_ros.policy.checkpoint import save_checkpoint
+from vtdp_ros.policy.policy import make_policy
+
+KEYS = {"task", "method", "episodes", "success_rate", "avg_success_path_length", "avg_contact_force_n",
+        "avg_hand_force_n", "protective_stops", "inference_hz"}
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    torch.manual_seed(0)
+    policy = make_policy(TINY, SHAPES)
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.safetensors", policy, policy)
+
+
+def test_eval_json(checkpoint):
+    figures = evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=5, threads=1)
+    assert KEYS <= set(figures)
+    assert figures["episodes"] == 1 and figures["seeds"] == [500] and figures["inference_hz"] > 0
+    assert figures["success_rate"] == 0.0 and figures["avg_success_path_length"] is None  # 5 random steps
+
+
+def test_eval_refuses_demo_seeds_and_wrong_method(checkpoint):
+    with pytest.raises(ValueError, match="overlap the demo seeds"):
+        evaluate("OS", "vtdp", checkpoint, episodes=5, seed=66)
+    with pytest.raises(ValueError, match="needs a dp3 checkpoint"):
+        evaluate("OS", "dp3", checkpoint, episodes=1, seed=500)

@@ -1,0 +1,154 @@
+"""VT-DP model: parameter count, shapes per method, fast path == reference, training lowers the loss (and
+resumes), checkpoint round trip, clear errors for corrupt checkpoints and bad configs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from sim_bridge.config import config_dir
+from vtdp_ros.policy.checkpoint import CheckpointError, load_policy, save_checkpoint
+from vtdp_ros.policy.config import (
+    EncoderConfig,
+    PolicyConfig,
+    PolicyConfigError,
+    TrainConfig,
+    TransformerConfig,
+    config_from_dict,
+    load_policy_config,
+)
+from vtdp_ros.policy.dataset import STATE_DIM, Episode, write_zarr
+from vtdp_ros.policy.policy import make_policy, model_method, parameter_count
+from vtdp_ros.policy.train import train
+
+SHAPES = {"point_cloud": [256, 3], "tactile_point_cloud": [128, 3], "state": [STATE_DIM], "action": [7],
+          "img": [32, 32, 3]}
+TINY = PolicyConfig(
+    encoder=EncoderConfig(point_mlp=(16, 32), point_out=16, tactile_mlp=(16, 32), tactile_out=16, state_mlp=(16,),
+                          state_out=16, image_channels=(8, 16), image_out=16, image_size=32),
+    transformer=TransformerConfig(n_emb=32, n_heads=2, n_cond_layers=1, n_layers=1, ffn_mult=2, dropout=0.0),
+    train=TrainConfig(batch_size=8, lr=2e-3, epochs=2, warmup_steps=5, val_ratio=0.25, checkpoint_every_epochs=1,
+                      num_threads=1))
+
+
+def _obs(config: PolicyConfig, batch: int = 1) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    n = config.n_obs_steps
+    obs = {"point_cloud": torch.rand(batch, n, 256, 3, generator=g),
+           "tactile_point_cloud": torch.rand(batch, n, 128, 3, generator=g),
+           "state": torch.rand(batch, n, STATE_DIM, generator=g),
+           "img": torch.randint(0, 255, (batch, n, 32, 32, 3), generator=g, dtype=torch.uint8)}
+    return {k: obs[k] for k in config.obs_keys}
+
+
+def test_paper_sized_parameter_count():
+    config = load_policy_config(config_dir() / "policy" / "vtdp.yaml")
+    policy = make_policy(config, SHAPES)
+    assert parameter_count(policy) == 13_267_751  # ~13.27 M, the paper's size
+    assert config.horizon == 8 and config.n_obs_steps == 2 and config.n_action_steps == 2
+    assert config.n_pred_actions == 5 and config.diffusion.num_train_timesteps == 100
+    assert config.diffusion.num_inference_steps == 10
+
+
+@pytest.mark.parametrize("method", ["vtdp", "dp3", "rgb_tactile", "rgb"])
+def test_shapes_and_fast_path_equals_reference(method):
+    torch.manual_seed(0)
+    config = dataclasses.replace(TINY, method=method)
+    policy = make_policy(config, SHAPES).eval()
+    obs = _obs(config, batch=2)
+    fast = policy.predict_action(obs, torch.Generator().manual_seed(5))
+    slow = policy.predict_action_reference(obs, torch.Generator().manual_seed(5))
+    assert fast["action_pred"].shape == (2, 8, 7) and fast["action"].shape == (2, 2, 7)
+    assert fast["chunk"].shape == (2, 5, 7)
+    torch.testing.assert_close(fast["action_pred"], slow["action_pred"], atol=1e-5, rtol=1e-5)
+    assert set(policy.encoders) == set(config.obs_keys)
+    batch = {k: torch.cat([v, v[:, -1:].expand(-1, 6, *v.shape[2:])], 1) for k, v in obs.items()}
+    batch["action"] = torch.rand(2, 8, 7)
+    assert policy.compute_loss(batch).ndim == 0
+
+
+def _tiny_dataset(path: Path, episodes: int = 4, steps: int = 30) -> Path:
+    rng = np.random.default_rng(0)
+    items = []
+    for e in range(episodes):
+        t = np.linspace(0, 1, steps, dtype=np.float32)
+        state = np.zeros((steps, STATE_DIM), np.float32)
+        state[:, 0] = t + 0.1 * e
+        action = np.zeros((steps, 7), np.float32)
+        action[:, 0] = 0.01 * np.sin(6 * t + e)   # learnable from the state
+        action[:, 6] = 0.002 * np.cos(6 * t)
+        cloud = rng.uniform(0, 0.5, (steps, 256, 3)).astype(np.float32)
+        items.append(Episode(f"e{e}", e, "stack", cloud, cloud[:, :128].copy(), state, action, ["grasp"] * steps))
+    write_zarr(items, path)
+    return path
+
+
+def test_training_lowers_loss_and_resumes(tmp_path):
+    data = _tiny_dataset(tmp_path / "tiny.zarr")
+    config = dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, epochs=6))
+    first = train(config, data, tmp_path / "run", epochs=3, progress=False, log=lambda *_: None)
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert len(history) == 3 and first["epochs"] == 3
+    summary = train(config, data, tmp_path / "run", epochs=6, progress=False, log=lambda *_: None)
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert [h["epoch"] for h in history] == [1, 2, 3, 4, 5, 6]  # resumed at epoch 3
+    assert history[-1]["train_loss"] < 0.8 * history[0]["train_loss"], history
+    assert summary["final_val_loss"] is not None and (tmp_path / "run" / "loss_curve.png").stat().st_size > 1000
+    for name in ("policy.safetensors", "policy_fp16.safetensors", "policy.json", "latest.resume.pt"):
+        assert (tmp_path / "run" / name).is_file(), name
+    other = dataclasses.replace(config, horizon=6)
+    with pytest.raises(ValueError, match="config differs"):
+        train(other, data, tmp_path / "run", progress=False, log=lambda *_: None)
+
+
+def test_checkpoint_round_trip_identical_actions(tmp_path):
+    torch.manual_seed(1)
+    policy = make_policy(TINY, SHAPES).eval()
+    policy.normalizer.fit({"action": np.random.default_rng(0).uniform(-0.01, 0.01, (50, 7)),
+                           "state": np.ones((3, STATE_DIM)), "point_cloud": np.zeros((2, 256, 3)),
+                           "tactile_point_cloud": np.ones((2, 128, 3))})
+    path = save_checkpoint(tmp_path / "p.safetensors", policy, policy, {"epoch": 1})
+    loaded = load_policy(path)
+    obs = _obs(TINY)
+    a = policy.predict_action(obs, torch.Generator().manual_seed(3))["action_pred"]
+    b = loaded.predict_action(obs, torch.Generator().manual_seed(3))["action_pred"]
+    assert torch.equal(a, b)
+    assert json.loads(path.with_suffix(".json").read_text())["config"]["method"] == "vtdp"
+    half = load_policy(save_checkpoint(tmp_path / "h.safetensors", policy, policy, fp16=True, weights="ema"))
+    c = half.predict_action(obs, torch.Generator().manual_seed(3))["action_pred"]
+    torch.testing.assert_close(a, c, atol=5e-4, rtol=0.05)
+
+
+def test_corrupt_checkpoint_and_bad_config_fail_clearly(tmp_path):
+    policy = make_policy(TINY, SHAPES)
+    path = save_checkpoint(tmp_path / "p.safetensors", policy, policy)
+    raw = path.read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(CheckpointError, match="not a readable safetensors checkpoint"):
+        load_policy(tmp_path / "cut.safetensors")
+    (tmp_path / "junk.safetensors").write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError):
+        load_policy(tmp_path / "junk.safetensors")
+    with pytest.raises(CheckpointError, match="not found"):
+        load_policy(tmp_path / "missing.safetensors")
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"))
+    with pytest.raises(CheckpointError, match="no VT-DP metadata"):
+        load_policy(tmp_path / "foreign.safetensors")
+    with pytest.raises(PolicyConfigError, match="unknown key"):
+        config_from_dict({"horizn": 8})
+    with pytest.raises(PolicyConfigError, match="n_action_steps"):
+        config_from_dict({"n_action_steps": 9})
+    with pytest.raises(PolicyConfigError, match="transformer.n_layers: expected an integer"):
+        config_from_dict({"transformer": {"n_layers": "four"}})
+    with pytest.raises(PolicyConfigError, match="method"):
+        config_from_dict({"method": "unet"})
+    assert model_method("oracle_demos") == "vtdp"
+    with pytest.raises(ValueError, match="unknown policy method"):
+        model_method("bc")
