@@ -33,7 +33,7 @@ train:
   batch_size: 64
   lr: 3.0e-4
   weight_decay: 1.0e-3
-  epochs: 150
+  epochs: 50                   # ~70 s an epoch (45 OS demos, 4.2k windows) with the machine shared: ~1 h
   warmup_steps: 200
   ema_decay: 0.995
   val_ratio: 0.1
