@@ -93,6 +93,11 @@ def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT/SIGTERM shut the context down while a callback was running: its publish or service
+        # call fails with "context is invalid". That is the shutdown, not an error.
+        if rclpy.ok():
+            raise
     finally:
         for node in nodes:
             close = getattr(node, "close", None)
