@@ -72,6 +72,15 @@ class GelSightMiniSim:
         self._ray_from_pad = np.column_stack([self.taxels_xy, zeros - self._ray_length_m])
         self._ray_to_pad = np.column_stack([self.taxels_xy, zeros])
         self.taxel_area_m2 = length_m * width_m / (rows * cols)
+        # The compliance update integrates depth on a 2x coarser grid (a quarter of the rays: ray casting
+        # dominated the cost of a control step in contact); read() keeps the full taxel grid.
+        coarse_rows, coarse_cols = (rows + 1) // 2, (cols + 1) // 2
+        cx = (np.arange(coarse_rows) + 0.5) / coarse_rows * length_m - length_m / 2
+        cy = (np.arange(coarse_cols) + 0.5) / coarse_cols * width_m - width_m / 2
+        coarse = np.stack([g.ravel() for g in np.meshgrid(cx, cy, indexing="ij")], axis=1)
+        self._coarse_from_pad = np.column_stack([coarse, np.full(len(coarse), -self._ray_length_m)])
+        self._coarse_to_pad = np.column_stack([coarse, np.zeros(len(coarse))])
+        self.coarse_cell_area_m2 = length_m * width_m / len(coarse)
         self.nominal_stiffness_n_m = float(config.contact_stiffness_n_m)
         self.stiffness_n_m = {pad: self.nominal_stiffness_n_m for pad in pad_links}
 
@@ -97,10 +106,10 @@ class GelSightMiniSim:
                 self._set_stiffness(pad, self.nominal_stiffness_n_m)  # a new contact starts from the nominal
         if not touching:
             return
-        depths = self.depth_fields(touching)
+        depths = self.depth_fields(touching, coarse=True)
         low, high = (f * self.nominal_stiffness_n_m for f in STIFFNESS_RANGE)
         for pad in touching:
-            integral_m3 = float(depths[pad].sum()) * self.taxel_area_m2
+            integral_m3 = float(depths[pad].sum()) * self.coarse_cell_area_m2
             target = self.config.winkler_stiffness_n_m3 * integral_m3 / penetration_m[pad]
             current = self.stiffness_n_m[pad]
             blended = current ** (1 - COMPLIANCE_RELAXATION) * max(target, low) ** COMPLIANCE_RELAXATION
@@ -110,16 +119,17 @@ class GelSightMiniSim:
         """The Winkler model's normal force of a depth field: k_w x sum(depth) x taxel area."""
         return float(self.config.winkler_stiffness_n_m3 * np.sum(depth_m) * self.taxel_area_m2)
 
-    def depth_fields(self, pads: list[str] | None = None) -> dict[str, np.ndarray]:
-        """Per pad the (n_taxels,) penetration depth (m), one ray batch for the pads asked for."""
+    def depth_fields(self, pads: list[str] | None = None, coarse: bool = False) -> dict[str, np.ndarray]:
+        """Per pad the penetration depth (m) on the taxel grid (or the 2x coarser one), one ray batch."""
         pads = list(self.pad_links) if pads is None else pads
+        start, end = (self._coarse_from_pad, self._coarse_to_pad) if coarse else (self._ray_from_pad, self._ray_to_pad)
         ray_from, ray_to = [], []
         for pad in pads:
             state = p.getLinkState(self.robot_body, self.pad_links[pad], computeForwardKinematics=True,
                                    physicsClientId=self.client)
             frame = pose_to_matrix(np.asarray(state[4]), np.asarray(state[5]))
-            ray_from.append(transform_points(frame, self._ray_from_pad))
-            ray_to.append(transform_points(frame, self._ray_to_pad))
+            ray_from.append(transform_points(frame, start))
+            ray_to.append(transform_points(frame, end))
         return dict(zip(pads, self._cast(ray_from, ray_to), strict=True))
 
     def _cast(self, ray_from: list[np.ndarray], ray_to: list[np.ndarray]) -> list[np.ndarray]:
@@ -128,7 +138,7 @@ class GelSightMiniSim:
                               collisionFilterMask=OBJECT_COLLISION_GROUP, physicsClientId=self.client)
         fractions = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits])
         depth = np.clip((1.0 - fractions) * self._ray_length_m, 0.0, self.config.gel_thickness_m)
-        n = len(self.taxels_xy)
+        n = len(ray_from[0])
         return [depth[k * n:(k + 1) * n] for k in range(len(ray_from))]
 
     def read_forces(self) -> dict[str, tuple[float, np.ndarray, float]]:
