@@ -27,6 +27,7 @@ def test_eval_json(checkpoint):
     assert KEYS <= set(figures)
     assert figures["episodes"] == 1 and figures["seeds"] == [500] and figures["inference_hz"] > 0
     assert figures["success_rate"] == 0.0 and figures["avg_success_path_length"] is None  # 5 random steps
+    assert isinstance(figures["protective_stops"], int)
 
 
 def test_eval_refuses_demo_seeds_and_wrong_method(checkpoint):

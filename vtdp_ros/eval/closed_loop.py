@@ -72,11 +72,6 @@ def command(core: Any, action7: np.ndarray) -> Any:
     return core.step_command(linear, angular)
 
 
-def hand_contact_available(world: Any) -> bool:
-    """Whether sim_bridge offers whole-hand contact accounting (another part of the project adds it)."""
-    return hasattr(world, "hand_contact_force_n")
-
-
 def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
                 max_steps: int | None, contact_threshold_n: float, generator: torch.Generator) -> dict[str, Any]:
     """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out."""
@@ -86,14 +81,14 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     image_size = config.encoder.image_size if "img" in config.obs_keys else None
     observer = PolicyObserver(core, observer_settings, image_size)
     history: collections.deque = collections.deque(maxlen=config.n_obs_steps)
-    contact_forces, hand_forces, predict_s, flags = [], [], [], collections.Counter()
-    steps, success, queue = 0, False, []
+    from sim_bridge.contacts import ForceStatistics
+
+    contact_forces, hand, predict_s, flags = [], ForceStatistics(), [], collections.Counter()
+    steps, success, queue, stop = 0, False, [], None
     device = next(policy.parameters()).device
     while steps < max_steps:
         obs, forces = observer.observe()
         contact_forces += [f for f in forces if f > contact_threshold_n]
-        if hand_contact_available(world):
-            hand_forces.append(float(world.hand_contact_force_n()))
         if not history:  # edge padding, as the sampler pads an episode's first window
             history.extend([obs] * config.n_obs_steps)
         else:
@@ -107,11 +102,16 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         report = command(core, queue.pop(0))
         flags.update(f for f in report.flags if not f.startswith("clipped_"))
         steps += 1
+        hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)
+        if world.protective_stop_event is not None:  # latched: the robot holds until reset, the episode ends
+            stop = world.protective_stop_event.to_dict()
+            break
         if world.task.success():
             success = True
             break
     return {"seed": seed, "success": success, "steps": steps, "contact_forces_n": contact_forces,
-            "hand_forces_n": hand_forces, "predict_s": predict_s, "safety_flags": dict(flags)}
+            "hand_step_means_n": list(hand.contact_step_means_n), "max_hand_force_n": hand.max_hand_force_n,
+            "protective_stop": stop, "predict_s": predict_s, "safety_flags": dict(flags)}
 
 
 def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
@@ -147,7 +147,7 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
 def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str, Any]:
     successes = [r for r in results if r["success"]]
     forces = [f for r in results for f in r["contact_forces_n"]]
-    hand = [f for r in results for f in r["hand_forces_n"]]
+    hand = [f for r in results for f in r["hand_step_means_n"]]
     predict = [s for r in results for s in r["predict_s"]]
     flags: collections.Counter = collections.Counter()
     for r in results:
@@ -158,10 +158,11 @@ def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str
         "avg_success_path_length": round(float(np.mean([r["steps"] for r in successes])), 2) if successes else None,
         "avg_contact_force_n": round(float(np.mean(forces)), 4) if forces else None,
         "avg_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
-        "protective_stops": None,  # needs sim_bridge's whole-hand contact accounting (not present yet)
+        "protective_stops": sum(r["protective_stop"] is not None for r in results),
         "inference_hz": round(len(predict) / float(np.sum(predict)), 2) if predict else None,
         "seeds": [r["seed"] for r in results], "successes": [bool(r["success"]) for r in results],
         "safety_filter_flags": dict(sorted(flags.items())),
-        "notes": "contact force: both pads' normal force over contact periods (as datagen); hand force and "
-                 "protective stops are null until sim_bridge reports whole-hand contact",
+        "max_hand_force_n": round(max((r["max_hand_force_n"] for r in results), default=0.0), 4),
+        "notes": "contact force: both pads' normal force over contact periods (as datagen); hand force: the "
+                 "whole-hand contact-periods rule of sim_bridge.contacts (mean over contact steps)",
     }
