@@ -244,6 +244,26 @@ def test_torn_partial_is_repaired_into_rejected_and_listed(tmp_path, world, caps
     assert "OS_seed00004" not in entries and "OS_seed00005" not in entries
 
 
+def test_unlisted_bag_is_listed_and_replaced_by_a_rerun(tmp_path, world, capsys):
+    """A run killed between placing a bag and writing its entry: the next run lists it; a rerun of that
+    seed replaces it (here the rerun's planning fails: the entry has no bag, and no bag is left)."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from vtdp_ros.graph.bagging import EpisodeBag
+
+    bag = EpisodeBag(tmp_path, "OS_seed00020", {"/joint_states": "std_msgs/msg/String"})
+    bag.write("/joint_states", 1, serialize_message(String(data="y")))
+    bag.finish()
+    _generate(tmp_path, world, seed=30)
+    assert "was not listed in the manifest" in capsys.readouterr().err
+    entries = _check_folder(tmp_path)
+    assert entries["OS_seed00020"]["reject_reason"] == INTERRUPTED and entries["OS_seed00020"]["recorded_steps"] == 1
+    _generate(tmp_path, world, seed=20)
+    entries = _check_folder(tmp_path)
+    assert entries["OS_seed00020"]["reject_reason"] == "plan_failed" and not (tmp_path / "OS_seed00020").exists()
+
+
 def test_recover_moves_a_closed_partial_and_skips_finished_ones(tmp_path):
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String

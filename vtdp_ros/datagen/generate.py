@@ -92,6 +92,7 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
                                           "max_peak_contact_force_n": config.max_peak_contact_force_n,
                                           "contact_threshold_n": config.contact_threshold_n})
             _recover(out_dir, manifest)
+            _list_unlisted(out_dir, manifest)
         check_free(out_dir, [episode_id(task, s) for s in seeds], manifest)
         entries: list[ManifestEntry] = []
         started = time.perf_counter()
@@ -128,6 +129,8 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
          executor_factory: Callable[[Any], Any], manifest: Manifest) -> ManifestEntry:
     eid = episode_id(task, seed)
     started = time.perf_counter()
+    with interrupts.deferred():  # this episode's new entry replaces an interrupted one: so does its bag
+        _drop_interrupted(out_dir, manifest, eid)
     world.reset(task=task, seed=seed)
     try:
         plan = planner(world, seed)
@@ -146,7 +149,6 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
         manifest.add(entry)
         return entry
     with interrupts.deferred():  # from the bag's creation to its manifest entry: a signal waits for a whole step
-        _drop_interrupted(out_dir, manifest, eid)
         try:
             recording = record_episode(world, executor, plan, out_dir, eid, task, seed, config)
         except EpisodeInterrupted as stop:
@@ -177,12 +179,40 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
     return entry
 
 
+def _list_unlisted(out_dir: Path, manifest: Manifest) -> None:
+    """A finished bag without a manifest entry (a process killed between placing a bag and writing its entry,
+    or while repairing one) is listed as interrupted, so the manifest names every bag in the folder."""
+    from vtdp_ros.graph.bagging import read_counts
+
+    listed = {entry.get("bag") for entry in manifest.entries.values()}
+    folders = [out_dir, out_dir / REJECTED_DIR]
+    for bag in sorted(p for folder in folders if folder.is_dir() for p in folder.iterdir()):
+        rel = str(bag.relative_to(out_dir))
+        if rel in listed or bag.name.startswith(".") or not (bag / "metadata.yaml").is_file():
+            continue
+        try:
+            steps = read_counts(bag).get("/joint_states", 0)
+        except Exception as error:  # noqa: BLE001 - left as it is, named on stderr
+            print(f"datagen: {bag} is not listed in the manifest and cannot be read ({error})", file=sys.stderr)
+            continue
+        match = _EPISODE_ID.match(bag.name)
+        print(f"datagen: {bag} was not listed in the manifest (a run died before writing its entry): listed as "
+              f"{INTERRUPTED}", file=sys.stderr, flush=True)
+        manifest.add(ManifestEntry(
+            bag.name, match["task"] if match else "", int(match["seed"]) if match else -1, rel, False,
+            INTERRUPTED, False, None, steps, None, None, [],
+            failure="a run died after placing this bag, before writing its manifest entry"))
+
+
 def _drop_interrupted(out_dir: Path, manifest: Manifest, eid: str) -> None:
     """An episode recorded again replaces its interrupted bag (check_free let only those through)."""
     entry = manifest.entries.get(eid)
     if entry is None or entry.get("reject_reason") != INTERRUPTED or not entry.get("bag"):
         return
     old = out_dir / entry["bag"]
+    # the entry first: killed in between, the bag is unlisted and _list_unlisted lists it again
+    manifest.entries[eid] = {**entry, "bag": None, "failure": f"{entry.get('failure')}; bag removed to record again"}
+    manifest.write()
     if old.is_dir():
         shutil.rmtree(old)
     print(f"datagen: recording {eid} again (its bag {old} was interrupted)", file=sys.stderr, flush=True)
