@@ -1,4 +1,5 @@
-"""`vtdp dataset build`: the kept VASK demo bags of a datagen manifest -> a DP3-style zarr replay buffer."""
+"""`vtdp dataset build`: the kept VASK demo bags of a datagen manifest -> a DP3-style zarr replay buffer.
+`vtdp dataset oracle`: demos of the privileged scripted reference (the oracle_demos baseline's data source)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--limit", type=int, default=None, help="only the first N kept episodes")
     build.add_argument("--json", action="store_true", help="print one JSON object")
     build.set_defaults(func=_build)
+    oracle = sub.add_parser("oracle", help="record demos of the privileged scripted reference (oracle_demos baseline)")
+    oracle.add_argument("--task", required=True, choices=["OS", "OP", "CP", "PB"])
+    oracle.add_argument("--episodes", type=int, default=50)
+    oracle.add_argument("--seed", type=int, default=0, help="scene seed of the first episode (episode i: seed + i)")
+    oracle.add_argument("--out", type=Path, required=True, help="bag folder, e.g. episodes_oracle/OS")
+    oracle.add_argument("--force-filter", action="store_true", help="also apply datagen's contact-force filter")
+    oracle.add_argument("--json", action="store_true", help="print one JSON object")
+    oracle.set_defaults(func=_oracle)
+
+
+def _oracle(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from vtdp_ros.policy.oracle import generate_oracle_demos
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    figures = generate_oracle_demos(args.task, args.episodes, args.seed, args.out,
+                                    lambda r: tqdm(r, desc=f"oracle {args.task}"), args.force_filter)
+    print(json.dumps(figures) if args.json else f"{figures['kept']}/{args.episodes} kept -> {figures['manifest']}")
+    return 0
 
 
 def _build(args: argparse.Namespace) -> int:
