@@ -63,6 +63,7 @@ def _int(text: str) -> int:
 # ---- paths -----------------------------------------------------------------------------------------------
 def existing_dir(text: str) -> Path:
     path = Path(text).expanduser()
+    _check_name(path)
     if not path.exists():
         raise argparse.ArgumentTypeError(f"no such directory: {path}")
     if not path.is_dir():
@@ -72,11 +73,19 @@ def existing_dir(text: str) -> Path:
 
 def existing_file(text: str) -> Path:
     path = Path(text).expanduser()
+    _check_name(path)
     if not path.exists():
         raise argparse.ArgumentTypeError(f"no such file: {path}")
     if not path.is_file():
         raise argparse.ArgumentTypeError(f"not a file: {path}")
     return path
+
+
+def _check_name(path: Path) -> None:
+    try:
+        path.exists()
+    except (OSError, ValueError) as error:
+        raise argparse.ArgumentTypeError(_path_error(path, error)) from None
 
 
 def output_dir(text: str) -> Path:
@@ -117,19 +126,33 @@ def check_output_file(path: Path, option: str) -> Path:
 
 
 def output_dir_problem(path: Path) -> str | None:
-    if path.exists():
-        if not path.is_dir():
-            return f"{path} exists and is not a directory"
-        return _writable_problem(path)
-    return _parent_problem(path)
+    """Why ``path`` cannot be an output folder, or None."""
+    try:
+        if path.exists():
+            if not path.is_dir():
+                return f"{path} exists and is not a directory"
+            return _writable_problem(path)
+        return _parent_problem(path)
+    except (OSError, ValueError) as error:  # a name too long, a NUL byte, a loop of links
+        return _path_error(path, error)
 
 
 def output_file_problem(path: Path) -> str | None:
-    if path.is_dir():
-        return f"{path} is a directory (expected a file name)"
-    if path.exists():
-        return _writable_problem(path.parent)
-    return _parent_problem(path)
+    """Why ``path`` cannot be an output file, or None."""
+    try:
+        if path.is_dir():
+            return f"{path} is a directory (expected a file name)"
+        if path.exists():
+            return _writable_problem(path.parent)
+        return _parent_problem(path)
+    except (OSError, ValueError) as error:
+        return _path_error(path, error)
+
+
+def _path_error(path: Path, error: Exception) -> str:
+    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    shown = str(path) if len(str(path)) <= 80 else str(path)[:77] + "..."
+    return f"unusable path {shown!r}: {reason}"
 
 
 def _parent_problem(path: Path) -> str | None:

@@ -8,7 +8,9 @@ project own its CLI without touching this file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import pkgutil
 import sys
 import traceback
@@ -28,10 +30,35 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="vtdp", description="VT-DP: gentle manipulation on ROS 2")
     subparsers = parser.add_subparsers(dest="command", required=True)
-    for module_info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda m: m.name):
-        module = importlib.import_module(f"{_commands_pkg.__name__}.{module_info.name}")
-        module.register(subparsers)
+    with _native_banners_silenced():
+        for module_info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda m: m.name):
+            module = importlib.import_module(f"{_commands_pkg.__name__}.{module_info.name}")
+            module.register(subparsers)
     return parser
+
+
+@contextlib.contextmanager
+def _native_banners_silenced() -> typing.Iterator[None]:
+    """Send what C extensions print on import (PyBullet's build banner, when a command module's imports
+    reach sim_bridge) to /dev/null, so that a bad argument leaves exactly one line on stderr. Python-level
+    errors are exceptions and still surface."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)
+    except (OSError, ValueError):  # no real file descriptors (embedded use)
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
 
 
 EXIT_USAGE = 2        # bad input: arguments, config files, paths (as argparse uses it)

@@ -109,9 +109,10 @@ def load_datagen_config(path: Path | None = None) -> DatagenConfig:
             settings = _merger_settings(graph)
         except validation.ConfigError as error:
             raise DatagenConfigError(f"{name}: recording.merger_graph ({graph}): {error}") from None
-        threshold = validation.number(
-            load_sim_yaml(config_dir() / "skill_training.yaml").get("defaults", {}).get("contact_threshold_n"),
-            "skill_training.yaml: defaults.contact_threshold_n", gt=0)
+        defaults = validation.mapping(load_sim_yaml(config_dir() / "skill_training.yaml").get("defaults", {}),
+                                      "skill_training.yaml: defaults")
+        threshold = validation.number(defaults.get("contact_threshold_n"),
+                                      "skill_training.yaml: defaults.contact_threshold_n", gt=0)
         return DatagenConfig(
             out_root=validation.text(validation.require_key(data, "out_root", name), f"{name}: out_root"),
             max_mean_contact_force_n=max_mean, max_peak_contact_force_n=max_peak, merger=settings,
@@ -134,7 +135,8 @@ def _merger_settings(graph: str) -> MergerSettings:
     """The twin_merger parameters of a graph config: crop box, point counts (> 0), voxel size (>= 0)."""
     label = Path(graph).name
     where = f"{label}: parameters.twin_merger"
-    merger = validation.mapping(load_yaml(graph).get("parameters", {}).get("twin_merger"), where)
+    parameters = validation.mapping(load_yaml(graph).get("parameters", {}), f"{label}: parameters")
+    merger = validation.mapping(parameters.get("twin_merger"), where)
     box_min = validation.number_list(validation.require_key(merger, "crop_box_min_m", where),
                                      f"{where}.crop_box_min_m", length=3)
     box_max = validation.number_list(validation.require_key(merger, "crop_box_max_m", where),

@@ -201,7 +201,7 @@ def parse_endpoint(data: Mapping[str, Any], where: str) -> VLMEndpoint:
     # null base_url/model: no endpoint configured (the offline planners need none; `endpoint` then asks for one).
     base_url = "" if data["base_url"] is None else data["base_url"]
     model = "" if data["model"] is None else data["model"]
-    if base_url and not re.fullmatch(r"https?://\S+", str(base_url)):
+    if not isinstance(base_url, str) or (base_url and not re.fullmatch(r"https?://\S+", base_url)):
         raise ConfigError(f"{where}.base_url: expected an http:// or https:// URL or null, got {base_url!r}")
     if bool(base_url) != bool(model):
         raise ConfigError(f"{where}: base_url and model go together (both set or both null), got "

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import typing
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sim_bridge.config import ConfigError, config_dir, load_yaml
+from sim_bridge.validation import check_value
 
 # The symbolic gripper states the planner simulates through a plan (see config/skills.yaml's header).
 GRIPPER_STATES: dict[str, str] = {
@@ -55,7 +57,9 @@ def load_skill_library(path: Path | None = None) -> dict[str, SkillEntry]:
         unknown = set(entry) - fields
         if unknown:
             raise ConfigError(f"{where}: unknown field(s) {sorted(unknown)}")
-        skill = SkillEntry(**entry)
+        # every field typed as declared (a list where a state name belongs is named, not a TypeError)
+        hints = typing.get_type_hints(SkillEntry)
+        skill = SkillEntry(**{key: check_value(hints[key], value, f"{where}.{key}") for key, value in entry.items()})
         _validate_planning_fields(skill, f"{where} ({skill.id})")
         if skill.id in library:
             raise ConfigError(f"{where}: duplicate skill id {skill.id!r}")
