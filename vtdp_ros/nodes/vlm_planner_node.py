@@ -4,8 +4,10 @@ a validated SkillPlan on /vtdp/skill_plan (latched); progress and failures as Sk
 
 The core is vtdp_ros.planner.service.PlanningWorker: it plans on its own thread (seconds per request
 with a real VLM), so camera frames keep arriving meanwhile. Frames are taken raw (CDR bytes) and
-deserialized only when a request needs one. Endpoint parameters default to config/vask.yaml's ``vlm``
-section; the API key is read from the environment variable named by ``api_key_env``.
+deserialized only when a request needs one. The ``planner`` parameter picks the backend (default
+config/vask.yaml ``planner``: grounded, offline; smollm2; keyword, the loopback rule-table fixture;
+endpoint). Endpoint parameters default to config/vask.yaml's ``vlm`` section (``base_url``/``model`` empty:
+none configured); the API key is read from the environment variable named by ``api_key_env``.
 """
 
 from __future__ import annotations
@@ -21,9 +23,9 @@ from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from msgs_py.images import msg_to_image
 from vtdp_ros.nodes.common import declare, publisher, subscription
+from vtdp_ros.planner.backends import open_planner
 from vtdp_ros.planner.knowledge_base import load_vask_config
-from vtdp_ros.planner.service import LatestFrame, PlanningWorker, with_endpoint
-from vtdp_ros.planner.vlm_client import ChatCompletionsClient
+from vtdp_ros.planner.service import LatestFrame, PlanningWorker
 from vtdp_ros.skills.library import load_skill_library
 
 DEFAULT_IMAGE_TIMEOUT_S = 2.0
@@ -46,6 +48,7 @@ class VLMPlannerNode(Node):
         p = declare(
             self,
             {
+                "planner": "",  # empty: endpoint when base_url is set, else config/vask.yaml planner
                 "base_url": vlm.base_url,
                 "model": vlm.model,
                 "api_key_env": vlm.api_key_env,
@@ -54,21 +57,28 @@ class VLMPlannerNode(Node):
                 "image_timeout_s": DEFAULT_IMAGE_TIMEOUT_S,
             },
         )
-        config = with_endpoint(
+        library = load_skill_library()
+        # The backend stays open for the node's life (the keyword fixture's loopback server runs meanwhile).
+        planner = str(p["planner"]) or ("endpoint" if p["base_url"] else config.planner)
+        self._backend_context = open_planner(
+            planner,
             config,
-            base_url=p["base_url"],
-            model=p["model"],
+            library,
+            base_url=p["base_url"] or None,
+            model=p["model"] or None,
             api_key_env=p["api_key_env"],
             timeout_s=float(p["timeout_s"]),
             max_plan_attempts=int(p["max_plan_attempts"]),
         )
+        backend = self._backend_context.__enter__()
+        config = backend.config
         self._plan_pub = publisher(self, T.SKILL_PLAN)
         self._status_pub = publisher(self, T.PLANNER_STATUS)
         self.frames = LatestFrame()
         self.worker = PlanningWorker(
             config,
-            load_skill_library(),
-            ChatCompletionsClient.from_endpoint(config.vlm),
+            library,
+            backend.client,
             self.frames,
             to_rgb=rgb_from_cdr,
             on_plan=lambda plan: self._plan_pub.publish(semantic.encode(plan)),
@@ -81,9 +91,10 @@ class VLMPlannerNode(Node):
         subscription(self, T.CAMERA_COLOR, self.frames.put, qos="sensor_latest", raw=True)
         subscription(self, T.PLAN_REQUEST, self._on_request)
         key = "set" if config.vlm.api_key() else "unset: no Authorization header"
+        auth = f" (API key from ${config.vlm.api_key_env}: {key})" if backend.name == "endpoint" else ""
         self.get_logger().info(
-            f"planning with {config.vlm.model} at {config.vlm.base_url} (API key from ${config.vlm.api_key_env}: "
-            f"{key}); requests on {T.PLAN_REQUEST.name}, plans on {T.SKILL_PLAN.name}"
+            f"planning with the {backend.name} planner: {backend.describe()}{auth}; requests on "
+            f"{T.PLAN_REQUEST.name}, plans on {T.SKILL_PLAN.name}"
         )
 
     def _on_request(self, msg: Any) -> None:
@@ -107,6 +118,7 @@ class VLMPlannerNode(Node):
         """Stop the worker (a request in flight to a slow VLM is abandoned after a few seconds)."""
         if not self.worker.close(timeout_s=5.0):
             self.get_logger().warning("the planning thread is still waiting for the VLM; leaving it behind")
+        self._backend_context.__exit__(None, None, None)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -56,6 +56,8 @@ def open_planner(name: str, config: VASKConfig, library: Mapping[str, SkillEntry
 
     name = parse_planner_name(name, "planner")
     changes = {k: v for k, v in endpoint_changes.items() if v is not None}
+    if name != "keyword":  # max_plan_attempts, timeouts, ... apply to every backend; keyword sets its own URL below
+        config = with_endpoint(config, **changes)
     if name == "grounded":
         from vtdp_ros.planner.grounded import GroundedPlanner
 
@@ -79,7 +81,7 @@ def open_planner(name: str, config: VASKConfig, library: Mapping[str, SkillEntry
             client = ChatCompletionsClient.from_endpoint(keyword.vlm)
             yield PlannerBackend(name, client, keyword, server.base_url, server.model, False)
         return
-    endpoint = with_endpoint(config, **changes)
+    endpoint = config
     if not endpoint.vlm.configured:
         raise ConfigError("planner endpoint: no VLM endpoint configured (config/vask.yaml ships none): give "
                           "--base-url and --model, or set vlm.base_url and vlm.model; or plan offline with "
