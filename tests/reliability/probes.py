@@ -43,6 +43,7 @@ TRACEBACK = "traceback"
 SILENT = "silent acceptance"
 PENDING = "not probed here"
 REFUSED = "valid input refused"
+UNCLEAR = "unclear error"       # one line and exit 2, but the message does not name the file / option
 GOOD = (CLEAR, CORRECT)
 
 
@@ -154,7 +155,7 @@ def run_config(file: str, mutate: Callable[[Path], None], *, expect_error: bool,
                 return Result(REFUSED, message)
             missing = [n for n in names if n not in message]
             if missing:
-                return Result(TRACEBACK, f"error does not name {missing}: {message}")
+                return Result(UNCLEAR, f"does not name {missing}: {message}")
             return Result(CLEAR, message)
         if expect_error:
             return Result(SILENT, "loaded without an error")
@@ -319,7 +320,7 @@ def run_cli(argv: list[str], *, expect_rc: int = 2, must_say: tuple[str, ...] = 
         return Result(TRACEBACK, f"exit {proc.returncode} (expected {expect_rc}): {last}")
     missing = [w for w in must_say if w not in last]
     if missing:
-        return Result(TRACEBACK, f"error line does not name {missing}: {last}")
+        return Result(UNCLEAR, f"does not name {missing}: {last}")
     return Result(CLEAR, f"exit {proc.returncode}: {last}")
 
 
@@ -418,6 +419,22 @@ def cli_probes(s: Scratch) -> list[Probe]:
         c("bench sim --frames 0", ["bench", "sim", "--frames", "0"], must_say=("--frames",)),
         c("bench graph --duration-s nan", ["bench", "graph", "--duration-s", "nan"], must_say=("--duration-s",)),
         c("no command", [], must_say=("command",)),
+        c("datagen --instruction empty with a task", ["datagen", "--task", "OS", "--episodes", "0",
+                                                      "--instruction", ""], must_say=("--episodes",)),
+        # engineer B's commands (policy datasets and training), probed as they stand
+        c("dataset build --manifest missing", ["dataset", "build", "--manifest", "/nope/manifest.json", "--out",
+                                               str(s.root / "x.zarr")], must_say=("/nope/manifest.json",)),
+        c("dataset build --manifest not JSON", ["dataset", "build", "--manifest", str(s.file), "--out",
+                                                str(s.root / "y.zarr")], must_say=(s.file.name,)),
+        c("dataset oracle --episodes 0", ["dataset", "oracle", "--task", "OS", "--episodes", "0", "--out",
+                                          str(s.root / "oracle")], must_say=("--episodes",)),
+        c("policy eval --checkpoint missing", ["policy", "eval", "--task", "OS", "--method", "vtdp",
+                                               "--checkpoint", "/nope.safetensors", "--episodes", "1"],
+          must_say=("/nope.safetensors",)),
+        c("policy eval --episodes 0", ["policy", "eval", "--task", "OS", "--method", "vtdp", "--checkpoint",
+                                       "/nope.safetensors", "--episodes", "0"], must_say=("--episodes",)),
+        c("policy train --config missing", ["policy", "train", "--config", "/nope.yaml", "--data", "/nope",
+                                            "--out", str(s.root / "run")], must_say=("/nope.yaml",)),
         c("invalid YAML in $VTDP_CONFIG_DIR/datagen.yaml", ["datagen", "--task", "OS", "--episodes", "1", *lb],
           must_say=("datagen.yaml:",), env={"VTDP_CONFIG_DIR": str(_broken_config_dir(s))}),
     ]
@@ -595,15 +612,68 @@ def _partial_junk() -> Result:
         return Result(CORRECT, "; ".join(f"{f.episode_id}: {f.action} ({f.detail})" for f in found) or "removed")
 
 
+def _signal_datagen(signum: int) -> Result:
+    """Signal a recording `vtdp datagen` once its bag is open: exit within 10 s, the bag readable in
+    rejected/ with a manifest entry 'interrupted'."""
+    from vtdp_ros.graph.bagging import read_counts
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out"
+        proc = subprocess.Popen([sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--episodes", "1",
+                                 "--loopback", "--out", str(out)], cwd=REPO, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+        try:
+            deadline = time.monotonic() + 180
+            while time.monotonic() < deadline and proc.poll() is None:
+                partial = out / ".partial"
+                if partial.is_dir() and any(partial.iterdir()):
+                    break
+                time.sleep(0.1)
+            else:
+                return Result(TRACEBACK, f"no bag opened (exit {proc.poll()}): {proc.stderr.read()[-300:]}")
+            time.sleep(1.0)  # into the episode, not at its first write
+            proc.send_signal(signum)
+            sent = time.monotonic()
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                return Result(TRACEBACK, "still running 30 s after the signal")
+            took = time.monotonic() - sent
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        stderr = proc.stderr.read()
+        if "Traceback (most recent call last)" in stderr:
+            return Result(TRACEBACK, stderr.strip().splitlines()[-1])
+        entries = json.loads((out / "manifest.json").read_text())["episodes"] if (out / "manifest.json").exists() \
+            else []
+        interrupted = [e for e in entries if e.get("reject_reason") == "interrupted" and e.get("bag")]
+        if not interrupted:
+            return Result(SILENT, f"no 'interrupted' manifest entry with a bag (exit {proc.returncode})")
+        counts = read_counts(out / interrupted[0]["bag"])
+        if took > 10:
+            return Result(SILENT, f"exit took {took:.1f} s (> 10 s)")
+        leftovers = list((out / ".partial").iterdir()) if (out / ".partial").is_dir() else []
+        if leftovers:
+            return Result(SILENT, f"left under .partial/: {leftovers}")
+        return Result(CORRECT, f"exit {proc.returncode} after {took:.1f} s; {interrupted[0]['bag']} readable "
+                               f"({sum(counts.values())} messages), manifest says interrupted")
+
+
 def data_probes() -> list[Probe]:
-    pending = "engineer D (issue 12 item 3/4); see tests/datagen"
+    import signal as signals
+
+    pending = "engineer D's item 4 (process lifetime); see tests/graph"
     return [
         Probe("datagen: second live run into one folder", "data safety", "two FolderLocks on one folder", _lock_live),
         Probe("datagen: stale lock of a dead process", "data safety", "lock file naming a finished pid", _lock_stale),
         Probe("datagen: torn bag left in .partial/", "data safety", "8-byte MCAP stub under .partial/",
               _partial_junk),
-        Probe("datagen: SIGTERM during an episode", "data safety", "kill -TERM <vtdp datagen>",
-              lambda: Result(PENDING, pending)),
+        Probe("datagen: SIGTERM during an episode", "data safety", "kill -TERM <vtdp datagen> while recording",
+              lambda: _signal_datagen(signals.SIGTERM), slow=True),
+        Probe("datagen: Ctrl-C during an episode", "data safety", "kill -INT <vtdp datagen> while recording",
+              lambda: _signal_datagen(signals.SIGINT), slow=True),
         Probe("launcher: kill -9", "processes", "kill -9 <launcher>", lambda: Result(PENDING, pending)),
     ]
 
@@ -622,16 +692,19 @@ def markdown(rows: list[tuple[Probe, Result, float]], command: str) -> str:
              "and the messages (issue 12). Generated by `" + command + "` (do not edit by hand).",
              "Outcomes: **clear error** (an expected error naming the file and key / the option / the field; CLI:",
              "exit 2, one `error:` line on stderr, no traceback), **correct behaviour** (valid input, behaviour",
-             "checked), **traceback**, **silent acceptance** (an invalid value accepted).", "",
+             "checked), **unclear error** (one line, exit 2, but the file / option is not named), **traceback**",
+             "(an unexpected exception type, or a CLI traceback), **silent acceptance** (an invalid value accepted),",
+             "**valid input refused**.", "",
              "| # | probe | command / input | outcome | message |", "|---|---|---|---|---|"]
     for index, (probe, result, _seconds) in enumerate(rows, 1):
         lines.append(f"| {index} | {cell(probe.name)} | `{cell(probe.command)}` | {result.outcome} | "
                      f"{cell(result.message)} |")
     counts = {o: sum(r.outcome == o for _, r, _ in rows)
-              for o in (CLEAR, CORRECT, TRACEBACK, SILENT, REFUSED, PENDING)}
+              for o in (CLEAR, CORRECT, UNCLEAR, TRACEBACK, SILENT, REFUSED, PENDING)}
     probed = len(rows) - counts[PENDING]
     lines += ["", f"**Totals** over {probed} probes: clear errors {counts[CLEAR]}, correct behaviour "
-              f"{counts[CORRECT]}, tracebacks {counts[TRACEBACK]}, silent acceptances {counts[SILENT]}, "
+              f"{counts[CORRECT]}, unclear errors {counts[UNCLEAR]}, tracebacks {counts[TRACEBACK]}, "
+              f"silent acceptances {counts[SILENT]}, "
               f"valid input refused {counts[REFUSED]}"
               + (f"; {counts[PENDING]} rows not probed here" if counts[PENDING] else "") + ".", ""]
     return "\n".join(lines)
@@ -656,7 +729,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         scratch.close()
     args.out.write_text(markdown(rows, "python tests/reliability/probes.py"))
-    bad = [p.name for p, r, _ in rows if r.outcome in (TRACEBACK, SILENT, REFUSED)]
+    bad = [p.name for p, r, _ in rows if r.outcome in (TRACEBACK, SILENT, REFUSED, UNCLEAR)]
     print(f"wrote {args.out}: {len(rows)} rows, {len(bad)} tracebacks / silent acceptances", file=sys.stderr)
     return 1 if bad else 0
 

@@ -11,8 +11,8 @@ import pytest
 
 from tests.reliability import probes as P
 
-IN_PROCESS = [*P.config_probes(), *P.message_probes(),
-              *[p for p in P.data_probes() if not p.command.startswith("kill")]]
+IN_PROCESS = [*P.config_probes(), *P.message_probes(), *[p for p in P.data_probes() if not p.slow
+                                                          and not p.command.startswith("kill")]]
 
 
 @pytest.mark.parametrize("probe", IN_PROCESS, ids=[p.name for p in IN_PROCESS])
@@ -43,7 +43,7 @@ def test_cli_probe_subprocess(scratch: P.Scratch, name: str) -> None:
 
 
 def test_catalogue_has_at_least_60_probes(scratch: P.Scratch) -> None:
-    probed = [p for p in P.all_probes(scratch) if "engineer D" not in p.command]
+    probed = [p for p in P.all_probes(scratch) if not p.command.startswith("kill -9")]
     assert len(probed) >= 60
 
 
