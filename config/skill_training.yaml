@@ -40,7 +40,7 @@ skills:
     # F_p is scaled up with the bonus so that squeezing harder than needed still costs a real share of it.
     reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0, force_weight_per_n: 0.3}
     randomization:
-      object_size_m: [0.03, 0.05]
+      object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       object_xy_m: [[0.40, 0.50], [-0.06, 0.06]]
       object_yaw_rad: [-0.4, 0.4]
       # Learned reach (paper: -tanh(D_e) does the approach): TCP start 10-20 cm from the block centre.
@@ -53,7 +53,7 @@ skills:
     success_radius_m: 0.02
     hold_steps: 3
     randomization:
-      object_size_m: [0.03, 0.05]
+      object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       initial_squeeze_m: [0.010, 0.020]
       goal_offset_xy_m: [-0.12, 0.12]
       goal_offset_z_m: [0.0, 0.10]
@@ -76,7 +76,7 @@ skills:
     max_lift_m: 0.01
     hold_steps: 3
     randomization:
-      object_size_m: [0.03, 0.05]
+      object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       initial_squeeze_m: [0.010, 0.020]
       goal_distance_m: [0.05, 0.12]
   horizontal_pull:
