@@ -70,7 +70,7 @@ def add_endpoint_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None, help="model name at the endpoint (default: vlm.model)")
     parser.add_argument("--api-key-env", default=None,
                         help="environment variable holding the endpoint's API key (default: vlm.api_key_env)")
-    parser.add_argument("--timeout-s", type=float, default=None,
+    parser.add_argument("--timeout-s", type=arguments.positive_float, default=None,
                         help="per-request timeout of the endpoint in seconds (default: vlm.timeout_s)")
 
 
