@@ -11,11 +11,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
-from pathlib import Path
-from typing import Any
 
-import torch
+# OpenMP threads that spin-wait for each other collapse on a shared, oversubscribed machine (measured here with 2
+# threads at load ~10: 0.21 Hz spinning vs 12.5 Hz passive for the 13.27 M model). Must precede torch's import.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import torch  # noqa: E402
 
 from sim_bridge.config import config_dir
 
@@ -81,5 +86,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     figures = measure(paper, seconds, device)
     figures["cpu"] = measure(cpu, seconds, device)
     figures.update({"threads": threads, "device": device, "batch": 1, "dtype": "float32",
+                    "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
                     "load_average_1min": round(os.getloadavg()[0], 2), "cpu_count": os.cpu_count()})
     return figures

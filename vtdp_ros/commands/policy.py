@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
+
+# torch's OpenMP threads wait passively: spinning threads collapse on this shared 2-core machine (see
+# vtdp_ros/bench/policy_bench.py). Set before torch is first imported (the CLI imports commands first).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 TASKS = ["OS", "OP", "CP", "PB"]
 
