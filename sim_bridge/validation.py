@@ -158,8 +158,13 @@ def number(value: Any, where: str, *, gt: float | None = None, ge: float | None 
         raise fail(where, expected, value)
     if integer and not isinstance(value, int):
         raise fail(where, expected, value)
-    if not math.isfinite(value):
-        raise fail(where, expected, value)
+    if not integer:
+        try:
+            value = float(value)  # an int beyond the float range (10**400) cannot be a float setting
+        except OverflowError:
+            raise fail(where, expected, value) from None
+        if not math.isfinite(value):
+            raise fail(where, expected, value)
     if ((gt is not None and not value > gt) or (ge is not None and not value >= ge)
             or (lt is not None and not value < lt) or (le is not None and not value <= le)):
         raise fail(where, expected, value)

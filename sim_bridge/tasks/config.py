@@ -8,6 +8,8 @@ misspelt geometry key is reported with its full path (e.g. ``CP.yaml: cabinet.ge
 from __future__ import annotations
 
 import dataclasses
+import math
+import sys
 import types
 import typing
 from dataclasses import dataclass
@@ -207,7 +209,10 @@ def _positive_fields(instance: Any, where: str, allow_zero: tuple[str, ...] = ()
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    # np.isfinite raises on an int beyond int64 (10**30 in a YAML file); an int past the float range is no number
+    if isinstance(value, int) and not isinstance(value, bool):
+        return abs(value) <= sys.float_info.max
+    return isinstance(value, float) and math.isfinite(value)
 
 
 def _convert(hint: Any, value: Any, where: str) -> Any:
