@@ -247,6 +247,7 @@ def config_probes() -> list[Probe]:
         v("graphs/sim.yaml", "timing.startup_timeout_s", nan),
         v("graphs/sim.yaml", "timing.startup_timeout_s", -1),
         v("graphs/sim.yaml", "proceses", []),
+        v("graphs/sim.yaml", "parameters.twin_merger.n_visual", -5),
         # datagen.yaml + the merger settings it reads from its graph
         v("datagen.yaml", "filter.max_mean_contact_force_n", nan),
         v("datagen.yaml", "filter.max_peak_contact_force_n", inf),

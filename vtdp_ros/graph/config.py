@@ -156,6 +156,8 @@ def _build_graph(data: dict[str, Any], where: str, default_name: str) -> GraphCo
     parameters = v.mapping(data.get("parameters", {}), v.join(where, "parameters"), allow_none=True)
     for node, params in parameters.items():
         v.mapping(params, v.join(where, f"parameters.{node}"))
+    if "twin_merger" in parameters:
+        check_twin_merger(parameters["twin_merger"], v.join(where, "parameters.twin_merger"))
     timing = _section(data, "timing", where)
     ros_env = v.mapping(data.get("ros_env") or {}, v.join(where, "ros_env"))
     for key, value in ros_env.items():
@@ -172,6 +174,24 @@ def _build_graph(data: dict[str, Any], where: str, default_name: str) -> GraphCo
         shutdown_grace_s=_number(timing, "shutdown_grace_s", f"{where}: timing", exclusive=False),
         death_report_grace_s=_number(timing, "death_report_grace_s", f"{where}: timing", exclusive=False),
     )
+
+
+def check_twin_merger(params: dict[str, Any], where: str) -> None:
+    """The merge settings of the twin_merger node, where given: point counts > 0 (-5 visual points would
+    record empty clouds), crop box min < max per axis, gripper radius > 0, voxel size >= 0."""
+    for key in ("n_visual", "n_tactile", "prefilter_max_points"):
+        if key in params:
+            v.integer(params[key], f"{where}.{key}", gt=0)
+    if "gripper_radius_m" in params:
+        v.number(params["gripper_radius_m"], f"{where}.gripper_radius_m", gt=0)
+    if "voxel_m" in params:
+        v.number(params["voxel_m"], f"{where}.voxel_m", ge=0)
+    if "crop_box_min_m" in params or "crop_box_max_m" in params:
+        low = v.number_list(v.require_key(params, "crop_box_min_m", where), f"{where}.crop_box_min_m", length=3)
+        high = v.number_list(v.require_key(params, "crop_box_max_m", where), f"{where}.crop_box_max_m", length=3)
+        if not all(a < b for a, b in zip(low, high, strict=True)):
+            raise GraphConfigError(f"{where}.crop_box_max_m: expected > crop_box_min_m on every axis, got "
+                                   f"min {low} max {high}")
 
 
 def ros_params_yaml(parameters: dict[str, dict[str, Any]]) -> str:
