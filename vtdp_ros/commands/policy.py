@@ -36,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--episodes", type=int, default=30)
     ev.add_argument("--seed", type=int, default=1000, help="scene seed of episode 0 (episode i: seed + i)")
     ev.add_argument("--max-steps", type=int, default=None, help="control steps per episode (default: task's)")
-    ev.add_argument("--threads", type=int, default=2, help="torch threads")
+    ev.add_argument("--threads", type=int, default=2, help="torch threads (per worker)")
+    ev.add_argument("--workers", type=int, default=1, help="processes sharing the episodes (same results)")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=_eval)
 
@@ -69,7 +70,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
-                       args.threads)
+                       args.threads, args.workers)
     if args.json:
         print(json.dumps(figures))
     else:

@@ -114,34 +114,61 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
             "protective_stop": stop, "predict_s": predict_s, "safety_flags": dict(flags)}
 
 
-def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
-             threads: int = 2) -> dict[str, Any]:
-    """The eval JSON of ``vtdp policy eval``."""
-    from sim_bridge.world import SimWorld
-    from vtdp_ros.datagen.recording import load_datagen_config
-    from vtdp_ros.graph.cell import SimCellCore
-    from vtdp_ros.graph.config import load_safety
+def _load_checked(method: str, checkpoint: Path) -> Any:
     from vtdp_ros.policy.checkpoint import load_policy
     from vtdp_ros.policy.policy import model_method
 
-    overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
-    if overlap:
-        raise ValueError(f"--seed {seed}: evaluation seeds {overlap[0]}..{overlap[-1]} overlap the demo seeds "
-                         f"{DEMO_SEEDS.start}..{DEMO_SEEDS.stop - 1}; use --seed >= {DEMO_SEEDS.stop}")
-    torch.set_num_threads(threads)
     policy = load_policy(checkpoint)
     if model_method(method) != policy.config.method:
         raise ValueError(f"--method {method} needs a {model_method(method)} checkpoint; {checkpoint} is "
                          f"{policy.config.method}")
+    return policy
+
+
+def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
+                   threads: int) -> list[dict[str, Any]]:
+    """Per-episode results of the given scene seeds (one world; the sampling noise is seeded per episode, so
+    an episode's result does not depend on how the seeds are split among workers)."""
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.datagen.recording import load_datagen_config
+    from vtdp_ros.graph.cell import SimCellCore
+    from vtdp_ros.graph.config import load_safety
+
+    torch.set_num_threads(threads)
+    policy = _load_checked(method, checkpoint)
     datagen = load_datagen_config()
-    generator = torch.Generator().manual_seed(seed)
     results = []
-    with SimWorld(seed=seed) as world:
+    with SimWorld(seed=seeds[0]) as world:
         core = SimCellCore(world, load_safety(), "lockstep")
-        for i in range(episodes):
-            results.append(run_episode(world, core, policy, datagen.merger, task, seed + i, max_steps,
-                                       datagen.contact_threshold_n, generator))
-    return summarize(task, method, results)
+        for seed in seeds:
+            results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
+                                       datagen.contact_threshold_n, torch.Generator().manual_seed(seed)))
+    return results
+
+
+def _worker(args: tuple) -> list[dict[str, Any]]:
+    return evaluate_seeds(*args)
+
+
+def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
+             threads: int = 2, workers: int = 1) -> dict[str, Any]:
+    """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks)."""
+    overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
+    if overlap:
+        raise ValueError(f"--seed {seed}: evaluation seeds {overlap[0]}..{overlap[-1]} overlap the demo seeds "
+                         f"{DEMO_SEEDS.start}..{DEMO_SEEDS.stop - 1}; use --seed >= {DEMO_SEEDS.stop}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    _load_checked(method, checkpoint)  # fail before starting anything
+    seeds = list(range(seed, seed + episodes))
+    if workers == 1:
+        return summarize(task, method, evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads))
+    import multiprocessing
+
+    blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
+    with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
+        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads) for b in blocks])
+    return summarize(task, method, [r for part in parts for r in part])
 
 
 def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str, Any]:
