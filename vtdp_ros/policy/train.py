@@ -90,6 +90,10 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
     out_dir.mkdir(parents=True, exist_ok=True)
     train_sampler, val_sampler, replay = make_samplers(config, data)
     shapes = {k: list(v.shape[1:]) for k, v in replay.data.items()}
+    size = config.encoder.image_size
+    if "img" in shapes and shapes["img"][:2] != [size, size]:
+        raise ValueError(f"{data}: data/img is {shapes['img'][0]}x{shapes['img'][1]}, the config's "
+                         f"encoder.image_size is {size} (record with recording.policy_rgb_size_px: {size})")
     latest = out_dir / "latest.safetensors"
     resume_path = latest.with_suffix(".resume.pt")
     steps_per_epoch = math.ceil(len(train_sampler) / run.batch_size)
