@@ -11,6 +11,7 @@ from vtdp_ros.skills.train import train_skill
 SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
 EVAL_KEYS = {"skill", "variant", "episodes", "success_rate", "mean_contact_force_n", "p95_contact_force_n",
              "max_contact_force_n"}
+NEW_EVAL_KEYS = {"mean_hand_force_n", "max_hand_force_n", "protective_stops", "action_dims", "success_by_family"}
 
 
 @pytest.mark.parametrize("skill", SKILLS)
@@ -25,10 +26,15 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     # Resume continues from the saved step count.
     train_skill(skill, steps=260, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
     assert load_policy(skill, True, tmp_path).num_timesteps == 260
+    # Evaluating prints only; eval.json is written with save=True (`vtdp skills eval --save`).
     figures = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False)
-    assert set(figures) >= EVAL_KEYS and figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
-    assert figures["variant"] == "force_penalty"
-    assert (run / "eval.json").is_file()
+    assert set(figures) >= EVAL_KEYS | NEW_EVAL_KEYS and figures["episodes"] == 2
+    assert 0.0 <= figures["success_rate"] <= 1.0 and figures["variant"] == "force_penalty"
+    assert figures["action_dims"] == len(figures["action_axes"]) and 0 <= figures["protective_stops"] <= 2
+    assert set(figures["success_by_family"]) == {"handle" if skill == "horizontal_pull" else "block"}
+    assert not (run / "eval.json").exists()
+    saved = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False, save=True)
+    assert json.loads((run / "eval.json").read_text()) == saved
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
@@ -51,8 +57,11 @@ def test_report_writes_table_box_plots_and_curves(tmp_path):
     for force_penalty in (True, False):
         train_skill("grasp", steps=150, force_penalty=force_penalty, models_dir=models, progress_bar=False,
                     sac_overrides={"learning_starts": 100, "batch_size": 32})
-        evaluate_skill("grasp", force_penalty=force_penalty, episodes=2, models_dir=models, progress_bar=False)
+        evaluate_skill("grasp", force_penalty=force_penalty, episodes=2, models_dir=models, progress_bar=False,
+                       save=True)
     table, boxes, curves = write_report(tmp_path / "report", models_dir=models, episodes=2)
     text = table.read_text()
-    assert "| grasp | force_penalty | 2 |" in text and "| grasp | no_force_penalty | 2 |" in text
+    # The report states each skill's action dims (grasp: 5 of the paper's 7-D command).
+    assert "| grasp | force_penalty | 5 (ax, ay, az, arz, ac) | 2 |" in text
+    assert "| grasp | no_force_penalty | 5 (ax, ay, az, arz, ac) | 2 |" in text
     assert boxes.stat().st_size > 10_000 and curves.stat().st_size > 10_000
