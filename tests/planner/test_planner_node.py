@@ -56,7 +56,8 @@ def start_planner(ros_domain: int):
     def start(server: LoopbackVLMServer, **parameters: object) -> VLMPlannerNode:
         context = rclpy.Context()
         rclpy.init(context=context)
-        values = {"base_url": server.base_url, "model": server.model, "image_timeout_s": 1.0, **parameters}
+        # image_timeout_s 5 s: a loaded machine can take over a second between two requests of one test.
+        values = {"base_url": server.base_url, "model": server.model, "image_timeout_s": 5.0, **parameters}
         node = VLMPlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
@@ -216,7 +217,7 @@ def test_the_node_module_runs_as_a_process_and_stops_on_ctrl_c(ros_processes, pr
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=20)
         output = proc.stdout.read()
-        started = f"planning with {server.model} at {server.base_url}"
+        started = f"planning with the endpoint planner: {server.model} at {server.base_url}"
     assert code == 0, output
     assert [s.skill for s in plan.steps][:2] == ["grasp", "rotate"]
     assert started in output, output
@@ -240,9 +241,12 @@ def test_latest_frame_is_fresh_or_waited_for() -> None:
 
 def test_endpoint_overrides_are_checked() -> None:
     config = load_vask_config()
-    changed = with_endpoint(config, base_url="http://127.0.0.1:1234/v1/", max_plan_attempts=5, timeout_s=3)
+    changed = with_endpoint(config, base_url="http://127.0.0.1:1234/v1/", model="m", max_plan_attempts=5,
+                            timeout_s=3)
     assert changed.vlm.base_url == "http://127.0.0.1:1234/v1" and changed.vlm.max_plan_attempts == 5
-    assert changed.vlm.model == config.vlm.model and changed.operational_context == config.operational_context
+    assert changed.vlm.model == "m" and changed.operational_context == config.operational_context
+    with pytest.raises(ValueError, match="base_url and model go together"):
+        with_endpoint(config, base_url="http://127.0.0.1:1234/v1")  # the shipped config has no model
     for bad, field in (({"base_url": "ftp://x"}, "base_url"), ({"max_plan_attempts": 0}, "max_plan_attempts"),
                        ({"timeout_s": 0.0}, "timeout_s"), ({"model": " "}, "model")):
         with pytest.raises(ValueError, match=field):

@@ -151,9 +151,14 @@ class SmolLM2Planner:
             while True:
                 if steps:
                     if len(steps) >= self.max_steps:
+                        self._append(cursor, "]}")
                         break
-                    if self._choose(cursor, ["]}", ', {"skill": "'], "step or end") == "]}":
+                    # The model's own judgment at the list boundary: the next token, "]" (end) or "," (another
+                    # step); comparing whole strings would weigh their lengths instead.
+                    if self._choose(cursor, ["]", ","], "step or end") == "]":
+                        self._append(cursor, "}")
                         break
+                    self._append(cursor, ' {"skill": "')
                 else:
                     self._append(cursor, '{"skill": "')
                 allowed = [s.id for s in self.library.values() if gripper in s.gripper_before]

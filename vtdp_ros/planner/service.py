@@ -129,11 +129,13 @@ class PlanningWorker:
         """Plan one request; publishes through the callbacks and returns the plan (None on failure)."""
         plan_id = request.request_id or uuid.uuid4().hex
         self._status(plan_id, "running", f"planning task {request.task!r}")
+        # The frame first: the scene as it is when the request is taken up (looking up the task's instruction
+        # may import the task code, which takes a while on a loaded machine).
+        frame = self.frames.fresh(self.image_timeout_s)
         try:
             instruction = task_instruction(request.task, request.instruction)
         except ValueError as error:
             return self.reject(plan_id, f"plan {plan_id}: {error}")
-        frame = self.frames.fresh(self.image_timeout_s)
         if frame is None:
             return self.reject(plan_id, f"plan {plan_id}: no camera image on {self.image_source} within "
                                         f"{self.image_timeout_s:g} s (image_timeout_s); nothing planned")
