@@ -22,6 +22,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -567,7 +568,7 @@ def message_probes() -> list[Probe]:
 def _lock_live() -> Result:
     from vtdp_ros.datagen.lock import FolderLock, FolderLocked
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(prefix="vtdp-data-probe-") as tmp:
         with FolderLock(Path(tmp), "vtdp datagen run"):
             try:
                 FolderLock(Path(tmp), "vtdp datagen run").acquire()
@@ -581,7 +582,7 @@ def _lock_live() -> Result:
 def _lock_stale() -> Result:
     from vtdp_ros.datagen.lock import FolderLock
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(prefix="vtdp-data-probe-") as tmp:
         with FolderLock(Path(tmp), "vtdp datagen run") as first:
             path = first.path
             content = json.loads(path.read_text())
@@ -599,7 +600,7 @@ def _lock_stale() -> Result:
 def _partial_junk() -> Result:
     from vtdp_ros.graph.bagging import recover_partials
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(prefix="vtdp-data-probe-") as tmp:
         out = Path(tmp)
         leftover = out / ".partial" / "OS_seed00000"
         leftover.mkdir(parents=True)
@@ -618,7 +619,7 @@ def _signal_datagen(signum: int) -> Result:
     rejected/ with a manifest entry 'interrupted'."""
     from vtdp_ros.graph.bagging import read_counts
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(prefix="vtdp-data-probe-") as tmp:
         out = Path(tmp) / "out"
         proc = subprocess.Popen([sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--episodes", "1",
                                  "--loopback", "--out", str(out)], cwd=REPO, stdout=subprocess.DEVNULL,
@@ -685,8 +686,11 @@ def all_probes(scratch: Scratch) -> list[Probe]:
 
 
 def markdown(rows: list[tuple[Probe, Result, float]], command: str) -> str:
+    temp = re.compile(re.escape(tempfile.gettempdir()) + r"/vtdp-(?:[a-z]+-)+[A-Za-z0-9_]+")
+
     def cell(text: str) -> str:
-        return text.replace("|", "\\|").replace("\n", " ")[:300]
+        # the probes' scratch folders as <tmp>: the table is the same from run to run
+        return temp.sub("<tmp>", text).replace("|", "\\|").replace("\n", " ")[:300]
 
     lines = ["# Reliability probes", "",
              "Bad input, tried as a new user would, against every config file, the `vtdp` commands, output paths",
@@ -707,7 +711,7 @@ def markdown(rows: list[tuple[Probe, Result, float]], command: str) -> str:
               f"{counts[CORRECT]}, unclear errors {counts[UNCLEAR]}, tracebacks {counts[TRACEBACK]}, "
               f"silent acceptances {counts[SILENT]}, "
               f"valid input refused {counts[REFUSED]}"
-              + (f"; {counts[PENDING]} rows not probed here" if counts[PENDING] else "") + ".", ""]
+              + (f"; {counts[PENDING]} row(s) not probed here" if counts[PENDING] else "") + ".", ""]
     return "\n".join(lines)
 
 
