@@ -122,6 +122,10 @@ def test_restrictions_change_the_plan(planner, library, config, task, instructio
     ("CP", "Put the object in the box", "box"),
     ("PB", "Put the cup on the platform", "platform"),
     ("OS", "Fly to the moon", "moon"),
+    ("OS", "Stack banana onto platform", "banana"),               # no determiner: not taken for the block
+    ("OS", "grasp banana", "banana"),
+    ("PB", "pour banana into bowl", "banana"),
+    ("CP", "open banana", "banana"),
 ])
 def test_an_unknown_object_is_named_and_never_swapped(planner, library, config, task, instruction, subject):
     with pytest.raises(UnplannableInstructionError, match=f"object '{subject}' is not in the scene of task {task}") \

@@ -46,6 +46,9 @@ DIRECTIONS = {"left": math.pi / 2, "leftwards": math.pi / 2, "leftward": math.pi
               "right": -math.pi / 2, "rightwards": -math.pi / 2, "rightward": -math.pi / 2,
               "forward": 0.0, "forwards": 0.0, "away": 0.0, "ahead": 0.0,
               "back": math.pi, "backward": math.pi, "backwards": math.pi, "toward": math.pi, "towards": math.pi}
+PRONOUNS = {"it", "them", "this", "that", "one", "everything", "all", "something", "anything", "itself"}
+FILLERS = {"up", "down", "out", "off", "of", "from", "with", "please", "just", "also", "now", "again", "too", "very",
+           "me", "you", "here", "there", "then", "first", "and", "to"}
 IN_WORDS = {"in", "into", "inside", "within"}
 ON_WORDS = {"on", "onto", "atop", "upon", "top"}
 OVER_WORDS = {"over", "above", "to", "towards", "toward"}
@@ -203,6 +206,7 @@ class Clause:
     relation: str = ""                    # in | on | over (place / move destination)
     relation_at: int = -1                 # the word index of the first destination word
     unknown: list[str] = dataclasses.field(default_factory=list)  # nouns of a negated clause not in this scene
+    verb_end: int = -1                    # the word index after the verb (when grounded by a verb)
     heading_rad: float | None = None
     distance_m: float | None = None
 
@@ -303,6 +307,7 @@ class GroundedPlanner:
                     best = key if best is None or key < best else best
         if best is not None:
             clause.subgoal, clause.how = best[2], f"verb '{best[3]}'"
+            clause.verb_end = best[0] + len(best[3].split())
         else:
             texts = [t for _, t in self._exemplars]
             # Aliases replaced by the objects' names ("the cube onto the pedestal" -> "the block onto the
@@ -336,7 +341,8 @@ class GroundedPlanner:
 
     def _ground_objects(self, clause: Clause, objects: Mapping[str, SceneObject], task: str) -> None:
         words = _words(clause.text)
-        words = [w[:-1] if w.endswith("s") and len(w) > 3 and not self._is_alias(w, objects) else w for w in words]
+        words = [w[:-1] if w.endswith("s") and len(w) > 3 and not self._is_alias(w, objects)
+                 and self._is_alias(w[:-1], objects) else w for w in words]
         aliases = sorted(((a, o.name) for o in objects.values() for a in o.aliases), key=lambda p: -len(p[0].split()))
         verbs = {w for g in self.domain.subgoals.values() for v in g.verbs for w in v.split()}
         i = 0
@@ -377,6 +383,23 @@ class GroundedPlanner:
                 i = j + 1
                 continue
             i += 1
+
+    def _check_object_slot(self, clause: Clause, objects: Mapping[str, SceneObject], task: str) -> None:
+        """Before the item is inferred ("put it on the platform"), the words after the verb must not name
+        something else ("stack banana onto platform" must not become the block)."""
+        if clause.verb_end < 0:
+            return
+        words = _words(clause.text)
+        slot = words[clause.verb_end:clause.relation_at if clause.relation_at >= 0 else len(words)]
+        known = (DETERMINERS | PRONOUNS | FILLERS | IN_WORDS | ON_WORDS | OVER_WORDS | set(DIRECTIONS)
+                 | self.domain.modifiers | self.domain.non_objects
+                 | {w for o in objects.values() for a in o.aliases for w in a.split()}
+                 | {w for g in self.domain.subgoals.values() for v in g.verbs for w in v.split()})
+        unknown = [w for w in slot if w not in known and not w.endswith("ly") and not w[0].isdigit()]
+        if unknown:
+            raise UnplannableInstructionError(
+                f"object '{unknown[0]}' is not in the scene of task {task}; its objects are {', '.join(objects)}. "
+                "Nothing planned (no other object is substituted).", unknown[0])
 
     def _is_alias(self, word: str, objects: Mapping[str, SceneObject]) -> bool:
         return any(word in a.split() for o in objects.values() for a in o.aliases)
@@ -428,8 +451,11 @@ class GroundedPlanner:
             facts: set[str] = set()
             item = next((o.name for o in mentioned if o.kind in ("free", "vessel")), None)
             if subgoal in ("place", "push", "pick", "move", "release") and item is None and not clause.negated:
+                self._check_object_slot(clause, objects, task)
                 item = last_free or (free[0] if len(free) == 1 else None)
             if subgoal == "pour":
+                if not clause.negated and not any(o.kind in ("vessel", "content") for o in mentioned):
+                    self._check_object_slot(clause, objects, task)
                 vessel = next((o for o in objects.values() if o.kind == "vessel"), None)
                 target = next((o.name for o in mentioned if o.kind == "receptacle"), None) or next(
                     (o.name for o in objects.values() if o.kind == "receptacle"), None)
@@ -448,6 +474,7 @@ class GroundedPlanner:
                 target = next((o for o in mentioned if o.kind == "container"), None) or next(
                     (objects[o.opens] for o in mentioned if o.kind == "handle"), None)
                 if target is None and not mentioned and not clause.negated:
+                    self._check_object_slot(clause, objects, task)
                     containers = [o for o in objects.values() if o.kind == "container"]
                     target = containers[0] if len(containers) == 1 else None
                 if target is None or not target.opened_by:
