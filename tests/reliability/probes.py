@@ -738,7 +738,7 @@ def main(argv: list[str] | None = None) -> int:
         scratch.close()
     args.out.write_text(markdown(rows, "python tests/reliability/probes.py"))
     bad = [p.name for p, r, _ in rows if r.outcome in (TRACEBACK, SILENT, REFUSED, UNCLEAR)]
-    print(f"wrote {args.out}: {len(rows)} rows, {len(bad)} tracebacks / silent acceptances", file=sys.stderr)
+    print(f"wrote {args.out}: {len(rows)} rows, {len(bad)} not a clear error or correct behaviour", file=sys.stderr)
     return 1 if bad else 0
 
 
