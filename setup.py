@@ -14,6 +14,7 @@ NODES = [
     "twin_merger_node",
     "recorder_node",
     "vlm_planner_node",
+    "policy_node",
 ]
 
 setup(

@@ -47,6 +47,9 @@ class TwinMergerNode(Node):
                 "startup_grace_s": 10.0,
                 "latest_only": True,
                 "pad_pose_by_stamp": True,
+                # lockstep: crop a camera frame around the TCP of its own stamp (waits for that pose; a
+                # frame between state stamps takes the newest earlier pose), so the merge is deterministic
+                "tcp_by_stamp": False,
             },
         )
         region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
@@ -65,6 +68,9 @@ class TwinMergerNode(Node):
         self.last_error = ""
         self.published = {"visual": 0, "tactile": 0}
         self._waiting_cloud = None
+        self.tcp_by_stamp = bool(p["tcp_by_stamp"])
+        self._tcp_poses: list[tuple[int, object]] = []  # (stamp, position): the previous and newest TCP pose
+        self._frames_for_tcp: list = []  # camera frames waiting for the TCP pose of their stamp
         deep = not p["latest_only"]
         self._visual_pub = publisher(self, T.POLICY_VISUAL, deep=deep)
         self._tactile_pub = publisher(self, T.POLICY_TACTILE, deep=deep)
@@ -111,11 +117,17 @@ class TwinMergerNode(Node):
     def _on_camera(self, msg) -> None:  # noqa: ANN001
         self._guard("camera_points", self._camera)(msg)
 
-    def _camera(self, msg) -> None:  # noqa: ANN001
+    def _camera(self, msg, tcp_ready: bool = False) -> None:  # noqa: ANN001
         require_frame(msg.header, T.CAMERA_DEPTH_FRAME)
         xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
         self.watchdog.feed("camera", self._now_s())
         stamp = time_to_ns(msg.header.stamp)
+        if self.tcp_by_stamp and not tcp_ready:
+            newest = self._tcp_poses[-1][0] if self._tcp_poses else None
+            if newest != stamp:
+                self._frames_for_tcp.append(msg)  # its TCP pose is still to come
+                return
+            self.core.set_tcp(self._tcp_poses[-1][1])
         cloud = self.core.visual(xyz, seed=stamp % (2**32))
         self._waiting_cloud = msg if cloud is None else None  # no extrinsic yet: redo when it arrives
         if cloud is not None:
@@ -130,8 +142,24 @@ class TwinMergerNode(Node):
 
     def _on_tcp(self, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
-        self.core.set_tcp(geometry.msg_to_pose(msg)[0])
+        position = geometry.msg_to_pose(msg)[0]
+        self.core.set_tcp(position)
         self.watchdog.feed("tcp", self._now_s())
+        if self.tcp_by_stamp:
+            stamp = time_to_ns(msg.header.stamp)
+            self._tcp_poses = [*self._tcp_poses[-1:], (stamp, position)]
+            frames, self._frames_for_tcp = self._frames_for_tcp, []
+            for frame in frames:
+                frame_stamp = time_to_ns(frame.header.stamp)
+                if frame_stamp == stamp:
+                    self._guard("camera_points", lambda m: self._camera(m, tcp_ready=True))(frame)
+                elif frame_stamp < stamp and len(self._tcp_poses) == 2 and self._tcp_poses[0][0] < frame_stamp:
+                    self.core.set_tcp(self._tcp_poses[0][1])  # between two state stamps: the earlier pose
+                    self._guard("camera_points", lambda m: self._camera(m, tcp_ready=True))(frame)
+                    self.core.set_tcp(position)
+                elif frame_stamp > stamp:
+                    self._frames_for_tcp.append(frame)
+                # else: a frame older than both known poses (a reset restarted sim time): dropped
 
     def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)

@@ -1,0 +1,251 @@
+"""The graph path of ``vtdp policy eval --via graph``: policy_node drives the lockstep sim graph over DDS.
+
+Processes: this one runs the sim cell's nodes (sim_robot + sim_tactile + sim_depth_camera over one SimWorld,
+exactly as sim_cell_node composes them) and judges each episode from the task's privileged state, the same
+way vtdp_ros.eval.closed_loop does; twin_merger_node and policy_node run as their own processes with the
+parameters of config/graphs/sim_policy.yaml. Episodes are reset through the sim_robot parameters and
+/sim/reset (CellClient.reset). Only the policy's commands move the robot: a command is executed when it is
+stamped with the newest observation's stamp (policy_node stamps each command with the observation it
+answers), so a late command can never leak into the next episode, and nothing runs once an episode is over.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from vtdp_ros.eval.closed_loop import DEMO_SEEDS, summarize
+
+GRAPH = "config/graphs/sim_policy.yaml"
+IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
+
+
+def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
+                   threads: int = 1, graph: str = GRAPH, step_timeout_s: float = 60.0,
+                   trace: bool = False) -> dict[str, Any]:
+    """The eval JSON of ``vtdp policy eval --via graph`` (plus ``via``, ``steps_per_s``; ``trace``: per-step
+    actions and TCP positions under ``episodes_trace``)."""
+    from vtdp_ros.graph.config import load_graph, ros_params_yaml
+    from vtdp_ros.graph.ros_env import configure_ros_env
+    from vtdp_ros.graph.supervisor import Supervisor
+    from vtdp_ros.policy.checkpoint import load_policy
+    from vtdp_ros.policy.policy import model_method
+
+    overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
+    if overlap:
+        raise ValueError(f"--seed {seed}: evaluation seeds {overlap[0]}..{overlap[-1]} overlap the demo seeds "
+                         f"{DEMO_SEEDS.start}..{DEMO_SEEDS.stop - 1}; use --seed >= {DEMO_SEEDS.stop}")
+    policy = load_policy(checkpoint)  # a bad checkpoint fails here, before any process starts
+    if model_method(method) != policy.config.method:
+        raise ValueError(f"--method {method} needs a {model_method(method)} checkpoint; {checkpoint} is "
+                         f"{policy.config.method}")
+    config = load_graph(graph)
+    configure_ros_env(config.ros_env)
+    parameters = {node: dict(values) for node, values in config.parameters.items() if node != "launcher"}
+    parameters.setdefault("policy", {}).update(checkpoint=str(Path(checkpoint).resolve()), threads=int(threads),
+                                               seed=int(seed))
+    with tempfile.TemporaryDirectory(prefix="vtdp_graph_eval_") as folder:
+        params_file = Path(folder) / "params.yaml"
+        params_file.write_text(ros_params_yaml(parameters))
+        supervisor = Supervisor()
+        try:
+            for process in config.processes:
+                if process.name not in IN_PROCESS:
+                    supervisor.start(process, params_file)
+            return _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace)
+        finally:
+            supervisor.shutdown(config.shutdown_grace_s)
+
+
+def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None, params_file: Path,
+         supervisor: Any, step_timeout_s: float, trace: bool) -> dict[str, Any]:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.datagen.recording import load_datagen_config
+
+    # the default context: the sim nodes (SimRobotNode & co.) are created in it; the params file reaches them
+    if rclpy.ok():
+        raise RuntimeError("graph evaluation needs rclpy's default context, and it is already initialised")
+    rclpy.init(args=["vtdp_policy_eval", "--ros-args", "--params-file", str(params_file)])
+    context = rclpy.get_default_context()
+    executor = SingleThreadedExecutor()
+    nodes: list[Any] = []
+    try:
+        with SimWorld(seed=seed) as world:
+            robot, nodes, client, diag = _build(world, context, executor, load_datagen_config().contact_threshold_n)
+            _wait_ready(robot, client, diag, supervisor, executor)
+            results, started, steps = [], time.perf_counter(), 0
+            for i in range(episodes):
+                robot.begin(max_steps or None, trace)
+                client.reset(task, seed + i)
+                _spin_episode(robot, supervisor, executor, step_timeout_s)
+                results.append(robot.result(seed + i))
+                steps += results[-1]["steps"]
+            wall_s = time.perf_counter() - started
+            hz = _policy_inference_hz(diag, executor)
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+    figures = summarize(task, method, results)
+    figures.update(inference_hz=hz, via="graph", steps_per_s=round(steps / wall_s, 2) if wall_s > 0 else None,
+                   dropped_commands=robot.dropped)
+    if trace:
+        figures["episodes_trace"] = [{"seed": r["seed"], "actions": r["actions"], "tcp_m": r["tcp_m"]}
+                                     for r in results]
+    return figures
+
+
+def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) -> tuple:
+    """The sim cell's nodes (as sim_cell_node.build, with the judging robot), a CellClient and a diagnostics
+    listener, all in one executor."""
+    import numpy as np
+    from rclpy.node import Node
+
+    from msgs_py import topics as T
+    from msgs_py.stamps import time_to_ns
+    from sim_bridge.contacts import ForceStatistics
+    from vtdp_ros.nodes.cell_client import CellClient
+    from vtdp_ros.nodes.sim_depth_camera_node import SimDepthCameraNode
+    from vtdp_ros.nodes.sim_robot_node import SimRobotNode
+    from vtdp_ros.nodes.sim_tactile_node import SimTactileNode
+
+    class JudgedRobot(SimRobotNode):
+        """sim_robot that executes only the answer to its newest observation and judges the episode."""
+
+        def __init__(self) -> None:
+            super().__init__(world)
+            self.episode: dict[str, Any] | None = None
+            self.dropped = 0
+            self._report: Any = None
+
+        def begin(self, max_steps: int | None, keep_trace: bool) -> None:
+            self.episode = {"max_steps": max_steps, "steps": 0, "done": False, "success": False, "stop": None,
+                            "forces": [], "hand": ForceStatistics(), "flags": collections.Counter(),
+                            "trace": keep_trace, "actions": [], "tcp_m": []}
+
+        def _on_twist(self, msg) -> None:  # noqa: ANN001
+            ep = self.episode
+            if ep is None or ep["done"] or time_to_ns(msg.header.stamp) != self.stamp_ns():
+                self.dropped += 1  # not the answer to the newest observation, or the episode is over
+                return
+            # the pads' forces of the observation this command answers (closed_loop: per observation)
+            ep["forces"] += [float(r.normal_force_n) for r in self.core.tactile()
+                             if float(r.normal_force_n) > contact_threshold_n]
+            super()._on_twist(msg)
+            ep["steps"] += 1
+            ep["max_steps"] = ep["max_steps"] or int(world.task.max_steps)
+            ep["hand"].add(world.last_contacts)
+            if self._report is not None:
+                ep["flags"].update(f for f in self._report.flags if not f.startswith("clipped_"))
+                if ep["trace"]:
+                    ep["actions"].append(np.asarray(self._report.requested, float).tolist())
+            if ep["trace"]:
+                ep["tcp_m"].append(np.asarray(world.robot.tcp_pose()[0], float).tolist())
+            if world.protective_stop_event is not None:
+                ep["stop"], ep["done"] = world.protective_stop_event.to_dict(), True
+            elif world.task.success():
+                ep["success"], ep["done"] = True, True
+            elif ep["steps"] >= ep["max_steps"]:
+                ep["done"] = True
+
+        def _after_step(self, report, force: bool = False) -> None:  # noqa: ANN001
+            self._report = report
+            super()._after_step(report, force)
+
+        def result(self, seed: int) -> dict[str, Any]:
+            ep = self.episode
+            assert ep is not None
+            return {"seed": seed, "success": ep["success"], "steps": ep["steps"], "contact_forces_n": ep["forces"],
+                    "hand_step_means_n": list(ep["hand"].contact_step_means_n),
+                    "max_hand_force_n": ep["hand"].max_hand_force_n, "protective_stop": ep["stop"],
+                    "predict_s": [], "safety_flags": dict(ep["flags"]), "actions": ep["actions"],
+                    "tcp_m": ep["tcp_m"]}
+
+    robot = JudgedRobot()
+    nodes = [robot, SimTactileNode(robot), SimDepthCameraNode(robot)]
+    driver = Node("policy_eval", context=context)
+    nodes.append(driver)
+    for node in nodes:
+        executor.add_node(node)
+    client = CellClient(driver, executor, robot.core.control_dt_s, robot.core.tcp_offset_m)
+    diag: dict[str, Any] = {"values": {}}
+
+    def on_diagnostics(msg) -> None:  # noqa: ANN001
+        for status in msg.status:
+            if status.hardware_id == "policy":
+                diag["values"] = {kv.key: kv.value for kv in status.values}
+
+    from vtdp_ros.nodes.common import subscription
+
+    diag["sub"] = subscription(driver, T.DIAGNOSTICS, on_diagnostics)
+    diag["visual"] = driver.create_subscription(T.POLICY_VISUAL.msg_class, T.POLICY_VISUAL.name, lambda m: None, 1,
+                                                raw=True)  # only to see the merger's publisher
+    return robot, nodes, client, diag
+
+
+def _check_alive(supervisor: Any) -> None:
+    dead = [c for c in supervisor.children if c.proc.poll() is not None]
+    if dead:
+        raise RuntimeError("graph process died: " + ", ".join(f"{c.config.name} (exit {c.proc.returncode})"
+                                                              for c in dead))
+
+
+def _wait_ready(robot: Any, client: Any, diag: dict[str, Any], supervisor: Any, executor: Any,
+                timeout_s: float = 90.0) -> None:
+    """Until the policy commands the robot, hears its state and events, and the merger is up."""
+    from msgs_py import topics as T
+
+    deadline = time.monotonic() + timeout_s
+    node = client.node
+    pads = [T.pad_topics(side) for side in T.PAD_SIDES]
+    # topic -> subscribers it needs: merger (camera, pads, TCP), policy (state, wrenches, clouds, events), us
+    needs = {T.CAMERA_POINTS.name: 1, T.TCP_POSE.name: 3, T.GRIPPER_STATE.name: 2, T.POLICY_VISUAL.name: 2,
+             T.POLICY_TACTILE.name: 1, T.EPISODE_EVENTS.name: 1}
+    for pad in pads:
+        needs.update({pad.points.name: 1, pad.pose.name: 1, pad.contact.name: 2})
+
+    def ready() -> bool:
+        return (node.count_publishers(T.TWIST_CMD.name) >= 2 and node.count_publishers(T.POLICY_VISUAL.name) >= 1
+                and all(node.count_subscribers(topic) >= n for topic, n in needs.items()) and bool(diag["values"]))
+
+    while not ready():
+        _check_alive(supervisor)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"graph not ready after {timeout_s:.0f} s (policy_node or twin_merger missing)")
+        executor.spin_once(timeout_sec=0.05)
+    end = time.monotonic() + 1.0  # discovery is seen on one side first: a moment for the others
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def _spin_episode(robot: Any, supervisor: Any, executor: Any, step_timeout_s: float) -> None:
+    last_steps, last_change = -1, time.monotonic()
+    while not robot.episode["done"]:
+        executor.spin_once(timeout_sec=0.05)
+        if robot.episode["steps"] != last_steps:
+            last_steps, last_change = robot.episode["steps"], time.monotonic()
+        elif time.monotonic() - last_change > step_timeout_s:
+            _check_alive(supervisor)
+            raise TimeoutError(f"no policy command for {step_timeout_s:.0f} s after step {last_steps}")
+
+
+def _policy_inference_hz(diag: dict[str, Any], executor: Any, wait_s: float = 1.5) -> float | None:
+    """predictions / seconds spent predicting, as policy_node measures and reports them on /diagnostics."""
+    end = time.monotonic() + wait_s  # its diagnostics period is 0.5 s: take a report from after the last step
+    diag["values"] = {}
+    while time.monotonic() < end and not diag["values"]:
+        executor.spin_once(timeout_sec=0.05)
+    value = diag["values"].get("inference_hz")
+    return round(float(value), 2) if value not in (None, "none") else None
+
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

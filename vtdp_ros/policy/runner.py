@@ -1,0 +1,156 @@
+"""ROS-free core of policy_node: observation assembly by stamp, observation history, action chunking, the
+absolute gripper target, and observation staleness.
+
+The in-process closed loop (vtdp_ros.eval.closed_loop.run_episode) and policy_node act the same way: the first
+observation of an episode fills the whole history (edge padding, as the sampler pads an episode's first
+window); a chunk of ``n_action_steps`` actions is predicted when the queue is empty and executed one per
+control step; the sampling noise comes from a generator seeded with the episode's scene seed.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from msgs_py import topics as T
+from vtdp_ros.policy.dataset import state_vector
+
+# The parts of one observation set; each arrives on its own topic with the step's stamp.
+PARTS = ("tcp_pose", "gripper", *(f"wrench_{side}" for side in T.PAD_SIDES), "point_cloud", "tactile_point_cloud")
+
+
+class PolicyRunner:
+    """History of the last ``n_obs_steps`` observations and the queue of actions still to execute."""
+
+    def __init__(self, policy: Any, n_action_steps: int | None = None) -> None:
+        self.policy = policy
+        config = policy.config
+        self.n_obs_steps = int(config.n_obs_steps)
+        steps = int(n_action_steps or config.n_action_steps)
+        if not 1 <= steps <= int(config.n_pred_actions):
+            raise ValueError(f"n_action_steps must be 1..{config.n_pred_actions} (the checkpoint's predicted "
+                             f"actions), got {steps}")
+        self.n_action_steps = steps
+        self.obs_keys = tuple(config.obs_keys)
+        self.device = next(policy.parameters()).device
+        self.history: collections.deque = collections.deque(maxlen=self.n_obs_steps)
+        self.queue: list[np.ndarray] = []
+        self.generator = torch.Generator()
+        self.predict_s: list[float] = []
+
+    def reset(self, generator_seed: int) -> None:
+        """A new episode: empty history and queue, sampling noise seeded with the episode's seed."""
+        self.history.clear()
+        self.queue = []
+        self.generator = torch.Generator().manual_seed(int(generator_seed))
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The (7,) action of this control step for the newest observation."""
+        missing = [k for k in self.obs_keys if k not in obs]
+        if missing:
+            raise ValueError(f"observation lacks {missing} (the policy reads {list(self.obs_keys)})")
+        if not self.history:  # edge padding, as the sampler pads an episode's first window
+            self.history.extend([obs] * self.n_obs_steps)
+        else:
+            self.history.append(obs)
+        if not self.queue:
+            batch = {k: torch.from_numpy(np.stack([h[k] for h in self.history])[None]).to(self.device)
+                     for k in self.obs_keys}
+            started = time.perf_counter()
+            out = self.policy.predict_action(batch, self.generator)
+            self.predict_s.append(time.perf_counter() - started)
+            key = "action" if self.n_action_steps == self.policy.config.n_action_steps else "chunk"
+            self.queue = list(out[key][0, : self.n_action_steps].cpu().numpy())
+        return np.asarray(self.queue.pop(0), np.float64)
+
+
+@dataclass
+class GripperTarget:
+    """The absolute gripper width target the policy's relative ``ac`` commands integrate to.
+
+    The gripper topic takes an absolute width, the policy outputs a relative one. The target is tracked as the
+    robot tracks it (sim_bridge.robot: the safety filter's speed bound, the per-step bound, the width range),
+    starting from the open gripper at reset, so the width the robot is asked for is the same as in-process.
+    Not mirrored: the contact-limit filter removing closing above the pad force limit, and a protective stop.
+    """
+
+    initial_m: float
+    width_min_m: float
+    width_max_m: float
+    max_delta_m: float
+    target_m: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.target_m = float(self.initial_m)
+
+    def reset(self) -> None:
+        self.target_m = float(self.initial_m)
+
+    def command(self, ac_m: float) -> float:
+        """Absolute width (m) to send for a relative step ``ac_m``; the tracked target becomes what executes."""
+        requested = float(self.target_m + ac_m)
+        executed = float(np.clip(requested - self.target_m, -self.max_delta_m, self.max_delta_m))
+        new_width = float(np.clip(self.target_m + executed, self.width_min_m, self.width_max_m))
+        if abs((new_width - self.target_m) - executed) > 1e-12:  # as SimRobot.clip_action reports it
+            executed = new_width - self.target_m
+        self.target_m += executed
+        return requested
+
+    @classmethod
+    def from_config(cls) -> GripperTarget:
+        from vtdp_ros.graph.config import load_safety
+        from vtdp_ros.policy.dataset import robot_limits
+
+        limits = robot_limits()
+        delta = min(limits["max_gripper_delta_m"], load_safety().max_gripper_speed_m_s * limits["control_dt_s"])
+        return cls(limits["initial_target_m"], limits["width_min_m"], limits["width_max_m"], delta)
+
+
+class ObservationAssembler:
+    """Collects the parts of observation sets by stamp; an observation is complete when every part of one
+    stamp is in. Parts of older stamps are dropped once a newer set completes."""
+
+    def __init__(self, max_pending: int = 32) -> None:
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.newest: dict[str, int] = {}  # part -> stamp of its newest message (staleness)
+        self.max_pending = max_pending
+
+    def add(self, part: str, stamp_ns: int, value: Any) -> tuple[int, dict[str, np.ndarray]] | None:
+        """Store a part; returns (stamp, observation) when this completes the set of ``stamp_ns``."""
+        if part not in PARTS:
+            raise ValueError(f"unknown observation part {part!r}; known: {PARTS}")
+        self.newest[part] = int(stamp_ns)
+        entry = self.pending.setdefault(int(stamp_ns), {})
+        entry[part] = value
+        while len(self.pending) > self.max_pending:
+            self.pending.pop(min(self.pending))
+        if len(entry) < len(PARTS):
+            return None
+        for stamp in [s for s in self.pending if s <= stamp_ns]:
+            del self.pending[stamp]
+        return int(stamp_ns), observation_from_parts(entry)
+
+    def clear(self) -> None:
+        self.pending.clear()
+        self.newest.clear()
+
+
+def observation_from_parts(parts: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The policy observation (dataset layout) from one stamp's parts: tcp_pose = (position, quat_xyzw),
+    gripper = width (m), wrench_<side> = (6,) pad-frame wrench, clouds (N, 3) in base."""
+    position, quat = parts["tcp_pose"]
+    wrenches = {side: np.asarray(parts[f"wrench_{side}"], float) for side in T.PAD_SIDES}
+    return {"point_cloud": np.asarray(parts["point_cloud"], np.float32),
+            "tactile_point_cloud": np.asarray(parts["tactile_point_cloud"], np.float32),
+            "state": state_vector(position, quat, float(parts["gripper"]), wrenches)}
+
+
+def stale_parts(newest_ns: dict[str, int], now_ns: int, stale_observation_ms: float) -> list[str]:
+    """Parts missing, or whose newest message is older than ``stale_observation_ms`` at ``now_ns``."""
+    limit_ns = int(stale_observation_ms * 1e6)
+    return [p for p in PARTS if p not in newest_ns or now_ns - newest_ns[p] > limit_ns]
