@@ -38,6 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--max-steps", type=int, default=None, help="control steps per episode (default: task's)")
     ev.add_argument("--threads", type=int, default=2, help="torch threads (per worker)")
     ev.add_argument("--workers", type=int, default=1, help="processes sharing the episodes (same results)")
+    ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
+                    help="inprocess: fast path in this process; graph: policy_node drives the lockstep sim graph "
+                         "(config/graphs/sim_policy.yaml) over DDS")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=_eval)
 
@@ -69,8 +72,16 @@ def _eval(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
-                       args.threads, args.workers)
+    if getattr(args, "via", "inprocess") == "graph":
+        from vtdp_ros.eval.graph_eval import evaluate_graph
+
+        if args.workers != 1:
+            raise ValueError("--via graph runs one graph: --workers must be 1")
+        figures = evaluate_graph(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
+                                 args.threads)
+    else:
+        figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
+                           args.threads, args.workers)
     if args.json:
         print(json.dumps(figures))
     else:
