@@ -1,0 +1,220 @@
+"""policy_node and the graph path of `vtdp policy eval`: one seeded episode through the lockstep sim graph
+(config/graphs/sim_policy.yaml, real DDS, twin_merger and policy_node as processes) matches the in-process
+fast path step for step; stale observations stop motion; a bad checkpoint is one error line and exit 2.
+Also the ROS-free runner core (vtdp_ros.policy.runner).
+
+The checkpoint is a tiny VT-DP trained here for one epoch on a tiny zarr (actions in a realistic range).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graph.harness import REPO, Probe
+from msgs_py import geometry, pointcloud2
+from msgs_py import topics as T
+from vtdp_ros.policy.config import EncoderConfig, PolicyConfig, TrainConfig, TransformerConfig
+from vtdp_ros.policy.dataset import STATE_DIM, Episode, write_zarr
+from vtdp_ros.policy.runner import PARTS, GripperTarget, ObservationAssembler, stale_parts
+
+TINY = PolicyConfig(
+    encoder=EncoderConfig(point_mlp=(16, 32), point_out=16, tactile_mlp=(16, 32), tactile_out=16, state_mlp=(16,),
+                          state_out=16, image_channels=(8, 16), image_out=16, image_size=32),
+    transformer=TransformerConfig(n_emb=32, n_heads=2, n_cond_layers=1, n_layers=1, ffn_mult=2, dropout=0.0),
+    train=TrainConfig(batch_size=8, lr=2e-3, epochs=1, warmup_steps=5, val_ratio=0.25, checkpoint_every_epochs=1,
+                      num_threads=1))
+SEED = 1000  # above the demo seeds
+STEPS = 10  # 5 chunks of 2 actions
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from vtdp_ros.policy.train import train
+
+    folder = tmp_path_factory.mktemp("policy")
+    rng = np.random.default_rng(0)
+    episodes = []
+    for e in range(4):
+        steps = 30
+        state = rng.uniform(-0.1, 0.1, (steps, STATE_DIM)).astype(np.float32)
+        state[:, :3] += np.array([0.45, 0.0, 0.25], np.float32)  # near the home TCP
+        action = np.concatenate([rng.uniform(-0.004, 0.004, (steps, 3)), rng.uniform(-0.02, 0.02, (steps, 3)),
+                                 rng.uniform(-0.002, 0.002, (steps, 1))], axis=1).astype(np.float32)
+        cloud = rng.uniform([0.2, -0.3, 0.0], [0.8, 0.3, 0.4], (steps, 256, 3)).astype(np.float32)
+        episodes.append(Episode(f"e{e}", e, "stack", cloud, cloud[:, :128].copy(), state, action, ["grasp"] * steps))
+    write_zarr(episodes, folder / "tiny.zarr")
+    train(TINY, folder / "tiny.zarr", folder / "run", epochs=1, progress=False, log=lambda *_: None)
+    return folder / "run" / "policy.safetensors"
+
+
+# ---- the ROS-free core -----------------------------------------------------------------------------
+def test_gripper_target_tracks_the_robots_target() -> None:
+    """The absolute width the node sends integrates ac exactly as the robot does (bounds, width range)."""
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.eval.closed_loop import command
+    from vtdp_ros.graph.cell import SimCellCore
+    from vtdp_ros.graph.config import load_safety
+
+    tracker = GripperTarget.from_config()
+    rng = np.random.default_rng(3)
+    with SimWorld(seed=0) as world:
+        core = SimCellCore(world, load_safety(), "lockstep")
+        core.reset(None, 0)
+        for ac in np.concatenate([rng.uniform(-0.012, 0.004, 25), [0.01] * 15]):  # clipped steps and both ends
+            tracker.command(float(ac))
+            command(core, np.array([0, 0, 0, 0, 0, 0, ac]))
+            assert tracker.target_m == pytest.approx(world.robot.target_gripper_width_m(), abs=1e-12)
+
+
+def test_assembler_completes_by_stamp_and_staleness() -> None:
+    assembler = ObservationAssembler()
+    parts = {"tcp_pose": (np.array([0.4, 0.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0])), "gripper": 0.08,
+             "wrench_left": np.zeros(6), "wrench_right": np.ones(6), "point_cloud": np.zeros((256, 3)),
+             "tactile_point_cloud": np.zeros((128, 3))}
+    for part in PARTS[:-1]:
+        assert assembler.add(part, 5, parts[part]) is None
+        assert assembler.add(part, 7, parts[part]) is None  # a newer stamp in between does not mix in
+    stamp, obs = assembler.add("tactile_point_cloud", 5, parts["tactile_point_cloud"])
+    assert stamp == 5 and obs["state"].shape == (STATE_DIM,) and obs["state"][-6:].tolist() == [1.0] * 6
+    assert 5 not in assembler.pending and 7 in assembler.pending
+    assert stale_parts(assembler.newest, now_ns=7 + 10**8, stale_observation_ms=200) == []
+    assert stale_parts(assembler.newest, now_ns=7 + 3 * 10**8, stale_observation_ms=200) == list(PARTS)
+    with pytest.raises(ValueError, match="unknown observation part"):
+        assembler.add("rgb", 1, None)
+
+
+# ---- the graph path == the in-process fast path --------------------------------------------------------
+def test_graph_episode_matches_inprocess(checkpoint: Path, ros_domain: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Same seeded episode both ways: same steps, same commands, same TCP trajectory.
+
+    Tolerance 1e-9 (actions in m / rad, TCP in m). Both paths build the observation from the same sim state
+    (the graph's sensors are due exactly at each step's end, as the recorder samples), convert the clouds to
+    float32 at the same point (PointCloud2 is float32; the in-process observer casts to float32 too) and
+    carry poses, wrenches and twists as float64, so the measured difference is 0."""
+    import vtdp_ros.eval.closed_loop as closed_loop
+    from vtdp_ros.eval.graph_eval import evaluate_graph
+
+    started = time.monotonic()
+    graph = evaluate_graph("OS", "vtdp", checkpoint, 1, SEED, STEPS, threads=1, trace=True)
+    graph_s = time.monotonic() - started
+    trace = graph.pop("episodes_trace")[0]
+
+    recorded: dict[str, list] = {"actions": [], "tcp_m": []}
+    original = closed_loop.command
+
+    def recording_command(core, action7):  # noqa: ANN001, ANN202
+        report = original(core, action7)
+        recorded["actions"].append(np.asarray(report.requested, float))
+        recorded["tcp_m"].append(np.asarray(core.world.robot.tcp_pose()[0], float))
+        return report
+
+    monkeypatch.setattr(closed_loop, "command", recording_command)
+    inprocess = closed_loop.evaluate("OS", "vtdp", checkpoint, 1, SEED, STEPS, threads=1)
+
+    assert len(trace["actions"]) == len(recorded["actions"]) == STEPS
+    np.testing.assert_allclose(np.array(trace["actions"]), np.array(recorded["actions"]), atol=1e-9, rtol=0)
+    np.testing.assert_allclose(np.array(trace["tcp_m"]), np.array(recorded["tcp_m"]), atol=1e-9, rtol=0)
+    moved = np.linalg.norm(np.array(trace["tcp_m"])[-1] - np.array(trace["tcp_m"])[0])
+    assert moved > 1e-3, "the policy did not move the robot: the comparison would be empty"
+    assert set(inprocess) - {"inference_hz"} <= set(graph)
+    for key in ("episodes", "success_rate", "avg_success_path_length", "protective_stops", "seeds", "successes",
+                "safety_filter_flags", "avg_contact_force_n", "avg_hand_force_n", "max_hand_force_n"):
+        assert graph[key] == inprocess[key], key
+    assert graph["via"] == "graph" and graph["inference_hz"] > 0 and graph_s < 120
+
+
+# ---- stale observations, bad checkpoints ---------------------------------------------------------------
+def _node_argv(*params: str) -> list[str]:
+    argv = [sys.executable, "-m", "vtdp_ros.nodes.policy_node", "--ros-args"]
+    for item in params:
+        argv += ["-p", item]
+    return argv
+
+
+def test_stale_observation_stops_motion(checkpoint: Path, ros_processes) -> None:  # noqa: ANN001
+    """Real-time mode: fresh observations -> policy commands; the visual cloud stops -> zero twists and STALE."""
+    ros_processes.start(_node_argv(f"checkpoint:={checkpoint}", "mode:=realtime", "stale_observation_ms:=300.0",
+                                   "diagnostics_period_s:=0.2"))
+    probe = Probe("policy_stale_probe")
+    try:
+        probe.listen(T.TWIST_CMD)
+        probe.listen(T.DIAGNOSTICS)
+        pubs = {spec.name: probe.publisher(spec, wait_for_subscribers_s=60) for spec in
+                (T.TCP_POSE, T.GRIPPER_STATE, T.POLICY_VISUAL, T.POLICY_TACTILE,
+                 *(T.pad_topics(side).contact for side in T.PAD_SIDES))}
+        rng = np.random.default_rng(0)
+        visual = rng.uniform([0.2, -0.3, 0.0], [0.8, 0.3, 0.4], (256, 3)).astype(np.float32)
+
+        def publish(with_visual: bool) -> None:
+            stamp = time.time_ns()
+            pubs[T.TCP_POSE.name].publish(geometry.pose_to_msg([0.45, 0.0, 0.25], [1.0, 0, 0, 0], T.BASE_FRAME, stamp))
+            pubs[T.GRIPPER_STATE.name].publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.08], stamp_ns=stamp))
+            for side in T.PAD_SIDES:
+                msg = geometry.contact_to_wrench_msg(0.0, [0.0, 0.0], 0.0, T.pad_frame(side), stamp)
+                pubs[T.pad_topics(side).contact.name].publish(msg)
+            pubs[T.POLICY_TACTILE.name].publish(pointcloud2.xyz_to_msg(visual[:128], T.BASE_FRAME, stamp))
+            if with_visual:
+                pubs[T.POLICY_VISUAL.name].publish(pointcloud2.xyz_to_msg(visual, T.BASE_FRAME, stamp))
+
+        def run(seconds: float, with_visual: bool) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                publish(with_visual)
+                probe.spin_for(0.05)
+
+        def policy_status():  # noqa: ANN202
+            mine = [s for m in probe.messages[T.DIAGNOSTICS.name] for s in m.status if s.hardware_id == "policy"]
+            return mine[-1] if mine else None
+
+        run(3.0, True)
+        moving = [geometry.msg_to_twist(m) for m in probe.messages[T.TWIST_CMD.name]]
+        assert len(moving) >= 20 and any(np.abs(np.concatenate(t)).max() > 1e-4 for t in moving[-10:])
+        assert policy_status() is not None and policy_status().message == "ok"
+        probe.clear()
+        run(0.5, False)  # over the 300 ms limit: the last commands must be holds
+        run(1.0, False)
+        twists = [(m.header.stamp.sec, np.concatenate(geometry.msg_to_twist(m))) for m in
+                  probe.messages[T.TWIST_CMD.name]]
+        assert len(twists) >= 10 and all(np.abs(t).max() == 0.0 for _, t in twists[-10:]), twists[-10:]
+        status = policy_status()
+        assert status is not None and status.message == "STALE: point_cloud", status
+        probe.clear()
+        run(1.0, True)  # back: commands again
+        assert policy_status() is not None and policy_status().message == "ok"
+    finally:
+        probe.close()
+
+
+@pytest.mark.parametrize("kind", ["missing", "corrupt"])
+def test_bad_checkpoint_is_one_error_line_and_exit_2(kind: str, tmp_path: Path, ros_domain: int) -> None:
+    path = tmp_path / "policy.safetensors"
+    if kind == "corrupt":
+        path.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{broken" + bytes(64))
+    done = subprocess.run(_node_argv(f"checkpoint:={path}"), cwd=REPO, capture_output=True, text=True, timeout=120)
+    lines = [line for line in done.stderr.splitlines() if line.strip() and "Warning" not in line
+             and "warn(" not in line and "pybullet build" not in line]
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    expected = "checkpoint not found" if kind == "missing" else "not a readable safetensors checkpoint"
+    errors = [line for line in lines if line.startswith("policy_node: error:")]
+    assert len(errors) == 1 and expected in errors[0] and str(path) in errors[0], done.stderr
+
+
+def test_rgb_checkpoint_is_refused(tmp_path: Path, ros_domain: int) -> None:
+    """The node serves point-cloud methods; an RGB method is refused with a clear line (exit 2)."""
+    from vtdp_ros.policy.checkpoint import save_checkpoint
+    from vtdp_ros.policy.policy import make_policy
+
+    shapes = {"point_cloud": [256, 3], "tactile_point_cloud": [128, 3], "state": [STATE_DIM], "action": [7],
+              "img": [32, 32, 3]}
+    policy = make_policy(dataclasses.replace(TINY, method="rgb"), shapes)
+    path = save_checkpoint(tmp_path / "rgb.safetensors", policy, policy)
+    done = subprocess.run(_node_argv(f"checkpoint:={path}"), cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "reads RGB" in done.stderr and "Traceback" not in done.stderr, done.stderr
