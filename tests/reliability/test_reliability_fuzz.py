@@ -58,16 +58,15 @@ LOOSE = {
     "tasks/CP.yaml": (),
     "skill_training.yaml": ("defaults.sac",),
     "graphs/sim.yaml": ("parameters", "ros_env", "name"),
-    "graphs/sim_lockstep.yaml": ("name", "ros_env", "timing", "processes", "expect_groups", "driver_groups",
-                                 "parameters.launcher", "parameters.sim_robot", "parameters.sim_tactile",
-                                 "parameters.sim_depth_camera", "parameters.recorder",
-                                 "parameters.twin_merger.use_sim_time", "parameters.twin_merger.latest_only",
-                                 "parameters.twin_merger.nan_policy", "parameters.twin_merger.safety_config",
-                                 "parameters.twin_merger.diagnostics_period_s"),
+    "graphs/sim_lockstep.yaml": (),  # through the datagen loader: only STRICT_ONLY below is typed there
     # owned by the planner: only the NaN/inf rule here (its own tests cover its keys)
     "vask.yaml": ("",),
     "skills.yaml": ("",),
 }
+# files loaded through another file's loader: only these keys are typed strictly
+STRICT_ONLY = {"graphs/sim_lockstep.yaml": tuple(f"parameters.twin_merger.{k}" for k in (
+    "crop_box_min_m", "crop_box_max_m", "gripper_radius_m", "n_visual", "n_tactile", "prefilter_max_points",
+    "voxel_m"))}
 NULLABLE = {"datagen.yaml": ("filter.max_mean_contact_force_n", "filter.max_peak_contact_force_n",
                              "filter.max_mean_hand_force_n", "filter.max_peak_hand_force_n"),
             "executor.yaml": ("binding.move_max_segment_m", "binding.lower_into_container_m")}
@@ -114,7 +113,10 @@ def _must_refuse(file: str, key: str, old: Any, new: Any) -> str | None:
     """Why accepting ``new`` in place of ``old`` at ``key`` would be a silent acceptance (None: it may pass)."""
     if _non_finite(new):
         return "a non-finite number"
-    if any(key == p or key.startswith(p + ".") or key.startswith(p + "[") or p == "" for p in LOOSE[file]):
+    def under(prefixes: tuple[str, ...]) -> bool:
+        return any(key == p or key.startswith(p + ".") or key.startswith(p + "[") or p == "" for p in prefixes)
+
+    if under(LOOSE[file]) or (file in STRICT_ONLY and not under(STRICT_ONLY[file])):
         return None
     if isinstance(old, bool) and not isinstance(new, bool):
         return "a non-boolean for a boolean key"
