@@ -33,7 +33,9 @@ from hypothesis import strategies as st
 from sim_bridge.validation import ConfigError
 from tests.reliability import probes as P
 
-FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=30,
+# VTDP_FUZZ_EXAMPLES / VTDP_FUZZ_CONFIG_EXAMPLES raise the bounds for a longer bug hunt (same seedless determinism)
+FUZZ = settings(derandomize=True, database=None, deadline=None,
+                max_examples=int(os.environ.get("VTDP_FUZZ_EXAMPLES", "30")),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 CONFIG_FUZZ = settings(FUZZ, max_examples=int(os.environ.get("VTDP_FUZZ_CONFIG_EXAMPLES", "50")))
 REPO = Path(__file__).resolve().parents[2]
