@@ -103,7 +103,13 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
 
     if latest.is_file() and resume_path.is_file():
         policy, ema_model, info = load_training_state(latest)
-        if policy.config.to_dict() != config.to_dict():
+
+        def comparable(c: PolicyConfig) -> dict[str, Any]:  # more epochs may continue a finished run
+            d = c.to_dict()
+            d["train"].pop("epochs")
+            return d
+
+        if comparable(policy.config) != comparable(config):
             raise ValueError(f"{latest}: its config differs from the requested one; use a new --out to start over")
         policy.to(device)
         ema = EMA(policy, run.ema_decay)
