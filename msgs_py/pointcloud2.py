@@ -59,7 +59,10 @@ def fields_to_dtype(fields: list[PointField], point_step: int, is_bigendian: boo
         names.append(field.name)
         formats.append(base if count == 1 else (base, (count,)))
         offsets.append(int(field.offset))
-    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
+    try:
+        return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
+    except (ValueError, TypeError) as error:  # e.g. point_step >= 2**31: numpy itemsizes are C ints
+        raise MessageFormatError("point_step", f"{point_step} is not a usable point size ({error})") from None
 
 
 def _check_geometry(msg: PointCloud2) -> None:

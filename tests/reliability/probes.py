@@ -557,6 +557,8 @@ def message_probes() -> list[Probe]:
         m("semantic: 100k-deep nesting", "decode('[' * 100000 + ']' * 100000)", _decode(deep)),
         m("PointCloud2: data too short", "xyz cloud with data cut to 5 bytes", _xyz(lambda: _cloud(data=b"\0" * 5))),
         m("PointCloud2: point_step 0", "point_step = 0", _xyz(lambda: _cloud(point_step=0))),
+        m("PointCloud2: point_step 2**31", "point_step = 2147483648 (numpy's itemsize limit)",
+          _xyz(lambda: _cloud(point_step=2**31, row_step=2**31, width=1, height=1))),
         m("PointCloud2: row_step too small", "row_step = 1", _xyz(lambda: _cloud(row_step=1))),
         m("PointCloud2: field beyond point_step", "z at offset 20 of a 12-byte point", _xyz(_bad_field_offset)),
         m("PointCloud2: unknown datatype", "datatype = 42", _xyz(_unknown_datatype)),
