@@ -18,6 +18,8 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
+from sim_bridge.contacts import ForceStatistics
+from sim_bridge.objects import DrawerCabinet
 from sim_bridge.tasks.base import Task, yaw_rad
 from sim_bridge.transforms import invert, pose_to_matrix, wrap_symmetric
 from sim_bridge.world import SimWorld
@@ -33,6 +35,10 @@ OPEN_WIDTH_M = 0.085
 
 class BudgetExceeded(RuntimeError):
     """The script used up the task's max_steps."""
+
+
+class ProtectiveStopped(RuntimeError):
+    """The cell's protective stop tripped (the robot holds until reset): the script cannot go on."""
 
 
 def _rot_z(angle_rad: float) -> np.ndarray:
@@ -55,6 +61,9 @@ class Servo:
     budget: int
     steps: int = 0
     observer: Callable[[], None] | None = None   # called after every control step (tests, tracing)
+    # True: raise ProtectiveStopped once the stop trips (run_reference); False: keep commanding (the robot
+    # holds), as the oracle demo recorder expects.
+    raise_on_protective_stop: bool = False
     max_translation_m: float = 0.01
     max_rotation_rad: float = 0.05
     max_gripper_delta_m: float = 0.005
@@ -65,6 +74,7 @@ class Servo:
         self.max_rotation_rad = control.max_rotation_rad
         self.max_gripper_delta_m = control.max_gripper_delta_m
         self.width_m = self.world.robot.target_gripper_width_m()
+        self.forces = ForceStatistics()   # whole-hand contact forces of every control step of this script
 
     def commanded(self) -> np.ndarray:
         # The robot integrates relative commands onto its commanded pose (re-anchored to the measured one
@@ -92,8 +102,12 @@ class Servo:
         action[6] = np.clip(self.width_m - current_width, -self.max_gripper_delta_m, self.max_gripper_delta_m)
         self.world.step(action)
         self.steps += 1
+        self.forces.add(self.world.last_contacts)
         if self.observer is not None:
             self.observer()
+        if self.raise_on_protective_stop and self.world.protective_stop:
+            event = self.world.protective_stop_event
+            raise ProtectiveStopped(f"protective stop after {self.steps} steps: {event.to_dict() if event else ''}")
 
     def move(self, target: np.ndarray, width_m: float | None = None, tolerance_m: float = 0.003,
              tolerance_rad: float = 0.03, max_steps: int = 150, speed_scale: float = 1.0) -> bool:
@@ -238,24 +252,62 @@ def solve_op(task: Task, servo: Servo) -> None:
     release_and_retreat(servo)
 
 
+# CP pull: the pads pinch the 36 mm stem a little towards the panel, so that the rigid fingers (22 mm along
+# the stem) clear both the panel (4 mm) and the cap (10 mm). A finger that touches the cap, even at a few
+# mm/s, spikes to 40-60 N in one substep (rigid-rigid contact): the pull must go through the gel alone.
+CP_STEM_INSET_M = 0.003
+CP_PULL_BEYOND_M = 0.02           # pull this far past the success opening (the drawer coasts back a little)
+# The gel pinch creeps along the stem faster the faster it pulls (measured at seeds 0-1: 1 mm of slip over
+# 12 cm at 0.8 mm/step, 4-11 mm at 1.2 mm/step): speed (fraction of the 10 mm step) falls with the slip.
+CP_PULL_SPEED = (0.05, 0.14)      # at regrasp slip, at no slip
+CP_REGRASP_SLIP_M = 0.006         # re-pinch before the finger edge gets near the cap
+CP_REGRASP_WIDTH_M = 0.032        # open just enough to slide along the 20 mm stem
+
+
+def _pinch_stem(servo: Servo, cabinet: DrawerCabinet, yaw: float, approach_m: float) -> np.ndarray:
+    """Descend onto the drawer's stem, pinch it; the measured TCP pose in the handle frame once pinched."""
+    world = servo.world
+    handle = cabinet.handle_pose(world)
+    grasp = handle @ _translation(np.array([CP_STEM_INSET_M, 0.0, 0.0]))
+    grasp[:3, :3] = down_pose(np.zeros(3), yaw)[:3, :3]
+    width = servo.width_m
+    if approach_m > 0:
+        above = grasp.copy()
+        above[2, 3] += approach_m
+        servo.move(above, width)
+    # The last centimetres slowly: the fingers pass 4 mm from the drawer front.
+    servo.move(grasp, width, tolerance_m=0.0015, speed_scale=0.3)
+    servo.gripper(squeeze_width_m(cabinet.spec.handle_size_m[1], world))
+    return invert(cabinet.handle_pose(world)) @ world.robot.tcp_matrix()
+
+
+def pull_drawer(task: Task, servo: Servo, opening_m: float) -> None:
+    """Pull the drawer out to opening_m through a pad pinch on the stem, never through the fingers on the cap."""
+    world = servo.world
+    cabinet = task.cabinet
+    base = cabinet.base_pose(world)
+    yaw = float(np.arctan2(base[1, 0], base[0, 0]))
+    servo.width_m = OPEN_WIDTH_M
+    grasp_in_handle = _pinch_stem(servo, cabinet, yaw, approach_m=0.06)
+    ahead = _translation(np.array([-0.02, 0.0, 0.0]))   # the handle frame's -x is the drawer's way out
+    while cabinet.opening_m(world) < opening_m:
+        handle = cabinet.handle_pose(world)
+        slip_m = grasp_in_handle[0, 3] - (invert(handle) @ world.robot.tcp_matrix())[0, 3]
+        if slip_m > CP_REGRASP_SLIP_M:
+            servo.gripper(CP_REGRASP_WIDTH_M, settle_steps=2)
+            grasp_in_handle = _pinch_stem(servo, cabinet, yaw, approach_m=0.0)
+            continue
+        fraction = float(np.clip(slip_m / CP_REGRASP_SLIP_M, 0.0, 1.0))
+        speed = CP_PULL_SPEED[1] + fraction * (CP_PULL_SPEED[0] - CP_PULL_SPEED[1])
+        servo.step(handle @ grasp_in_handle @ ahead, speed_scale=speed)
+
+
 def solve_cp(task: Task, servo: Servo) -> None:
     world = task.world
     cabinet = task.cabinet
-    handle = cabinet.handle_pose(world)
     base = cabinet.base_pose(world)
     cab_yaw = float(np.arctan2(base[1, 0], base[0, 0]))
-    grasp = down_pose(handle[:3, 3], cab_yaw)
-    above = grasp.copy()
-    above[2, 3] += 0.06
-    servo.move(above, OPEN_WIDTH_M)
-    servo.move(grasp, OPEN_WIDTH_M, tolerance_m=0.002)
-    servo.gripper(squeeze_width_m(cabinet.spec.handle_size_m[1], world))
-    # Pull straight out along the cabinet's -x (the drawer axis), a little beyond the goal opening.
-    pull_m = task.config.success.drawer_open_m + 0.03 - cabinet.opening_m(world)
-    outward = -base[:3, 0]
-    pulled = grasp.copy()
-    pulled[:3, 3] += outward * pull_m
-    servo.move(pulled, tolerance_m=0.004, max_steps=80, speed_scale=0.6)
+    pull_drawer(task, servo, task.config.success.drawer_open_m + CP_PULL_BEYOND_M)
     servo.gripper(OPEN_WIDTH_M, settle_steps=3)
     up = servo.commanded()
     up[2, 3] += 0.08
@@ -283,6 +335,10 @@ def solve_cp(task: Task, servo: Servo) -> None:
     release_and_retreat(servo)
 
 
+PB_TILT_RAD = 2.0
+PB_MOUTH_ABOVE_RIM_M = 0.04
+
+
 def solve_pb(task: Task, servo: Servo) -> None:
     world = task.world
     state = task.privileged_state()
@@ -299,10 +355,10 @@ def solve_pb(task: Task, servo: Servo) -> None:
     cup_now = task.cup.pose(world)
     mouth_in_tcp = invert(tcp) @ cup_now @ np.array([0.0, 0.0, height, 1.0])
     tilt = np.eye(4)
-    tilt[:3, :3] = Rotation.from_euler("y", -2.0).as_matrix()  # about the pinch axis; mouth swings to +x
+    tilt[:3, :3] = Rotation.from_euler("y", -PB_TILT_RAD).as_matrix()  # about the pinch axis; mouth swings to +x
     tilted = tcp @ tilt
     mouth_world = tilted[:3, :3] @ mouth_in_tcp[:3]
-    pour_mouth = np.array([bowl[0], bowl[1], rim_z + 0.04])
+    pour_mouth = np.array([bowl[0], bowl[1], rim_z + PB_MOUTH_ABOVE_RIM_M])
     pour = tilted.copy()
     pour[:3, 3] = pour_mouth - mouth_world
     pre = tcp.copy()
@@ -328,9 +384,23 @@ def _translation(offset_m: np.ndarray) -> np.ndarray:
 class ReferenceResult:
     task: str
     seed: int
-    success: bool
+    success: bool                       # the task predicate held and no protective stop tripped
     steps: int
     error: str = ""
+    protective_stop: dict | None = None          # ProtectiveStopEvent.to_dict() when the stop tripped
+    forces: ForceStatistics | None = None        # whole-hand contact forces over the episode
+
+    @property
+    def mean_hand_force_n(self) -> float:
+        return self.forces.mean_hand_force_n if self.forces is not None else 0.0
+
+    @property
+    def max_hand_force_n(self) -> float:
+        return self.forces.max_hand_force_n if self.forces is not None else 0.0
+
+    @property
+    def max_environment_force_n(self) -> float:
+        return self.forces.max_environment_force_n if self.forces is not None else 0.0
 
 
 def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int = 20,
@@ -338,10 +408,11 @@ def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int 
     """Reset `world` to (task, seed), run the task's reference script, judge success.
 
     Success counts if the task's predicate holds at any step after the script (or during the pour)
-    within the task's max_steps."""
+    within the task's max_steps, and the protective stop never tripped (a stop ends the episode)."""
     world.reset(task=task_name, seed=seed)
     task = world.task
-    servo = Servo(world, task.max_steps, observer=None if observer is None else (lambda: observer(task)))
+    servo = Servo(world, task.max_steps, observer=None if observer is None else (lambda: observer(task)),
+                  raise_on_protective_stop=True)
     error = ""
     try:
         SOLVERS[task_name](task, servo)
@@ -349,6 +420,9 @@ def run_reference(world: SimWorld, task_name: str, seed: int, settle_steps: int 
             if task.success():
                 break
             servo.step(None)
-    except BudgetExceeded as exc:
+    except (BudgetExceeded, ProtectiveStopped) as exc:
         error = str(exc)
-    return ReferenceResult(task_name, seed, bool(task.success()), servo.steps, error)
+    event = world.protective_stop_event
+    stop = event.to_dict() if event is not None else None
+    return ReferenceResult(task_name, seed, bool(task.success()) and stop is None, servo.steps, error, stop,
+                           servo.forces)
