@@ -43,7 +43,7 @@ parameters:
     mode: lockstep
     control_hz: 20.0
     n_action_steps: 0                        # 0: the checkpoint's (2 of 5 predicted)
-    stale_observation_ms: 2000.0             # lockstep: wall time an incomplete observation set may wait
+    stale_observation_ms: 5000.0             # lockstep: wall time an incomplete set may wait (a loaded machine: seconds)
     device: cpu
     threads: 1
     seed: 0

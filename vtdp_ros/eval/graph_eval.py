@@ -44,6 +44,12 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
         raise ValueError(f"--method {method} needs a {model_method(method)} checkpoint; {checkpoint} is "
                          f"{policy.config.method}")
     config = load_graph(graph)
+    lease = None
+    if "ROS_DOMAIN_ID" not in os.environ:  # a domain of our own (tests and users may set theirs)
+        from vtdp_ros.graph.ros_env import DomainLease
+
+        lease = DomainLease()
+        os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
     configure_ros_env(config.ros_env)
     parameters = {node: dict(values) for node, values in config.parameters.items() if node != "launcher"}
     parameters.setdefault("policy", {}).update(checkpoint=str(Path(checkpoint).resolve()), threads=int(threads),
@@ -59,6 +65,9 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
             return _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace)
         finally:
             supervisor.shutdown(config.shutdown_grace_s)
+            if lease is not None:
+                lease.release()
+                del os.environ["ROS_DOMAIN_ID"]
 
 
 def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None, params_file: Path,
@@ -97,7 +106,7 @@ def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None
         rclpy.try_shutdown()
     figures = summarize(task, method, results)
     figures.update(inference_hz=hz, via="graph", steps_per_s=round(steps / wall_s, 2) if wall_s > 0 else None,
-                   dropped_commands=robot.dropped)
+                   dropped_commands=robot.dropped, episode_steps=[r["steps"] for r in results])
     if trace:
         figures["episodes_trace"] = [{"seed": r["seed"], "actions": r["actions"], "tcp_m": r["tcp_m"]}
                                      for r in results]

@@ -125,7 +125,7 @@ class PolicyNode(Node):
         except (MessageFormatError, ValueError):
             return  # other kinds of events are not ours to judge
         if event.event == "reset_done":
-            self.resets.append(int(event.seed))
+            self.resets = [int(event.seed)]  # a reset supersedes one whose episode never started
             if self.waiting is not None:
                 self._on_observation(*self.waiting)
 
