@@ -91,43 +91,23 @@ def test_assembler_completes_by_stamp_and_staleness() -> None:
 
 
 # ---- the graph path == the in-process fast path --------------------------------------------------------
-def test_graph_episode_matches_inprocess(checkpoint: Path, ros_domain: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Same seeded episode both ways: same steps, same commands, same TCP trajectory.
+def test_graph_episode_matches_inprocess(checkpoint: Path, ros_domain: int) -> None:
+    """Same seeded episode both ways (graph_eval.compare_paths: the graph, then closed_loop.evaluate with its
+    per-step command recorded): same steps, same commands, same TCP trajectory, same figures.
 
     Tolerance 1e-9 (actions in m / rad, TCP in m). Both paths build the observation from the same sim state
     (the graph's sensors are due exactly at each step's end, as the recorder samples), convert the clouds to
     float32 at the same point (PointCloud2 is float32; the in-process observer casts to float32 too) and
     carry poses, wrenches and twists as float64, so the measured difference is 0."""
-    import vtdp_ros.eval.closed_loop as closed_loop
-    from vtdp_ros.eval.graph_eval import evaluate_graph
+    from vtdp_ros.eval.graph_eval import compare_paths
 
-    started = time.monotonic()
-    graph = evaluate_graph("OS", "vtdp", checkpoint, 1, SEED, STEPS, threads=1, trace=True)
-    graph_s = time.monotonic() - started
-    trace = graph.pop("episodes_trace")[0]
-
-    recorded: dict[str, list] = {"actions": [], "tcp_m": []}
-    original = closed_loop.command
-
-    def recording_command(core, action7):  # noqa: ANN001, ANN202
-        report = original(core, action7)
-        recorded["actions"].append(np.asarray(report.requested, float))
-        recorded["tcp_m"].append(np.asarray(core.world.robot.tcp_pose()[0], float))
-        return report
-
-    monkeypatch.setattr(closed_loop, "command", recording_command)
-    inprocess = closed_loop.evaluate("OS", "vtdp", checkpoint, 1, SEED, STEPS, threads=1)
-
-    assert len(trace["actions"]) == len(recorded["actions"]) == STEPS
-    np.testing.assert_allclose(np.array(trace["actions"]), np.array(recorded["actions"]), atol=1e-9, rtol=0)
-    np.testing.assert_allclose(np.array(trace["tcp_m"]), np.array(recorded["tcp_m"]), atol=1e-9, rtol=0)
-    moved = np.linalg.norm(np.array(trace["tcp_m"])[-1] - np.array(trace["tcp_m"])[0])
-    assert moved > 1e-3, "the policy did not move the robot: the comparison would be empty"
-    assert set(inprocess) - {"inference_hz"} <= set(graph)
-    for key in ("episodes", "success_rate", "avg_success_path_length", "protective_stops", "seeds", "successes",
-                "safety_filter_flags", "avg_contact_force_n", "avg_hand_force_n", "max_hand_force_n"):
-        assert graph[key] == inprocess[key], key
-    assert graph["via"] == "graph" and graph["inference_hz"] > 0 and graph_s < 120
+    out = compare_paths("OS", "vtdp", checkpoint, SEED, STEPS, threads=1)
+    assert out["graph_steps"] == out["inprocess_steps"] == STEPS
+    assert out["max_action_diff"] <= 1e-9 and out["max_tcp_diff_m"] <= 1e-9, out
+    tcp = np.array(out["trace"]["graph"]["tcp_m"])
+    assert np.linalg.norm(tcp[-1] - tcp[0]) > 1e-3, "the policy did not move the robot: the comparison is empty"
+    assert all(out["same_figures"].values()), out["same_figures"]
+    assert out["graph"]["via"] == "graph" and out["graph"]["inference_hz"] > 0 and out["graph_wall_s"] < 120
 
 
 # ---- stale observations, bad checkpoints ---------------------------------------------------------------

@@ -257,4 +257,70 @@ def _policy_inference_hz(diag: dict[str, Any], executor: Any, wait_s: float = 1.
     return round(float(value), 2) if value not in (None, "none") else None
 
 
+def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps: int | None = None,
+                  threads: int = 1) -> dict[str, Any]:
+    """One seeded episode through the graph and through the in-process fast path (closed_loop.evaluate, its
+    per-step ``command`` recorded): step counts, the largest command and TCP differences, rates of both."""
+    import numpy as np
+
+    from vtdp_ros.eval import closed_loop
+
+    started = time.perf_counter()
+    graph = evaluate_graph(task, method, checkpoint, 1, seed, max_steps, threads, trace=True)
+    graph_wall_s = time.perf_counter() - started
+    trace = graph.pop("episodes_trace")[0]
+    recorded: dict[str, list] = {"actions": [], "tcp_m": []}
+    original = closed_loop.command
+
+    def recording_command(core: Any, action7: Any) -> Any:
+        report = original(core, action7)
+        recorded["actions"].append(np.asarray(report.requested, float).tolist())
+        recorded["tcp_m"].append(np.asarray(core.world.robot.tcp_pose()[0], float).tolist())
+        return report
+
+    closed_loop.command = recording_command  # instrumentation only: restored below
+    try:
+        started = time.perf_counter()
+        inprocess = closed_loop.evaluate(task, method, checkpoint, 1, seed, max_steps, threads)
+        inprocess_wall_s = time.perf_counter() - started
+    finally:
+        closed_loop.command = original
+    same_length = len(trace["actions"]) == len(recorded["actions"])
+
+    def max_diff(key: str) -> float | None:
+        return float(np.abs(np.array(trace[key]) - np.array(recorded[key])).max()) if same_length else None
+
+    steps = len(recorded["actions"])
+    return {"task": task, "seed": seed, "graph_steps": len(trace["actions"]), "inprocess_steps": steps,
+            "max_action_diff": max_diff("actions"), "max_tcp_diff_m": max_diff("tcp_m"),
+            "same_figures": {k: graph[k] == inprocess[k] for k in inprocess if k != "inference_hz"},
+            "graph_inference_hz": graph["inference_hz"], "inprocess_inference_hz": inprocess["inference_hz"],
+            "graph_steps_per_s": graph["steps_per_s"], "graph_wall_s": round(graph_wall_s, 1),
+            "inprocess_steps_per_s": round(steps / inprocess_wall_s, 2), "inprocess_wall_s": round(inprocess_wall_s, 1),
+            "graph": graph, "inprocess": inprocess, "trace": {"graph": trace, "inprocess": recorded}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m vtdp_ros.eval.graph_eval --task OS --checkpoint X [--seed N --max-steps N]``: compare_paths."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=compare_paths.__doc__)
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--method", default="vtdp")
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    out = compare_paths(args.task, args.method, args.checkpoint, args.seed, args.max_steps, args.threads)
+    for key in ("graph", "inprocess", "trace"):
+        out.pop(key)
+    print(json.dumps(out))
+    return 0
+
+
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+if __name__ == "__main__":
+    raise SystemExit(main())
