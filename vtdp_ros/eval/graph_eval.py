@@ -258,7 +258,7 @@ def _policy_inference_hz(diag: dict[str, Any], executor: Any, wait_s: float = 1.
 
 
 def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps: int | None = None,
-                  threads: int = 1) -> dict[str, Any]:
+                  threads: int = 1, graph: str = GRAPH) -> dict[str, Any]:
     """One seeded episode through the graph and through the in-process fast path (closed_loop.evaluate, its
     per-step ``command`` recorded): step counts, the largest command and TCP differences, rates of both."""
     import numpy as np
@@ -266,9 +266,9 @@ def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps
     from vtdp_ros.eval import closed_loop
 
     started = time.perf_counter()
-    graph = evaluate_graph(task, method, checkpoint, 1, seed, max_steps, threads, trace=True)
+    figures = evaluate_graph(task, method, checkpoint, 1, seed, max_steps, threads, graph, trace=True)
     graph_wall_s = time.perf_counter() - started
-    trace = graph.pop("episodes_trace")[0]
+    trace = figures.pop("episodes_trace")[0]
     recorded: dict[str, list] = {"actions": [], "tcp_m": []}
     original = closed_loop.command
 
@@ -293,11 +293,11 @@ def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps
     steps = len(recorded["actions"])
     return {"task": task, "seed": seed, "graph_steps": len(trace["actions"]), "inprocess_steps": steps,
             "max_action_diff": max_diff("actions"), "max_tcp_diff_m": max_diff("tcp_m"),
-            "same_figures": {k: graph[k] == inprocess[k] for k in inprocess if k != "inference_hz"},
-            "graph_inference_hz": graph["inference_hz"], "inprocess_inference_hz": inprocess["inference_hz"],
-            "graph_steps_per_s": graph["steps_per_s"], "graph_wall_s": round(graph_wall_s, 1),
+            "same_figures": {k: figures[k] == inprocess[k] for k in inprocess if k != "inference_hz"},
+            "graph_inference_hz": figures["inference_hz"], "inprocess_inference_hz": inprocess["inference_hz"],
+            "graph_steps_per_s": figures["steps_per_s"], "graph_wall_s": round(graph_wall_s, 1),
             "inprocess_steps_per_s": round(steps / inprocess_wall_s, 2), "inprocess_wall_s": round(inprocess_wall_s, 1),
-            "graph": graph, "inprocess": inprocess, "trace": {"graph": trace, "inprocess": recorded}}
+            "graph": figures, "inprocess": inprocess, "trace": {"graph": trace, "inprocess": recorded}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -312,8 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--graph", default=GRAPH, help="graph config (its twin_merger / sensor / policy parameters)")
     args = parser.parse_args(argv)
-    out = compare_paths(args.task, args.method, args.checkpoint, args.seed, args.max_steps, args.threads)
+    out = compare_paths(args.task, args.method, args.checkpoint, args.seed, args.max_steps, args.threads, args.graph)
     for key in ("graph", "inprocess", "trace"):
         out.pop(key)
     print(json.dumps(out))
