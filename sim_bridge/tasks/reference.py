@@ -1,9 +1,13 @@
 """Scripted, privileged reference solutions of the four tasks.
 
-These exist ONLY to prove that each task is solvable in the simulated cell and to serve as a test
-oracle (`vtdp tasks check`). They read the simulator's ground truth (object poses, joint positions),
-which no deployable policy has; they are not skills and must never be used as a source of training
-demonstrations (the demonstrations come from the VLM-planned RL skills).
+These exist to prove that each task is solvable in the simulated cell and to serve as a test oracle
+(`vtdp tasks check`). They read the simulator's ground truth (object poses, joint positions), which no
+deployable policy has; they are not skills. The product's demonstrations come from the VLM-planned RL
+skills; recorded reference episodes are only the labelled "oracle_demos" baseline (vtdp_ros/policy/oracle.py).
+
+They must be gentle enough for the cell's protective stop (config/safety.yaml, checked every physics
+substep over every robot link): the pulls go through the gel pads, never a rigid finger against an object,
+and no arm link comes near the table.
 
 They drive the robot through the same 7-D relative TCP command as everything else (`world.step`),
 so the per-step bounds, the compliant gripper and the contact physics all apply.
@@ -29,6 +33,9 @@ GRIP_FORCE_N = 8.0                  # per finger, for handles: firm but gentle (
 # With the soft gel contacts the grip holds only about a third of what Coulomb friction would predict
 # (measured: 0.24 kg at mu 0.57 slips under 7 N per pad), hence the large safety factor.
 GRIP_SAFETY = 8.0
+# Just enough squeeze where it suffices (measured, seeds 0-9: OS, CP and PB all solved at 6; OP's object
+# placement failed 3 of 5 at 6, so OP keeps 8).
+GENTLE_GRIP_SAFETY = 6.0
 GRIP_FORCE_RANGE_N = (6.0, 20.0)
 OPEN_WIDTH_M = 0.085
 
@@ -135,13 +142,13 @@ class Servo:
             self.step(None)
 
 
-def grip_force_n(world: SimWorld, body: int) -> float:
-    """Per-finger force that holds `body` (privileged: reads its true mass and friction)."""
+def grip_force_n(world: SimWorld, body: int, extra_mass_kg: float = 0.0, safety: float = GRIP_SAFETY) -> float:
+    """Per-finger force that holds `body` (+ extra_mass_kg it carries; privileged: true mass and friction)."""
     dynamics = p.getDynamicsInfo(body, -1, physicsClientId=world.client)
-    mass_kg, friction = dynamics[0], dynamics[1]
+    mass_kg, friction = dynamics[0] + extra_mass_kg, dynamics[1]
     pad_friction = world.config.sensors.gelsight_mini.friction
     weight_n = mass_kg * world.config.sensors.world.gravity_m_s2
-    return float(np.clip(GRIP_SAFETY * weight_n / (2 * friction * pad_friction), *GRIP_FORCE_RANGE_N))
+    return float(np.clip(safety * weight_n / (2 * friction * pad_friction), *GRIP_FORCE_RANGE_N))
 
 
 def squeeze_width_m(object_width_m: float, world: SimWorld, force_n: float = GRIP_FORCE_N) -> float:
@@ -191,7 +198,7 @@ def solve_os(task: Task, servo: Servo) -> None:
     platform_top = state["platform_position_m"][2] + state["platform_size_m"][2] / 2
     transit_z = platform_top + size[2] + 0.06
     pick(servo, block, yaw, float(size[1]), object_grasp_z_m(block, size[2]), transit_z,
-         grip_force_n(servo.world, task.block.body_id))
+         grip_force_n(servo.world, task.block.body_id, safety=GENTLE_GRIP_SAFETY))
     # Keep the grasp offset: the block sits where it was pinched, not necessarily centred on the TCP.
     offset_z = task.privileged_state()["block_position_m"][2] - servo.world.robot.tcp_matrix()[2, 3]
     target = state["platform_position_m"].copy()
@@ -318,7 +325,7 @@ def solve_cp(task: Task, servo: Servo) -> None:
     top_z = base[2, 3] + cabinet.spec.outer_size_m[2]
     transit_z = top_z + size[2] + 0.05
     pick(servo, obj, yaw, float(size[1]), object_grasp_z_m(obj, size[2]), transit_z,
-         grip_force_n(world, task.object.body_id))
+         grip_force_n(world, task.object.body_id, safety=GENTLE_GRIP_SAFETY))
     offset_z = task.privileged_state()["object_position_m"][2] - world.robot.tcp_matrix()[2, 3]
     # Target: the middle of the part of the drawer that is out of the carcass.
     state = task.privileged_state()
@@ -335,8 +342,12 @@ def solve_cp(task: Task, servo: Servo) -> None:
     release_and_retreat(servo)
 
 
-PB_TILT_RAD = 2.0
-PB_MOUTH_ABOVE_RIM_M = 0.04
+# PB pour: a tilt about the pinch axis past 90 deg puts the wrist below the TCP (by ~0.23 m x sin(tilt - 90 deg)).
+# At 2.0 rad with the mouth 4 cm over the rim wrist_2_link struck the table at 280-1140 N; at 1.7 rad with the
+# mouth 6 cm over the rim the wrist links stay >= 3.6 cm above it (AABB, seeds 4-13) and the ball still pours.
+PB_TILT_RAD = 1.7
+PB_MOUTH_ABOVE_RIM_M = 0.06
+PB_GRIP_EXTRA_N = 1.0   # per finger: holds the cup against turning in the pinch as it tilts
 
 
 def solve_pb(task: Task, servo: Servo) -> None:
@@ -348,8 +359,10 @@ def solve_pb(task: Task, servo: Servo) -> None:
     grasp_z = cup[2] + 0.6 * height
     bowl, rim_z = state["bowl_position_m"], state["bowl_rim_z_m"]
     lift_z = rim_z + 0.6 * height + 0.06
-    # The cup's dynamics hold the cup alone; add the ball's weight to the budget.
-    pick(servo, cup, yaw, 2 * outer_r, grasp_z, lift_z, grip_force_n(world, task.cup.cup_id) + 2.0)
+    # The cup carries the ball (its true mass); PB_GRIP_EXTRA_N holds the cup against turning as it tilts.
+    ball_kg = p.getDynamicsInfo(task.cup.ball_id, -1, physicsClientId=world.client)[0]
+    force_n = grip_force_n(world, task.cup.cup_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N
+    pick(servo, cup, yaw, 2 * outer_r, grasp_z, lift_z, force_n)
     # Where the cup mouth is relative to the TCP: pour so that the mouth ends up over the bowl centre.
     tcp = world.robot.tcp_matrix()
     cup_now = task.cup.pose(world)

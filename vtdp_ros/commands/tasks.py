@@ -42,24 +42,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _check(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from sim_bridge.contacts import ForceStatistics
     from sim_bridge.tasks.reference import run_reference
     from sim_bridge.world import SimWorld
 
     if args.episodes <= 0:
         raise ValueError("episodes: must be > 0")
-    successes, steps = 0, []
+    successes, steps, stops = 0, [], 0
+    forces = ForceStatistics()   # pooled over every episode's control steps (whole-hand contact periods)
     start = time.perf_counter()
     with SimWorld(seed=args.seed) as world:
         bar = tqdm(range(args.episodes), desc=f"tasks check {args.task}", unit="ep", file=sys.stderr)
         for i in bar:
             result = run_reference(world, args.task, seed=args.seed + i)
             successes += int(result.success)
+            stops += int(result.protective_stop is not None)
+            if result.forces is not None:
+                forces.extend(result.forces)
             if result.success:
                 steps.append(result.steps)
-            bar.set_postfix(success=f"{successes}/{i + 1}")
+            bar.set_postfix(success=f"{successes}/{i + 1}", stops=stops)
     figures = {"task": args.task, "episodes": args.episodes, "success_rate": successes / args.episodes,
                "mean_success_steps": (sum(steps) / len(steps)) if steps else None,
-               "wall_s": round(time.perf_counter() - start, 1)}
+               "wall_s": round(time.perf_counter() - start, 1),
+               "protective_stops": stops,
+               "mean_hand_force_n": round(forces.mean_hand_force_n, 2),
+               "max_hand_force_n": round(forces.max_hand_force_n, 2),
+               "max_environment_force_n": round(forces.max_environment_force_n, 2)}
     if args.json:
         print(json.dumps(figures))
     else:
