@@ -198,3 +198,11 @@ def test_rgb_checkpoint_is_refused(tmp_path: Path, ros_domain: int) -> None:
     path = save_checkpoint(tmp_path / "rgb.safetensors", policy, policy)
     done = subprocess.run(_node_argv(f"checkpoint:={path}"), cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "reads RGB" in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("param", ["mode:=fast", "device:=tpu", "stale_observation_ms:=0.0"])
+def test_bad_parameter_is_one_error_line_and_exit_2(param: str, checkpoint: Path, ros_domain: int) -> None:
+    done = subprocess.run(_node_argv(f"checkpoint:={checkpoint}", param), cwd=REPO, capture_output=True, text=True,
+                          timeout=120)
+    errors = [line for line in done.stderr.splitlines() if line.startswith("policy_node: error: parameter")]
+    assert done.returncode == 2 and len(errors) == 1 and "Traceback" not in done.stderr, done.stderr

@@ -61,6 +61,8 @@ class PolicyNode(Node):
         from vtdp_ros.policy.checkpoint import load_policy
         from vtdp_ros.policy.dataset import robot_limits
 
+        if p["device"] not in ("cpu", "cuda") or (p["device"] == "cuda" and not torch.cuda.is_available()):
+            raise ValueError(f"parameter device: expected 'cpu' or 'cuda' (when available), got {p['device']!r}")
         torch.set_num_threads(int(p["threads"]))
         policy = load_policy(Path(str(p["checkpoint"])), device=str(p["device"]))
         if "img" in policy.config.obs_keys:
