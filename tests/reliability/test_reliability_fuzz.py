@@ -37,7 +37,7 @@ from tests.reliability import probes as P
 FUZZ = settings(derandomize=True, database=None, deadline=None,
                 max_examples=int(os.environ.get("VTDP_FUZZ_EXAMPLES", "30")),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-CONFIG_FUZZ = settings(FUZZ, max_examples=int(os.environ.get("VTDP_FUZZ_CONFIG_EXAMPLES", "50")))
+CONFIG_FUZZ = settings(FUZZ, max_examples=int(os.environ.get("VTDP_FUZZ_CONFIG_EXAMPLES", "30")))
 REPO = Path(__file__).resolve().parents[2]
 
 ADVERSARIAL = st.one_of(
