@@ -11,7 +11,6 @@ Episode i uses scene seed ``seed + i``; the demos use seeds 0..69, so evaluation
 from __future__ import annotations
 
 import collections
-import time
 from pathlib import Path
 from typing import Any
 
@@ -80,26 +79,18 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     max_steps = max_steps or int(world.task.max_steps)
     image_size = config.encoder.image_size if "img" in config.obs_keys else None
     observer = PolicyObserver(core, observer_settings, image_size)
-    history: collections.deque = collections.deque(maxlen=config.n_obs_steps)
     from sim_bridge.contacts import ForceStatistics
+    from vtdp_ros.policy.runner import PolicyRunner
 
-    contact_forces, hand, predict_s, flags = [], ForceStatistics(), [], collections.Counter()
-    steps, success, queue, stop = 0, False, [], None
-    device = next(policy.parameters()).device
+    # history (edge-padded at the start), chunking and timing: the same code as policy_node
+    runner = PolicyRunner(policy)
+    runner.reset(generator=generator)
+    contact_forces, hand, predict_s, flags = [], ForceStatistics(), runner.predict_s, collections.Counter()
+    steps, success, stop = 0, False, None
     while steps < max_steps:
         obs, forces = observer.observe()
         contact_forces += [f for f in forces if f > contact_threshold_n]
-        if not history:  # edge padding, as the sampler pads an episode's first window
-            history.extend([obs] * config.n_obs_steps)
-        else:
-            history.append(obs)
-        if not queue:
-            batch = {k: torch.from_numpy(np.stack([h[k] for h in history])[None]).to(device) for k in config.obs_keys}
-            started = time.perf_counter()
-            actions = policy.predict_action(batch, generator)["action"][0].cpu().numpy()
-            predict_s.append(time.perf_counter() - started)
-            queue = list(actions)
-        report = command(core, queue.pop(0))
+        report = command(core, runner.act(obs))
         flags.update(f for f in report.flags if not f.startswith("clipped_"))
         steps += 1
         hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)

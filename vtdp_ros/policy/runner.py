@@ -43,11 +43,12 @@ class PolicyRunner:
         self.generator = torch.Generator()
         self.predict_s: list[float] = []
 
-    def reset(self, generator_seed: int) -> None:
-        """A new episode: empty history and queue, sampling noise seeded with the episode's seed."""
+    def reset(self, generator_seed: int | None = None, generator: torch.Generator | None = None) -> None:
+        """A new episode: empty history and queue; sampling noise from ``generator`` or a generator seeded with
+        the episode's seed."""
         self.history.clear()
         self.queue = []
-        self.generator = torch.Generator().manual_seed(int(generator_seed))
+        self.generator = generator if generator is not None else torch.Generator().manual_seed(int(generator_seed or 0))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The (7,) action of this control step for the newest observation."""
