@@ -206,3 +206,13 @@ def test_bad_parameter_is_one_error_line_and_exit_2(param: str, checkpoint: Path
                           timeout=120)
     errors = [line for line in done.stderr.splitlines() if line.startswith("policy_node: error: parameter")]
     assert done.returncode == 2 and len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
+
+
+def test_graph_eval_names_a_dead_process(checkpoint: Path, ros_domain: int, tmp_path: Path) -> None:
+    """policy_node refusing its parameters ends the graph evaluation with the process and its exit code."""
+    from vtdp_ros.eval.graph_eval import GRAPH, evaluate_graph
+
+    graph = tmp_path / "broken.yaml"
+    graph.write_text((REPO / GRAPH).read_text().replace("    mode: lockstep\n", "    mode: fast\n"))
+    with pytest.raises(RuntimeError, match=r"graph process died: policy \(exit 2\)"):
+        evaluate_graph("OS", "vtdp", checkpoint, 1, SEED, 3, graph=str(graph))

@@ -237,13 +237,16 @@ def _wait_ready(robot: Any, client: Any, diag: dict[str, Any], supervisor: Any, 
 
 
 def _spin_episode(robot: Any, supervisor: Any, executor: Any, step_timeout_s: float) -> None:
-    last_steps, last_change = -1, time.monotonic()
+    last_steps, last_change, last_check = -1, time.monotonic(), time.monotonic()
     while not robot.episode["done"]:
         executor.spin_once(timeout_sec=0.05)
-        if robot.episode["steps"] != last_steps:
-            last_steps, last_change = robot.episode["steps"], time.monotonic()
-        elif time.monotonic() - last_change > step_timeout_s:
+        now = time.monotonic()
+        if now - last_check > 1.0:  # a node process that died ends the run at once, with its exit code
             _check_alive(supervisor)
+            last_check = now
+        if robot.episode["steps"] != last_steps:
+            last_steps, last_change = robot.episode["steps"], now
+        elif now - last_change > step_timeout_s:
             raise TimeoutError(f"no policy command for {step_timeout_s:.0f} s after step {last_steps}")
 
 
