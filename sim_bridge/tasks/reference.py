@@ -33,8 +33,8 @@ GRIP_FORCE_N = 8.0                  # per finger, for handles: firm but gentle (
 # With the soft gel contacts the grip holds only about a third of what Coulomb friction would predict
 # (measured: 0.24 kg at mu 0.57 slips under 7 N per pad), hence the large safety factor.
 GRIP_SAFETY = 8.0
-# Just enough squeeze where it suffices (measured, seeds 0-9: OS, CP and PB all solved at 6; OP's object
-# placement failed 3 of 5 at 6, so OP keeps 8).
+# Just enough squeeze where it suffices: OS and PB solve 50 of 50 seeds at 6. OP (3 of seeds 0-4) and CP
+# (6 of seeds 0-49: the object slips out in transit) drop the object at 6, so they keep GRIP_SAFETY.
 GENTLE_GRIP_SAFETY = 6.0
 GRIP_FORCE_RANGE_N = (6.0, 20.0)
 OPEN_WIDTH_M = 0.085
@@ -325,7 +325,7 @@ def solve_cp(task: Task, servo: Servo) -> None:
     top_z = base[2, 3] + cabinet.spec.outer_size_m[2]
     transit_z = top_z + size[2] + 0.05
     pick(servo, obj, yaw, float(size[1]), object_grasp_z_m(obj, size[2]), transit_z,
-         grip_force_n(world, task.object.body_id, safety=GENTLE_GRIP_SAFETY))
+         grip_force_n(world, task.object.body_id))
     offset_z = task.privileged_state()["object_position_m"][2] - world.robot.tcp_matrix()[2, 3]
     # Target: the middle of the part of the drawer that is out of the carcass.
     state = task.privileged_state()
