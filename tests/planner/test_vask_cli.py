@@ -129,3 +129,18 @@ def test_an_unreadable_image_exits_2(tmp_path, capsys) -> None:
     garbage.write_bytes(b"not a png")
     assert main(["vask", "plan", "--task", "OS", "--image", str(garbage), "--loopback"]) == 2
     assert f"cannot read {garbage}" in capsys.readouterr().err
+
+
+def test_every_planning_command_takes_the_planner_flags() -> None:
+    from vtdp_ros.cli import build_parser
+    from vtdp_ros.commands.vask import planner_name
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+
+    parser, config = build_parser(), load_vask_config()
+    for command in (["vask", "plan"], ["vask", "run"], ["datagen"]):
+        base = [*command, "--task", "OS"]
+        args = parser.parse_args([*base, "--planner", "smollm2", "--api-key-env", "K", "--timeout-s", "2.5"])
+        assert (planner_name(args, config), args.api_key_env, args.timeout_s) == ("smollm2", "K", 2.5)
+        assert planner_name(parser.parse_args(base), config) == "grounded"  # config/vask.yaml planner
+        assert planner_name(parser.parse_args([*base, "--loopback"]), config) == "keyword"
+        assert planner_name(parser.parse_args([*base, "--base-url", "http://h/v1"]), config) == "endpoint"
