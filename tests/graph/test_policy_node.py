@@ -31,7 +31,7 @@ TINY = PolicyConfig(
     train=TrainConfig(batch_size=8, lr=2e-3, epochs=1, warmup_steps=5, val_ratio=0.25, checkpoint_every_epochs=1,
                       num_threads=1))
 SEED = 1000  # above the demo seeds
-STEPS = 10  # 5 chunks of 2 actions
+STEPS = 9  # per episode: 4.5 chunks of 2 actions, so the second episode starts mid-chunk
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +90,41 @@ def test_assembler_completes_by_stamp_and_staleness() -> None:
         assembler.add("rgb", 1, None)
 
 
+def test_assembler_and_merger_keep_the_next_episode_across_a_sim_time_restart() -> None:
+    """A lockstep reset restarts sim time: the last set of an episode (stamp 9) may complete after parts of
+    the next episode's first set (stamp 5) arrived; those must survive (they did not when sets were dropped
+    by stamp value, and the next episode stalled)."""
+    from vtdp_ros.graph.cloud_ops import CropRegion
+    from vtdp_ros.graph.merger import MergerSettings, TwinMerger
+
+    parts = {"tcp_pose": (np.array([0.4, 0.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0])), "gripper": 0.08,
+             "wrench_left": np.zeros(6), "wrench_right": np.zeros(6), "point_cloud": np.zeros((256, 3)),
+             "tactile_point_cloud": np.zeros((128, 3))}
+    assembler = ObservationAssembler()
+    for part in PARTS[:-1]:
+        assembler.add(part, 9, parts[part])
+    for part in PARTS[:-1]:
+        assembler.add(part, 5, parts[part])
+    assert assembler.add("tactile_point_cloud", 9, parts["tactile_point_cloud"])[0] == 9
+    assert assembler.add("tactile_point_cloud", 5, parts["tactile_point_cloud"])[0] == 5
+
+    region = CropRegion.from_lists([0.0, -1.0, 0.0], [1.0, 1.0, 1.0], 0.1)
+    merger = TwinMerger(MergerSettings(region, 256, 16, 4096, 0.0))
+    pad = np.random.default_rng(0).uniform(-0.005, 0.005, (20, 3))
+    quat = np.array([0.0, 0.0, 0.0, 1.0])
+    for side in T.PAD_SIDES:
+        merger.add_pad_points(side, 9, pad)
+    merger.set_pad_pose("left", np.array([0.4, 0.01, 0.1]), quat, 9)
+    for side in T.PAD_SIDES:
+        merger.add_pad_points(side, 5, pad)  # the next episode's points, before the old pose arrived
+    assert merger.set_pad_pose("right", np.array([0.4, -0.01, 0.1]), quat, 9) is not None
+    merger.set_pad_pose("left", np.array([0.4, 0.01, 0.1]), quat, 5)
+    assert merger.set_pad_pose("right", np.array([0.4, -0.01, 0.1]), quat, 5) is not None
+
+
 # ---- the graph path == the in-process fast path --------------------------------------------------------
-def test_graph_episode_matches_inprocess(checkpoint: Path, ros_domain: int) -> None:
-    """Same seeded episode both ways (graph_eval.compare_paths: the graph, then closed_loop.evaluate with its
+def test_graph_episodes_match_inprocess(checkpoint: Path, ros_domain: int) -> None:
+    """Same two seeded episodes both ways (graph_eval.compare_paths: the graph, then closed_loop.evaluate with its
     per-step command recorded): same steps, same commands, same TCP trajectory, same figures.
 
     Tolerance 1e-9 (actions in m / rad, TCP in m). Both paths build the observation from the same sim state
@@ -101,12 +133,13 @@ def test_graph_episode_matches_inprocess(checkpoint: Path, ros_domain: int) -> N
     carry poses, wrenches and twists as float64, so the measured difference is 0."""
     from vtdp_ros.eval.graph_eval import compare_paths
 
-    out = compare_paths("OS", "vtdp", checkpoint, SEED, STEPS, threads=1)
-    assert out["graph_steps"] == out["inprocess_steps"] == STEPS
+    out = compare_paths("OS", "vtdp", checkpoint, SEED, STEPS, threads=1, episodes=2)
+    assert out["graph_episode_steps"] == [STEPS, STEPS] and out["inprocess_steps"] == 2 * STEPS
     assert out["max_action_diff"] <= 1e-9 and out["max_tcp_diff_m"] <= 1e-9, out
     tcp = np.array(out["trace"]["graph"]["tcp_m"])
     assert np.linalg.norm(tcp[-1] - tcp[0]) > 1e-3, "the policy did not move the robot: the comparison is empty"
     assert all(out["same_figures"].values()), out["same_figures"]
+    assert out["graph"]["seeds"] == [SEED, SEED + 1] and out["graph"]["dropped_commands"] >= 1
     assert out["graph"]["via"] == "graph" and out["graph"]["inference_hz"] > 0 and out["graph_wall_s"] < 120
 
 

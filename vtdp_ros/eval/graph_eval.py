@@ -261,17 +261,19 @@ def _policy_inference_hz(diag: dict[str, Any], executor: Any, wait_s: float = 1.
 
 
 def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps: int | None = None,
-                  threads: int = 1, graph: str = GRAPH) -> dict[str, Any]:
-    """One seeded episode through the graph and through the in-process fast path (closed_loop.evaluate, its
-    per-step ``command`` recorded): step counts, the largest command and TCP differences, rates of both."""
+                  threads: int = 1, graph: str = GRAPH, episodes: int = 1) -> dict[str, Any]:
+    """Seeded episodes through the graph and through the in-process fast path (closed_loop.evaluate, its
+    per-step ``command`` recorded): step counts, the largest command and TCP differences over all steps of all
+    episodes, rates of both."""
     import numpy as np
 
     from vtdp_ros.eval import closed_loop
 
     started = time.perf_counter()
-    figures = evaluate_graph(task, method, checkpoint, 1, seed, max_steps, threads, graph, trace=True)
+    figures = evaluate_graph(task, method, checkpoint, episodes, seed, max_steps, threads, graph, trace=True)
     graph_wall_s = time.perf_counter() - started
-    trace = figures.pop("episodes_trace")[0]
+    traces = figures.pop("episodes_trace")
+    trace = {key: [row for t in traces for row in t[key]] for key in ("actions", "tcp_m")}
     recorded: dict[str, list] = {"actions": [], "tcp_m": []}
     original = closed_loop.command
 
@@ -284,7 +286,7 @@ def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps
     closed_loop.command = recording_command  # instrumentation only: restored below
     try:
         started = time.perf_counter()
-        inprocess = closed_loop.evaluate(task, method, checkpoint, 1, seed, max_steps, threads)
+        inprocess = closed_loop.evaluate(task, method, checkpoint, episodes, seed, max_steps, threads)
         inprocess_wall_s = time.perf_counter() - started
     finally:
         closed_loop.command = original
@@ -294,7 +296,8 @@ def compare_paths(task: str, method: str, checkpoint: Path, seed: int, max_steps
         return float(np.abs(np.array(trace[key]) - np.array(recorded[key])).max()) if same_length else None
 
     steps = len(recorded["actions"])
-    return {"task": task, "seed": seed, "graph_steps": len(trace["actions"]), "inprocess_steps": steps,
+    return {"task": task, "seed": seed, "episodes": episodes, "graph_steps": len(trace["actions"]),
+            "graph_episode_steps": figures["episode_steps"], "inprocess_steps": steps,
             "max_action_diff": max_diff("actions"), "max_tcp_diff_m": max_diff("tcp_m"),
             "same_figures": {k: figures[k] == inprocess[k] for k in inprocess if k != "inference_hz"},
             "graph_inference_hz": figures["inference_hz"], "inprocess_inference_hz": inprocess["inference_hz"],
@@ -316,8 +319,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--graph", default=GRAPH, help="graph config (its twin_merger / sensor / policy parameters)")
+    parser.add_argument("--episodes", type=int, default=1)
     args = parser.parse_args(argv)
-    out = compare_paths(args.task, args.method, args.checkpoint, args.seed, args.max_steps, args.threads, args.graph)
+    out = compare_paths(args.task, args.method, args.checkpoint, args.seed, args.max_steps, args.threads, args.graph,
+                        args.episodes)
     for key in ("graph", "inprocess", "trace"):
         out.pop(key)
     print(json.dumps(out))

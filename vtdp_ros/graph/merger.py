@@ -81,7 +81,7 @@ class TwinMerger:
     def _entry(self, stamp_ns: int) -> dict[str, dict[str, np.ndarray]]:
         entry = self._pending.setdefault(stamp_ns, {"points": {}, "poses": {}})
         while len(self._pending) > self.max_pending:
-            self._pending.pop(min(self._pending))
+            self._pending.pop(next(iter(self._pending)))  # the oldest entry (sim time restarts at a reset)
         return entry
 
     def _try_merge(self, stamp_ns: int) -> np.ndarray | None:
@@ -91,7 +91,9 @@ class TwinMerger:
         poses = entry["poses"] if self.pose_by_stamp else self.pad_pose
         if any(side not in poses for side in entry["points"]):
             return None
-        for stamp in [s for s in self._pending if s <= stamp_ns]:
+        # drop this stamp and every entry begun before it: by arrival, not by stamp value, because a lockstep
+        # reset restarts sim time and the next episode's first stamps are smaller than the last ones
+        for stamp in list(self._pending)[: list(self._pending).index(stamp_ns) + 1]:
             del self._pending[stamp]
         sides = sorted(entry["points"])
         merged = merge_pads([transform_points(poses[k], entry["points"][k]) for k in sides])

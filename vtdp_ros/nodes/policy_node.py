@@ -115,8 +115,10 @@ class PolicyNode(Node):
             stamp = time_to_ns(msg.header.stamp)
             self.pending_since.setdefault(stamp, time.monotonic())
             done = self.assembler.add(part, stamp, value)
-            if done is not None:
-                self.pending_since = {s: t for s, t in self.pending_since.items() if s > stamp}
+            if done is not None:  # by arrival, as the assembler drops sets (sim time restarts at a reset)
+                keys = list(self.pending_since)
+                for key in keys[: keys.index(stamp) + 1]:
+                    del self.pending_since[key]
                 self._on_observation(*done)
 
         return callback
@@ -174,10 +176,9 @@ class PolicyNode(Node):
 
     def _check_lockstep_stale(self) -> None:
         if self.lockstep:
-            waited = [time.monotonic() - t for s, t in self.pending_since.items()
-                      if self.last_stamp is None or s > self.last_stamp]
+            waited = [time.monotonic() - t for t in self.pending_since.values()]
             late = bool(waited) and max(waited) * 1000.0 > self.stale_ms
-            newest = self.assembler.pending.get(max(self.pending_since), {}) if self.pending_since else {}
+            newest = self.assembler.pending.get(next(reversed(self.pending_since)), {}) if self.pending_since else {}
             self._set_stale([p for p in PARTS if p not in newest] if late else [])
 
     def _set_stale(self, parts: list[str]) -> None:

@@ -114,7 +114,7 @@ class GripperTarget:
 
 class ObservationAssembler:
     """Collects the parts of observation sets by stamp; an observation is complete when every part of one
-    stamp is in. Parts of older stamps are dropped once a newer set completes."""
+    stamp is in. Sets begun before it (incomplete ones) are dropped once a set completes."""
 
     def __init__(self, max_pending: int = 32) -> None:
         self.pending: dict[int, dict[str, Any]] = {}
@@ -129,10 +129,13 @@ class ObservationAssembler:
         entry = self.pending.setdefault(int(stamp_ns), {})
         entry[part] = value
         while len(self.pending) > self.max_pending:
-            self.pending.pop(min(self.pending))
+            self.pending.pop(next(iter(self.pending)))  # the oldest entry
         if len(entry) < len(PARTS):
             return None
-        for stamp in [s for s in self.pending if s <= stamp_ns]:
+        # drop this set and every set begun before it, by arrival: a lockstep reset restarts sim time, so the
+        # next episode's first stamp is smaller than the last episode's last one
+        keys = list(self.pending)
+        for stamp in keys[: keys.index(int(stamp_ns)) + 1]:
             del self.pending[stamp]
         return int(stamp_ns), observation_from_parts(entry)
 
