@@ -38,7 +38,12 @@ skills:
     # target is worth up to (2.0 + 0.25) / 0.05 = 45, so the success bonus must exceed that, or the policy
     # learns to hover instead of finishing.
     # F_p is scaled up with the bonus so that squeezing harder than needed still costs a real share of it.
-    reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0, force_weight_per_n: 0.3}
+    # With a 10-20 cm learned reach every step far from the block costs ~1 (time + tanh distance), so with gamma
+    # 0.95 the rest of an episode is worth down to -20: a failure ending cheaper than that (knocking the block
+    # away, a protective stop) is a way out the policy learns to take (measured: the first 44k-step run flew
+    # off and slammed the table). failure (+ protective_stop) must cost more than -20.
+    reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0, force_weight_per_n: 0.3,
+             failure: 25.0, protective_stop: 10.0}
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       object_xy_m: [[0.40, 0.50], [-0.06, 0.06]]
@@ -84,6 +89,9 @@ skills:
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015
     hold_steps: 3
+    # As grasp: a failure (protective stop) must cost more than the rest of a far-away episode (-20 at gamma
+    # 0.95), and the bonus must still be visible after a ~30-step reach + clamp + pull (50 x 0.95^30 = 11).
+    reward: {success: 50.0, failure: 25.0, protective_stop: 10.0}
     randomization:
       goal_opening_m: [0.08, 0.14]
       slide_friction_n: [2.0, 4.0]
