@@ -135,6 +135,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             self.episode: dict[str, Any] | None = None
             self.dropped = 0
             self._report: Any = None
+            self._report_flags: list[str] = []
 
         def begin(self, max_steps: int | None, keep_trace: bool) -> None:
             self.episode = {"max_steps": max_steps, "steps": 0, "done": False, "success": False, "stop": None,
@@ -154,7 +155,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             ep["max_steps"] = ep["max_steps"] or int(world.task.max_steps)
             ep["hand"].add(world.last_contacts)
             if self._report is not None:
-                ep["flags"].update(f for f in self._report.flags if not f.startswith("clipped_"))
+                ep["flags"].update(f for f in self._report_flags if not f.startswith("clipped_"))
                 if ep["trace"]:
                     ep["actions"].append(np.asarray(self._report.requested, float).tolist())
             if ep["trace"]:
@@ -168,6 +169,8 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
 
         def _after_step(self, report, force: bool = False) -> None:  # noqa: ANN001
             self._report = report
+            # the step's own flags, as in-process; sim_robot then appends its protective-stop latch flag
+            self._report_flags = list(report.flags) if report is not None else []
             super()._after_step(report, force)
 
         def result(self, seed: int) -> dict[str, Any]:
