@@ -18,7 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from vtdp_ros.eval.closed_loop import DEMO_SEEDS, summarize
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: spinning OpenMP threads collapse here
+
+from vtdp_ros.eval.closed_loop import DEMO_SEEDS, summarize  # noqa: E402
 
 GRAPH = "config/graphs/sim_policy.yaml"
 IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
@@ -331,8 +333,6 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(out))
     return 0
 
-
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 if __name__ == "__main__":
     raise SystemExit(main())
