@@ -345,6 +345,9 @@ class Scratch:
         self.fake_zip.write_text("not a zip\n")
         self.not_png = self.root / "scene.png"
         self.not_png.write_text("not an image\n")
+        self.bagless_manifest = self.root / "bagless" / "manifest.json"
+        self.bagless_manifest.parent.mkdir()
+        self.bagless_manifest.write_text('{"version": 1, "episodes": [{"kept": true, "seed": 1}]}\n')
 
     def close(self) -> None:
         shutil.rmtree(self.root, ignore_errors=True)
@@ -431,6 +434,15 @@ def cli_probes(s: Scratch) -> list[Probe]:
                                                str(s.root / "x.zarr")], must_say=("/nope/manifest.json",)),
         c("dataset build --manifest not JSON", ["dataset", "build", "--manifest", str(s.file), "--out",
                                                 str(s.root / "y.zarr")], must_say=(s.file.name,)),
+        c("dataset build: kept entry without bag", ["dataset", "build", "--manifest", str(s.bagless_manifest),
+                                                    "--out", str(s.root / "z.zarr")], must_say=("bag",)),
+        c("dataset build --out is a file", ["dataset", "build", "--manifest", str(s.bagless_manifest), "--out",
+                                            str(s.file)], must_say=("--out",)),
+        c("policy train --epochs 0", ["policy", "train", "--config", "config/policy/cpu_vtdp.yaml", "--data",
+                                      str(s.root), "--out", str(s.root / "run"), "--epochs", "0"],
+          must_say=("--epochs",)),
+        c("policy eval --workers 0", ["policy", "eval", "--task", "OS", "--method", "vtdp", "--checkpoint",
+                                      str(s.file), "--workers", "0"], must_say=("--workers",)),
         c("dataset oracle --episodes 0", ["dataset", "oracle", "--task", "OS", "--episodes", "0", "--out",
                                           str(s.root / "oracle")], must_say=("--episodes",)),
         c("policy eval --checkpoint missing", ["policy", "eval", "--task", "OS", "--method", "vtdp",

@@ -32,7 +32,8 @@ def scratch():
 
 # A few CLI probes as real processes (each ~1-2 s: the interpreter and argparse, no simulation).
 SUBPROCESS = ["skills eval --episodes 0", "datagen --models-dir missing", "datagen --out on a read-only dir",
-              "vask run --episodes-out is a directory", "datagen --config invalid YAML"]
+              "vask run --episodes-out is a directory", "datagen --config invalid YAML",
+              "dataset build --manifest not JSON", "dataset build: kept entry without bag", "policy train --epochs 0"]
 
 
 @pytest.mark.parametrize("name", SUBPROCESS)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from pathlib import Path
+
+from vtdp_ros import arguments
 
 # torch's OpenMP threads wait passively: spinning threads collapse on this shared 2-core machine (see
 # vtdp_ros/bench/policy_bench.py). Set before torch is first imported (the CLI imports commands first).
@@ -19,12 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = parser.add_subparsers(dest="policy_command", required=True)
 
     train = sub.add_parser("train", help="train (or resume) a policy on a zarr dataset")
-    train.add_argument("--config", type=Path, required=True, help="config/policy/*.yaml")
-    train.add_argument("--data", type=Path, required=True, help="zarr dataset (vtdp dataset build)")
-    train.add_argument("--out", type=Path, required=True, help="run folder (resumes from its latest checkpoint)")
+    train.add_argument("--config", type=arguments.existing_file, required=True, help="config/policy/*.yaml")
+    train.add_argument("--data", type=arguments.existing_dir, required=True, help="zarr dataset (vtdp dataset build)")
+    train.add_argument("--out", type=arguments.output_dir, required=True,
+                       help="run folder (resumes from its latest checkpoint)")
     train.add_argument("--method", default=None, help="override the config's method (vtdp, dp3, rgb_tactile, rgb)")
     train.add_argument("--device", default="auto", help="cpu, cuda or auto")
-    train.add_argument("--epochs", type=int, default=None, help="override train.epochs")
+    train.add_argument("--epochs", type=arguments.positive_int, default=None, help="override train.epochs")
     train.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
     train.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     train.set_defaults(func=_train)
@@ -32,12 +34,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev = sub.add_parser("eval", help="closed-loop evaluation in the PyBullet task scene (in-process)")
     ev.add_argument("--task", required=True, choices=TASKS)
     ev.add_argument("--method", required=True, help="vtdp, dp3, rgb_tactile, rgb or oracle_demos (label)")
-    ev.add_argument("--checkpoint", type=Path, required=True, help="policy .safetensors")
-    ev.add_argument("--episodes", type=int, default=30)
-    ev.add_argument("--seed", type=int, default=1000, help="scene seed of episode 0 (episode i: seed + i)")
-    ev.add_argument("--max-steps", type=int, default=None, help="control steps per episode (default: task's)")
-    ev.add_argument("--threads", type=int, default=2, help="torch threads (per worker)")
-    ev.add_argument("--workers", type=int, default=1, help="processes sharing the episodes (same results)")
+    ev.add_argument("--checkpoint", type=arguments.existing_file, required=True, help="policy .safetensors")
+    ev.add_argument("--episodes", type=arguments.positive_int, default=30)
+    ev.add_argument("--seed", type=arguments.seed, default=1000, help="scene seed of episode 0 (episode i: seed + i)")
+    ev.add_argument("--max-steps", type=arguments.positive_int, default=None,
+                    help="control steps per episode (default: task's)")
+    ev.add_argument("--threads", type=arguments.positive_int, default=2, help="torch threads (per worker)")
+    ev.add_argument("--workers", type=arguments.positive_int, default=1,
+                    help="processes sharing the episodes (same results)")
     ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
                     help="inprocess: fast path in this process; graph: policy_node drives the lockstep sim graph "
                          "(config/graphs/sim_policy.yaml) over DDS")

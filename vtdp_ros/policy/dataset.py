@@ -234,10 +234,23 @@ def kept_episodes(manifest: Path) -> list[tuple[Path, str, int]]:
     manifest = Path(manifest)
     if not manifest.is_file():
         raise DatasetError(f"{manifest}: manifest not found")
-    data = json.loads(manifest.read_text())
-    if not isinstance(data, dict) or "episodes" not in data:
-        raise DatasetError(f"{manifest}: not a datagen manifest (no 'episodes')")
-    return [(manifest.parent / e["bag"], e["episode_id"], int(e["seed"])) for e in data["episodes"] if e.get("kept")]
+    try:
+        data = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise DatasetError(f"{manifest}: not a datagen manifest ({type(error).__name__}: {error})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise DatasetError(f"{manifest}: not a datagen manifest (no 'episodes' list)")
+    kept = []
+    for index, entry in enumerate(data["episodes"]):
+        if not isinstance(entry, dict) or not entry.get("kept"):
+            continue
+        missing = [key for key in ("bag", "episode_id", "seed") if key not in entry]
+        if missing or not isinstance(entry["bag"], str) or isinstance(entry["seed"], bool) \
+                or not isinstance(entry["seed"], int):
+            raise DatasetError(f"{manifest}: episodes[{index}]: a kept episode needs 'bag' (str), 'episode_id' and "
+                               f"'seed' (int); missing or wrong: {missing or ['bag/seed type']}")
+        kept.append((manifest.parent / entry["bag"], str(entry["episode_id"]), int(entry["seed"])))
+    return kept
 
 
 def write_zarr(episodes: Iterable[Episode], out: Path, attrs: dict[str, Any] | None = None) -> dict[str, Any]:
