@@ -449,7 +449,7 @@ def cli_probes(s: Scratch) -> list[Probe]:
                                                "--checkpoint", "/nope.safetensors", "--episodes", "1"],
           must_say=("/nope.safetensors",)),
         c("policy eval --episodes 0", ["policy", "eval", "--task", "OS", "--method", "vtdp", "--checkpoint",
-                                       "/nope.safetensors", "--episodes", "0"], must_say=("--episodes",)),
+                                       str(s.file), "--episodes", "0"], must_say=("--episodes",)),
         c("policy train --config missing", ["policy", "train", "--config", "/nope.yaml", "--data", "/nope",
                                             "--out", str(s.root / "run")], must_say=("/nope.yaml",)),
         c("invalid YAML in $VTDP_CONFIG_DIR/datagen.yaml", ["datagen", "--task", "OS", "--episodes", "1", *lb],
