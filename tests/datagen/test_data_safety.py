@@ -299,6 +299,8 @@ def test_manifest_write_leaves_no_tmp_and_is_whole(tmp_path):
 
 
 def test_signals_are_deferred_while_files_are_written():
+    # What was installed before (a background job started by a non-interactive shell ignores SIGINT).
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     with interrupts.handling_signals():
         with pytest.raises(interrupts.Interrupted) as raised:
             os.kill(os.getpid(), signal.SIGTERM)
@@ -325,4 +327,4 @@ def test_signals_are_deferred_while_files_are_written():
                     reached.append("write finished")
                 reached.append("never")
         assert reached == ["write finished"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert {sig: signal.getsignal(sig) for sig in before} == before  # handlers restored
