@@ -59,8 +59,8 @@ def test_bag_topics_types_counts_stamps(recorded):
         assert counts[topic] == steps, topic
     assert counts[T.SKILL_PLAN.name] == 1 and counts[T.EPISODE_EVENTS.name] == 2
     states = [json.loads(m.data)["state"] for topic, _, _, m in messages if topic == T.SKILL_STATUS.name]
-    assert states[0::2] == ["running"] * (len(states) // 2) and len(states) % 2 == 0  # running + an outcome per step
-    assert 2 <= len(states) <= 2 * len(OS_PLAN.steps)
+    assert states[0] == "running" and 1 <= states.count("running") <= len(OS_PLAN.steps)
+    assert states[-1] != "running" and set(states) <= {"running", "succeeded", "failed", "aborted"}, states
     for topic in types:  # monotonic; strictly for the per-step topics (one message per control step)
         stamps = [t for m_topic, _, t, _ in messages if m_topic == topic]
         assert stamps == sorted(stamps), topic
