@@ -13,6 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pybullet as p
 
 from sim_bridge import validation
 from sim_bridge.config import config_dir, load_yaml
@@ -133,6 +134,11 @@ class SkillEnv(gym.Env):
                   "arx": control.max_rotation_rad, "ary": control.max_rotation_rad, "arz": control.max_rotation_rad,
                   "ac": control.max_gripper_delta_m}
         self.action_scale = np.array([bounds[a] for a in self.config.action_axes])
+        self._hand_links: list[int] | None = None
+        slow_zone = self.config.extra.get("slow_zone_m")
+        self._slow_zone_m = float(slow_zone) if slow_zone is not None else None
+        self._slow_scale = np.array([float(self.config.extra.get("slow_translation_scale", 1.0))
+                                     if a in ("ax", "ay", "az") else 1.0 for a in self.config.action_axes])
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(len(self.axis_index),), dtype=np.float32)
         self.steps = 0
         self.success_streak = 0
@@ -150,10 +156,48 @@ class SkillEnv(gym.Env):
         return self.np_random
 
     def command(self, action: np.ndarray) -> np.ndarray:
-        """[-1, 1]^k policy output -> the 7-D TCP command (inactive axes zero)."""
+        """[-1, 1]^k policy output -> the 7-D TCP command (inactive axes zero).
+
+        Optional proximity speed scaling (skill keys ``slow_zone_m`` + ``slow_translation_scale``, off when
+        absent): within ``slow_zone_m`` of any other body the translation bound shrinks by the scale, like a
+        UR's speed scaling near people and parts. Rigid finger links meeting a block at a full 1 cm step give
+        68-180 N substep spikes against the 40 N crush limit; slower contact keeps exploration below it.
+        """
         full = np.zeros(7)
-        full[self.axis_index] = np.clip(action, -1.0, 1.0) * self.action_scale
+        scale = self.action_scale
+        if self._slow_zone_m is not None and self.hand_near_other_body(self._slow_zone_m):
+            scale = scale * self._slow_scale
+        full[self.axis_index] = np.clip(action, -1.0, 1.0) * scale
         return full
+
+    def hand_near_other_body(self, distance_m: float) -> bool:
+        """Any link from the wrist out (wrists, flange, gripper body, fingers, pads) within ``distance_m`` of
+        any other body (table, objects, fixtures); the base and upper arm stand on the table by design."""
+        client, robot_id = self.world.client, self.world.robot.body_id
+        if self._hand_links is None:
+            names = [p.getJointInfo(robot_id, j, physicsClientId=client)[12].decode()
+                     for j in range(p.getNumJoints(robot_id, physicsClientId=client))]
+            self._hand_links = list(range(names.index("wrist_1_link"), len(names)))
+        for body in range(p.getNumBodies(physicsClientId=client)):
+            body_id = p.getBodyUniqueId(body, physicsClientId=client)
+            if body_id == robot_id:
+                continue
+            for link in self._hand_links:
+                if p.getClosestPoints(robot_id, body_id, distance_m, linkIndexA=link, physicsClientId=client):
+                    return True
+        return False
+
+    def place_reach_start(self, target: np.ndarray, heading_rad: float = 0.0) -> None:
+        """A learned-reach start pose; with the skill key ``start_clearance_m`` set, poses whose arm or hand is
+        closer than that to any body are drawn again (up to 20 draws): a start touching the block is a
+        protective stop at the first substep, not a reach."""
+        r = self.config.randomization
+        clearance_m = self.config.extra.get("start_clearance_m")
+        for _ in range(20 if clearance_m else 1):
+            self.place_tcp(target + start_offset(self.rng, r, heading_rad))
+            if not clearance_m or not self.hand_near_other_body(float(clearance_m)):
+                return
+        raise RuntimeError(f"no start pose {r['start_distance_m']} m from {target} keeps {clearance_m} m clear")
 
     def read_forces(self) -> None:
         self.forces = self.world.tactile.read_forces()

@@ -6,7 +6,7 @@ import numpy as np
 
 from sim_bridge import objects
 from sim_bridge.skill_envs import rewards
-from sim_bridge.skill_envs.base import SkillEnv, start_offset, uniform
+from sim_bridge.skill_envs.base import SkillEnv, uniform
 from sim_bridge.transforms import wrap_symmetric
 
 
@@ -27,7 +27,7 @@ class GraspEnv(SkillEnv):
             yaw_rad=uniform(self.rng, r["object_yaw_rad"]))
         self.block_start = self.block.position(self.world).copy()
         # Learned reach: the TCP starts 10-20 cm from the block (any azimuth, from above the horizontal).
-        self.place_tcp(self.block_start + start_offset(self.rng, r))
+        self.place_reach_start(self.block_start)
         self.goal = {"target_lift_m": float(options.get("target_lift_m", self.config.extra["target_lift_m"]))}
 
     def _relative_yaw(self) -> float:

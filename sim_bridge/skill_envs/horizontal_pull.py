@@ -6,7 +6,7 @@ import numpy as np
 
 from sim_bridge import objects
 from sim_bridge.skill_envs import rewards
-from sim_bridge.skill_envs.base import SkillEnv, start_offset, uniform
+from sim_bridge.skill_envs.base import SkillEnv, uniform
 
 
 class HorizontalPullEnv(SkillEnv):
@@ -22,7 +22,7 @@ class HorizontalPullEnv(SkillEnv):
         base = self.cabinet.base_pose(self.world)
         front_rad = float(np.arctan2(-base[1, 0], -base[0, 0]))  # the cabinet front faces its -x
         # Learned reach: the TCP starts 10-20 cm from the handle, in front of and above it.
-        self.place_tcp(handle + start_offset(self.rng, r, front_rad))
+        self.place_reach_start(handle, front_rad)
         self.goal = {"opening_m": float(options.get("opening_m", uniform(self.rng, r["goal_opening_m"])))}
 
     def _observe_task(self) -> np.ndarray:
