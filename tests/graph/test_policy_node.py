@@ -20,16 +20,10 @@ import pytest
 from graph.harness import REPO, Probe
 from msgs_py import geometry, pointcloud2
 from msgs_py import topics as T
-from vtdp_ros.policy.config import EncoderConfig, PolicyConfig, TrainConfig, TransformerConfig
+from tests.policy.test_model import TINY  # the tiny model of the policy tests (train() below sets epochs=1)
 from vtdp_ros.policy.dataset import STATE_DIM, Episode, write_zarr
 from vtdp_ros.policy.runner import PARTS, GripperTarget, ObservationAssembler, stale_parts
 
-TINY = PolicyConfig(
-    encoder=EncoderConfig(point_mlp=(16, 32), point_out=16, tactile_mlp=(16, 32), tactile_out=16, state_mlp=(16,),
-                          state_out=16, image_channels=(8, 16), image_out=16, image_size=32),
-    transformer=TransformerConfig(n_emb=32, n_heads=2, n_cond_layers=1, n_layers=1, ffn_mult=2, dropout=0.0),
-    train=TrainConfig(batch_size=8, lr=2e-3, epochs=1, warmup_steps=5, val_ratio=0.25, checkpoint_every_epochs=1,
-                      num_threads=1))
 SEED = 1000  # above the demo seeds
 STEPS = 9  # per episode: 4.5 chunks of 2 actions, so the second episode starts mid-chunk
 
