@@ -10,6 +10,12 @@ contact:
   # Per pad: above this normal force, motion of the pad into the contact (along its outward gel
   # normal) and further gripper closing are removed from the command.
   max_pad_normal_force_n: 20.0
+workspace:
+  # safety_node only (vtdp_ros/nodes/safety_node.py): the TCP must stay in this box in the base frame. A command
+  # that would carry the TCP further out of it on an axis loses that axis' velocity component (motion back in and
+  # along the box stays allowed). Generous: the table top is z = 0, the object region x 0.15..0.85.
+  tcp_min_m: [0.0, -0.70, 0.0]
+  tcp_max_m: [0.95, 0.70, 0.70]
 sensors:
   # Consumers (twin_merger_node, policy, executor) flag an input stale after this long without data.
   stale_sensor_ms: 500

@@ -159,6 +159,19 @@ GRIPPER_JOINT = "gripper_width"
 GRIPPER_CMD = TopicSpec("/gripper/command", _JOINTS, "command", "", "target opening width (m), name gripper_width")
 GRIPPER_STATE = TopicSpec("/gripper/joint_states", _JOINTS, "state", "", "opening width (m), name gripper_width")
 
+# safety_node's output: the only command topics the hardware drivers (ur_rtde_node, gripper_node) listen on; on
+# the sim graph sim_robot is remapped onto them. Command sources (executor, policy, teleop) keep publishing
+# TWIST_CMD / GRIPPER_CMD, which safety_node filters (velocity, workspace, contact force, stale inputs).
+SAFE_TWIST_CMD = TopicSpec(
+    "/vtdp/safety/twist_cmd", "geometry_msgs/msg/TwistStamped", "command", TOOL0_FRAME,
+    "TWIST_CMD after safety_node (m/s, rad/s in tool0)",
+)
+SAFE_GRIPPER_CMD = TopicSpec(
+    "/vtdp/safety/gripper_cmd", _JOINTS, "command", "", "GRIPPER_CMD after safety_node (width m; effort: force N)"
+)
+# ur_rtde_node: connection, RTDE safety mode (protective / emergency stop) and streaming state as JSON
+ROBOT_STATUS = TopicSpec("/ur_rtde/status", _STRING, "latched", "", "UR connection + safety mode (JSON)")
+
 CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "clock", "", "simulation time")
 DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "events", "", "watchdogs, rejects")
 
@@ -301,6 +314,7 @@ GROUPS: dict[str, list[TopicSpec]] = {
     "semantic": [TASK_REQUEST, EPISODE_EVENTS, SKILL_PLAN, SKILL_STATUS],
     "planner": [PLAN_REQUEST, SKILL_PLAN, PLANNER_STATUS],
     "commands": [TWIST_CMD, GRIPPER_CMD],
+    "safe_commands": [SAFE_TWIST_CMD, SAFE_GRIPPER_CMD],
 }
 
 

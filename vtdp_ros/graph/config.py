@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sim_bridge import resources
 from sim_bridge import validation as v
 
+# import root of the packages (the checkout; installed: site-packages); data: sim_bridge.resources
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -19,17 +20,21 @@ class GraphConfigError(v.ConfigError):
 
 
 def config_dir() -> Path:
-    """config/ of the checkout, or $VTDP_CONFIG_DIR."""
-    return Path(os.environ.get("VTDP_CONFIG_DIR", REPO_ROOT / "config"))
+    """The config directory (sim_bridge.resources: $VTDP_CONFIG_DIR, installed share/, the checkout)."""
+    return resources.config_dir()
 
 
 def resolve_config_path(path: str | Path) -> Path:
-    """Absolute path; relative paths are taken from the config dir's parent (the repo root)."""
+    """Absolute path. ``config/...`` and ``models/...`` are taken from the resolved data directories (so
+    they work from a checkout and from an install); another relative path from the working directory
+    when it exists there, else from the checkout root (the old behaviour)."""
     candidate = Path(path)
     if candidate.is_absolute():
         return candidate
-    if candidate.parts and candidate.parts[0] == "config":
-        return config_dir().joinpath(*candidate.parts[1:])
+    if candidate.parts and candidate.parts[0] in ("config", "models"):
+        return resources.resolve(candidate.parts[0])[0].joinpath(*candidate.parts[1:])
+    if candidate.exists():
+        return candidate.resolve()
     return REPO_ROOT / candidate
 
 
@@ -91,6 +96,30 @@ def load_safety(path: str | Path = "config/safety.yaml") -> SafetyLimits:
         max_pad_normal_force_n=_number(contact, "max_pad_normal_force_n", f"{name}: contact"),
         stale_sensor_ms=_number(sensors, "stale_sensor_ms", f"{name}: sensors"),
     )
+
+
+@dataclass(frozen=True)
+class WorkspaceBox:
+    """The box (base frame, m) the TCP must stay in (safety.yaml: workspace; used by safety_node)."""
+
+    tcp_min_m: tuple[float, float, float]
+    tcp_max_m: tuple[float, float, float]
+
+
+def load_workspace(path: str | Path = "config/safety.yaml") -> WorkspaceBox:
+    """WorkspaceBox from the ``workspace`` section of config/safety.yaml (min < max on every axis)."""
+    data = load_yaml(path)
+    where = v.join(resolve_config_path(path).name, "workspace")
+    try:
+        section = v.mapping(v.require_key(data, "workspace", resolve_config_path(path).name), where)
+        v.check_keys(section, ("tcp_min_m", "tcp_max_m"), where)
+        low = v.number_list(v.require_key(section, "tcp_min_m", where), v.join(where, "tcp_min_m"), length=3)
+        high = v.number_list(v.require_key(section, "tcp_max_m", where), v.join(where, "tcp_max_m"), length=3)
+    except v.ConfigError as error:
+        raise GraphConfigError(str(error)) from None
+    if not all(a < b for a, b in zip(low, high, strict=True)):
+        raise GraphConfigError(f"{where}.tcp_max_m: expected > tcp_min_m on every axis, got min {low} max {high}")
+    return WorkspaceBox(tuple(low), tuple(high))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)

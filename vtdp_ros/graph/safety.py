@@ -97,6 +97,38 @@ def filter_action(
     return FilteredCommand(action, flags)
 
 
+def bound_to_workspace(
+    linear_mps: np.ndarray,
+    angular_radps: np.ndarray,
+    tcp_position_m: np.ndarray,
+    tcp_quat_xyzw: np.ndarray,
+    tcp_min_m: np.ndarray,
+    tcp_max_m: np.ndarray,
+    tcp_offset_m: float,
+    horizon_s: float,
+) -> tuple[np.ndarray, list[str]]:
+    """Workspace bound of a tool0 twist: (linear_mps to execute, flags).
+
+    The TCP velocity in base (v + w x r, rotated) is predicted ``horizon_s`` ahead; on an axis where that
+    leaves the box moving outward, the base-frame component is removed (the angular part is kept; tool0's
+    linear velocity compensates, so the TCP itself stops along that axis).
+    """
+    offset = np.array([0.0, 0.0, tcp_offset_m])
+    angular = np.asarray(angular_radps, float)
+    rotation = Rotation.from_quat(tcp_quat_xyzw).as_matrix()
+    v_base = rotation @ (np.asarray(linear_mps, float) + np.cross(angular, offset))
+    predicted = np.asarray(tcp_position_m, float) + v_base * horizon_s
+    flags = []
+    for axis, name in enumerate("xyz"):
+        if (predicted[axis] < tcp_min_m[axis] and v_base[axis] < 0) or (
+                predicted[axis] > tcp_max_m[axis] and v_base[axis] > 0):
+            v_base[axis] = 0.0
+            flags.append(f"workspace_{name}")
+    if not flags:
+        return np.asarray(linear_mps, float), flags
+    return rotation.T @ v_base - np.cross(angular, offset), flags
+
+
 def gripper_target_to_delta(target_width_m: float | None, current_target_m: float) -> float:
     """Relative width step toward an absolute width target (bounded later by :func:`filter_action`)."""
     if target_width_m is None or not np.isfinite(target_width_m):
