@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 import typing
 from pathlib import Path
 from typing import Any
 
+from sim_bridge import resources
 from sim_bridge.validation import ConfigError, boolean, check_value, integer, load_yaml_file, number, number_list
 
+# the checkout (installed: site-packages); data files are found through sim_bridge.resources, not from here
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 def config_dir() -> Path:
-    """config/ of the checkout, or $VTDP_CONFIG_DIR when set (e.g. an installed share/ folder)."""
-    return Path(os.environ.get("VTDP_CONFIG_DIR", REPO_ROOT / "config"))
+    """The config directory: $VTDP_CONFIG_DIR, the installed share/vtdp_ros/config, or the checkout's
+    (sim_bridge.resources: the order and the error listing the places searched)."""
+    return resources.config_dir()
 
 
 def load_yaml(path: Path) -> dict[str, Any]:

@@ -5,9 +5,12 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
-from sim_bridge.config import REPO_ROOT
+from sim_bridge import resources
 
-MODELS_DIR = REPO_ROOT / "models" / "skills"
+
+def skills_dir() -> Path:
+    """models/skills of the resolved models directory ($VTDP_MODELS_DIR, installed share/, the checkout)."""
+    return resources.models_dir() / "skills"
 
 
 class CheckpointError(ValueError):
@@ -19,7 +22,7 @@ def variant_name(force_penalty: bool) -> str:
 
 
 def run_dir(skill: str, force_penalty: bool, models_dir: Path | None = None) -> Path:
-    return (models_dir or MODELS_DIR) / skill / variant_name(force_penalty)
+    return (models_dir or skills_dir()) / skill / variant_name(force_penalty)
 
 
 def checkpoint_path(skill: str, force_penalty: bool, models_dir: Path | None = None) -> Path:
