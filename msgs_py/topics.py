@@ -235,6 +235,12 @@ def pad_topics(side: str) -> PadTopics:
     )
 
 
+def pad_image_topic(side: str) -> TopicSpec:
+    """The real GelSight Mini's camera image (gelsight_node only; the simulated pads have no image)."""
+    _check_side(side)
+    return TopicSpec(f"/gelsight/{side}/image_raw", _IMAGE, "sensor", pad_frame(side), "GelSight Mini camera, rgb8")
+
+
 def all_topics() -> list[TopicSpec]:
     """Every topic of the contract."""
     specs = [value for value in globals().values() if isinstance(value, TopicSpec)]
