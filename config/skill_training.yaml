@@ -44,6 +44,10 @@ skills:
     # off and slammed the table). failure (+ protective_stop) must cost more than -20.
     reward: {premature_closure: 0.3, near_m: 0.015, height: 2.0, success: 50.0, force_weight_per_n: 0.3,
              failure: 25.0, protective_stop: 10.0}
+    # SAC from demonstrations: the replay buffer starts with this many episodes of the scripted privileged
+    # solver (sim_bridge/skill_envs/oracles.py, 30 of 30 successful); without them 0 successes in ~60k steps.
+    demo_episodes: 30
+    start_clearance_m: 0.02           # start poses with the hand within 2 cm of the block are drawn again
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       object_xy_m: [[0.40, 0.50], [-0.06, 0.06]]
@@ -85,7 +89,12 @@ skills:
       initial_squeeze_m: [0.010, 0.020]
       goal_distance_m: [0.05, 0.12]
   horizontal_pull:
-    max_steps: 70                     # learned reach of 10-20 cm, clamp, pull 8-14 cm, hold
+    # learned reach of 10-20 cm, clamp, pull 8-14 cm, hold. The gel pinch creeps along the stem when pulled
+    # faster than ~3 mm/step and the rigid finger then meets the cap (> 40 N): the scripted solver needs
+    # 118-172 steps (8 seeds) at 0.5-1.4 mm/step, so 70 steps could not be solved gently.
+    max_steps: 200
+    demo_episodes: 30                 # SAC from demonstrations, as grasp
+    start_clearance_m: 0.02
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015
     hold_steps: 3

@@ -1,5 +1,12 @@
 """SAC training of one atomic skill, top to bottom: env -> SAC -> checkpoints + logs (resumable).
 
+Optionally (skill key ``demo_episodes`` in config/skill_training.yaml, or ``demo_episodes=``) the replay
+buffer is seeded before learning with transitions of the env's scripted privileged solver
+(sim_bridge/skill_envs/oracles.py), as in SAC from demonstrations: the demo transitions are ordinary
+off-policy data with the env's own reward (F_p included or not, per variant); every action the trained
+policy takes is its own. Without seeding, random exploration of a 10-20 cm reach + squeeze + lift (or a
+slow 8-14 cm pull) under the protective stop found 0 successes in ~60k steps (three attempts).
+
 Outputs in models/skills/<skill>/<variant>/: policy.zip (latest), checkpoints/step_<N>.zip,
 replay_buffer.pkl (for resume, not committed), progress.csv (SB3 logger), episodes.csv (one row per
 training episode: return, success, mean contact force), config.json (the exact training set-up).
@@ -75,9 +82,44 @@ class _RememberContactForces:
         env.reset = reset
 
 
+DEMO_SEED_OFFSET = 2_000_000  # demo resets never overlap training resets or the eval seeds (1_000_000 + ...)
+
+
+def seed_replay_buffer(model, env, skill: str, episodes: int, seed: int = 0) -> dict:
+    """Add ``episodes`` oracle episodes' transitions to ``model``'s replay buffer; returns their figures.
+
+    Every transition (successful episode or not) goes in as it happened: the buffer must also show what a
+    slip or a stop costs. Truncation at max_steps is flagged as a time-out, not a terminal state.
+    """
+    from sim_bridge.skill_envs.oracles import ORACLES
+
+    if skill not in ORACLES:
+        raise ValueError(f"demo_episodes is set for {skill!r}, which has no scripted solver; "
+                         f"solvers exist for {sorted(ORACLES)}")
+    oracle = ORACLES[skill](env)
+    successes = transitions = stops = 0
+    for episode in range(episodes):
+        observation, _ = env.reset(seed=DEMO_SEED_OFFSET + seed * 10_000 + episode)
+        oracle.reset()
+        while True:
+            action = np.asarray(oracle.act(), dtype=np.float32)
+            next_observation, reward, terminated, truncated, info = env.step(action)
+            model.replay_buffer.add(observation[None], next_observation[None], action[None], np.array([reward]),
+                                    np.array([terminated or truncated]),
+                                    [{**info, "TimeLimit.truncated": bool(truncated and not terminated)}])
+            transitions += 1
+            observation = next_observation
+            if terminated or truncated:
+                successes += int(bool(info.get("is_success")))
+                stops += int(bool(env.protective_stopped))
+                break
+    return {"demo_episodes": episodes, "demo_successes": successes, "demo_protective_stops": stops,
+            "demo_transitions": transitions}
+
+
 def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
                 models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
-                sac_overrides: dict | None = None) -> Path:
+                sac_overrides: dict | None = None, demo_episodes: int | None = None) -> Path:
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -104,7 +146,16 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         model = SAC("MlpPolicy", monitored, policy_kwargs={"net_arch": net_arch}, seed=seed, device="cpu",
                     verbose=0, **sac)
     remaining = max(0, total_steps - model.num_timesteps)
+    demos = {"demo_episodes": 0}
+    n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
+    if n_demos > 0 and model.num_timesteps == 0 and model.replay_buffer.size() == 0:
+        demos = seed_replay_buffer(model, env, skill, n_demos, seed)
+        print(f"{skill}: replay buffer seeded with {demos['demo_transitions']} transitions of {n_demos} scripted "
+              f"oracle episodes ({demos['demo_successes']} successful, {demos['demo_protective_stops']} stopped)")
+    elif resume and (out / "config.json").exists():
+        demos = json.loads((out / "config.json").read_text()).get("demos", demos)
     (out / "config.json").write_text(json.dumps({
+        "demos": demos,
         "skill": skill, "force_penalty": force_penalty, "seed": seed, "total_steps": total_steps,
         "sac": config.sac, "reward": config.reward, "randomization": config.randomization,
         "skill_config": {k: v for k, v in dataclasses.asdict(config).items()

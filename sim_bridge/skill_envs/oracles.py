@@ -1,0 +1,179 @@
+"""Scripted, privileged solvers of the skill environments: test oracles, not skills.
+
+They read the simulator's ground truth (block pose, handle pose, true size) that no deployed skill has,
+and act through the env's own action space, so every per-step bound, the compliant gripper, the contact
+accounting and the protective stop apply exactly as they do to the SAC policy. They exist to show that
+each env is solvable under its contact rules (tests/skills/test_oracles.py); they are never presented
+as a trained skill.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+from scipy.spatial.transform import Rotation
+
+from sim_bridge.tasks.reference import OPEN_WIDTH_M, down_pose, object_grasp_z_m, squeeze_width_m
+from sim_bridge.transforms import invert, wrap_symmetric
+
+
+def _pose_action(env, target: np.ndarray, width_m: float, speed: float = 1.0) -> np.ndarray:
+    """Env action ([-1, 1] on the env's axes) servoing the commanded TCP towards ``target`` (4x4, base)."""
+    robot = env.world.robot
+    delta = invert(robot.target_tcp_matrix()) @ target
+    full = np.zeros(7)
+    full[:3] = delta[:3, 3]
+    full[3:6] = Rotation.from_matrix(delta[:3, :3]).as_rotvec()
+    full[6] = width_m - robot.target_gripper_width_m()
+    bounds = np.array([env.action_scale[i] for i in range(len(env.axis_index))])
+    action = full[env.axis_index] / bounds
+    translation = [i for i, a in enumerate(env.config.action_axes) if a in ("ax", "ay", "az")]
+    norm = float(np.max(np.abs(action[translation]))) if translation else 0.0
+    if norm > speed:
+        action[translation] *= speed / norm
+    return np.clip(action, -1.0, 1.0)
+
+
+class GraspOracle:
+    """Rise above the block, descend open, squeeze gently through the compliant drive, lift."""
+
+    def __init__(self, env, grip_safety: float = 4.0, approach_m: float = 0.05) -> None:
+        self.env = env
+        self.grip_safety = grip_safety   # x the per-finger force that just holds the block (privileged mass)
+        self.approach_m = approach_m
+        self.phase = "above"
+        self.wait = 0
+
+    def reset(self) -> None:
+        self.phase = "above"
+        self.wait = 0
+
+    def hold_force_n(self) -> float:
+        """grip_safety x the per-finger force that just holds the block (its true mass and friction)."""
+        world = self.env.world
+        mass_kg, friction = p.getDynamicsInfo(self.env.block.body_id, -1, physicsClientId=world.client)[:2]
+        weight_n = mass_kg * world.config.sensors.world.gravity_m_s2
+        pad_friction = world.config.sensors.gelsight_mini.friction
+        return float(np.clip(self.grip_safety * weight_n / (2 * friction * pad_friction), 3.0, 12.0))
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        robot = env.world.robot
+        block = env.block.pose(env.world)
+        position = block[:3, 3]
+        size_m = env.block.size_m
+        yaw = wrap_symmetric(np.arctan2(block[1, 0], block[0, 0]), np.pi / 2)
+        grasp_z = object_grasp_z_m(position, size_m[2])
+        here = robot.tcp_matrix()[:3, 3]
+        if self.phase == "above":
+            target = down_pose(np.array([position[0], position[1], grasp_z + self.approach_m]), yaw)
+            # Rise first when low and off to the side, so the fingers never sweep the block.
+            if here[2] < grasp_z + self.approach_m - 0.01 and np.linalg.norm(here[:2] - position[:2]) > 0.02:
+                target = down_pose(np.array([here[0], here[1], grasp_z + self.approach_m]), yaw)
+            if np.linalg.norm(here - target[:3, 3]) < 0.004:
+                self.phase = "descend"
+            return _pose_action(env, target, OPEN_WIDTH_M)
+        if self.phase == "descend":
+            target = down_pose(np.array([position[0], position[1], grasp_z]), yaw)
+            if np.linalg.norm(here - target[:3, 3]) < 0.003:
+                self.phase = "squeeze"
+            return _pose_action(env, target, OPEN_WIDTH_M, speed=0.5)
+        hold = robot.target_tcp_matrix()
+        if self.phase == "squeeze":
+            force_n = self.hold_force_n()
+            width_m = squeeze_width_m(float(size_m[1]), env.world, force_n)
+            if abs(robot.target_gripper_width_m() - width_m) < 1e-4:
+                self.wait += 1
+                if self.wait >= 4 and env.grasped():
+                    self.phase = "lift"
+            return _pose_action(env, hold, width_m)
+        width_m = robot.target_gripper_width_m()
+        lift = hold.copy()
+        lift[2, 3] = object_grasp_z_m(env.block_start, size_m[2]) + env.goal["target_lift_m"] + 0.015
+        return _pose_action(env, lift, width_m, speed=0.5)
+
+
+def run_episode(env, oracle, seed: int) -> dict:
+    """One oracle episode; the info of its last step plus the episode length."""
+    env.reset(seed=seed)
+    oracle.reset()
+    info: dict = {}
+    steps = 0
+    while steps < env.config.max_steps:
+        _, _, terminated, truncated, info = env.step(oracle.act())
+        steps += 1
+        if terminated or truncated:
+            break
+    return {**info, "steps": steps}
+
+
+class HorizontalPullOracle:
+    """Above the handle's stem, descend slowly, pinch it with the pads, pull out along the drawer's axis,
+    slower as the pinch creeps along the stem (a rigid finger on the cap spikes past the crush limit)."""
+
+    stem_inset_m = 0.003
+    regrasp_slip_m = 0.006
+    pull_speed = (0.05, 0.14)   # fraction of the per-step bound: at regrasp slip, at no slip
+
+    def __init__(self, env, grip_force_n: float = 8.0, approach_m: float = 0.06) -> None:
+        self.env = env
+        self.grip_force_n = grip_force_n
+        self.approach_m = approach_m
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = "above"
+        self.wait = 0
+        self.grasp_in_handle: np.ndarray | None = None
+
+    def _grasp_pose(self) -> np.ndarray:
+        env = self.env
+        handle = env.cabinet.handle_pose(env.world)
+        base = env.cabinet.base_pose(env.world)
+        yaw = float(np.arctan2(base[1, 0], base[0, 0]))
+        grasp = handle.copy()
+        grasp[:3, 3] = handle[:3, 3] + handle[:3, 0] * self.stem_inset_m
+        grasp[:3, :3] = down_pose(np.zeros(3), yaw)[:3, :3]
+        return grasp
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        robot = env.world.robot
+        here = robot.tcp_matrix()[:3, 3]
+        stem_width_m = env.cabinet.spec.handle_size_m[1]
+        if self.phase in ("above", "descend"):
+            grasp = self._grasp_pose()
+            above = grasp.copy()
+            above[2, 3] += self.approach_m
+            if self.phase == "above":
+                target = above
+                if here[2] < above[2, 3] - 0.01 and np.linalg.norm(here[:2] - above[:2, 3]) > 0.02:
+                    target = above.copy()
+                    target[:2, 3] = here[:2]
+                if np.linalg.norm(here - above[:3, 3]) < 0.004:
+                    self.phase = "descend"
+                return _pose_action(env, target, OPEN_WIDTH_M)
+            if np.linalg.norm(here - grasp[:3, 3]) < 0.0015:
+                self.phase = "squeeze"
+            return _pose_action(env, grasp, OPEN_WIDTH_M, speed=0.3)
+        handle = env.cabinet.handle_pose(env.world)
+        if self.phase == "squeeze":
+            width_m = squeeze_width_m(stem_width_m, env.world, self.grip_force_n)
+            if abs(robot.target_gripper_width_m() - width_m) < 1e-4:
+                self.wait += 1
+                if self.wait >= 4:
+                    self.phase = "pull"
+                    self.grasp_in_handle = invert(handle) @ robot.tcp_matrix()
+            return _pose_action(env, robot.target_tcp_matrix(), width_m)
+        slip_m = self.grasp_in_handle[0, 3] - (invert(handle) @ robot.tcp_matrix())[0, 3]
+        if slip_m > self.regrasp_slip_m:   # open a little, re-pinch where the pads are now
+            self.phase, self.wait = "descend", 0
+            return _pose_action(env, robot.target_tcp_matrix(), 0.032)
+        fraction = float(np.clip(slip_m / self.regrasp_slip_m, 0.0, 1.0))
+        speed = self.pull_speed[1] + fraction * (self.pull_speed[0] - self.pull_speed[1])
+        ahead = np.eye(4)
+        ahead[0, 3] = -0.02   # the handle frame's -x is the drawer's way out
+        return _pose_action(env, handle @ self.grasp_in_handle @ ahead, robot.target_gripper_width_m(), speed)
+
+
+ORACLES = {"grasp": GraspOracle, "horizontal_pull": HorizontalPullOracle}

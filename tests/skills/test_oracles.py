@@ -1,0 +1,58 @@
+"""The scripted privileged solvers solve their skill envs under the contact rules (solvability), and their
+transitions seed SAC's replay buffer (SAC from demonstrations)."""
+
+import numpy as np
+import pytest
+
+from sim_bridge.skill_envs import make_skill_env
+from sim_bridge.skill_envs.oracles import ORACLES, run_episode
+
+
+@pytest.mark.parametrize("skill,episodes", [("grasp", 6), ("horizontal_pull", 3)])
+def test_the_oracle_solves_the_env_gently(skill, episodes):
+    env = make_skill_env(skill)
+    oracle = ORACLES[skill](env)
+    try:
+        for seed in range(episodes):
+            result = run_episode(env, oracle, seed)
+            assert result["is_success"], f"{skill} seed {seed}: no success after {result['steps']} steps"
+            assert not env.protective_stopped
+            assert result["steps"] <= env.config.max_steps
+            # gentle: the whole hand stays well below the 40 N crush limit
+            assert env.episode_force_stats.max_hand_force_n < 30.0
+    finally:
+        env.close()
+
+
+def test_seeded_buffer_holds_the_oracle_transitions(tmp_path):
+    from stable_baselines3 import SAC
+
+    from vtdp_ros.skills.train import seed_replay_buffer
+
+    env = make_skill_env("grasp")
+    try:
+        model = SAC("MlpPolicy", env, buffer_size=5000, device="cpu", seed=0)
+        figures = seed_replay_buffer(model, env, "grasp", episodes=2)
+        assert figures["demo_successes"] == 2 and figures["demo_protective_stops"] == 0
+        assert model.replay_buffer.size() == figures["demo_transitions"] > 0
+        rewards = model.replay_buffer.rewards[:figures["demo_transitions"], 0]
+        # each successful episode ends in a terminal transition paying the success bonus
+        assert int(model.replay_buffer.dones[:figures["demo_transitions"], 0].sum()) == 2
+        assert float(rewards.max()) >= env.config.reward["success"] - 5.0
+        assert np.all(np.abs(model.replay_buffer.actions[:figures["demo_transitions"]]) <= 1.0)
+    finally:
+        env.close()
+
+
+def test_a_skill_without_a_solver_cannot_be_seeded():
+    from stable_baselines3 import SAC
+
+    from vtdp_ros.skills.train import seed_replay_buffer
+
+    env = make_skill_env("rotate")
+    try:
+        model = SAC("MlpPolicy", env, buffer_size=100, device="cpu")
+        with pytest.raises(ValueError, match="no scripted solver"):
+            seed_replay_buffer(model, env, "rotate", episodes=1)
+    finally:
+        env.close()
