@@ -78,3 +78,17 @@ scripted_approach:
 # After the last step: hold (zero command) up to this many steps for the objects to come to rest, then
 # judge the task with its own success predicate (first step at which it holds ends the wait).
 settle_steps: 40
+
+# Transitions between plan steps (vtdp_ros/skills/executor/transitions.py). A learned skill ends on its env's
+# own success / failure condition (the predicate it was trained with) or after timeout_steps control steps
+# (null: the env's training max_steps from config/skill_training.yaml: grasp 80, move/rotate/lateral_move 50,
+# horizontal_pull 200; a longer time-out runs the policy past the time feature it saw in training).
+transitions:
+  timeout_steps: {grasp: null, move: null, rotate: null, lateral_move: null, horizontal_pull: null}
+  # true: when a learned skill ends (predicate or time-out), an endpoint VLM judges the transition from the
+  # current RGB image (a yes/no question, with the client's retries); the offline planners cannot read an
+  # image, so with them (and when the endpoint fails) the predicate stays the judge.
+  vlm_judge: false
+  # after a failed step (not a protective stop), ask the planner again with the failure and the current
+  # scene, and continue with the new plan; at most this many times per episode (0: never)
+  max_replans: 1
