@@ -10,6 +10,9 @@ timing:
 processes:
   - {name: twin_merger, node: twin_merger_node, required: true}
   - {name: recorder, node: recorder_node, required: true}
+  # every command (executor, policy, teleop) goes through safety_node: the drivers (ur_rtde_node, gripper_node)
+  # listen only on its output, /vtdp/safety/{twist_cmd,gripper_cmd}
+  - {name: safety, node: safety_node, required: true}
   # VASK planner: idle until a request on /vask/task_request; endpoint from config/vask.yaml
   - {name: vlm_planner, node: vlm_planner_node, required: false}
 # pad_poses: pad frames in base, from a kinematics publisher (FK of /joint_states + gripper width)
@@ -31,6 +34,7 @@ parameters:
     nan_policy: drop
     safety_config: config/safety.yaml
     diagnostics_period_s: 0.5
+  safety: {safety_config: config/safety.yaml, diagnostics_period_s: 0.5}
   recorder:
     out_dir: episodes
     end_grace_s: 0.5

@@ -8,7 +8,14 @@ timing:
   shutdown_grace_s: 5
   death_report_grace_s: 1.5                  # after a required node dies, let watchdogs report first
 processes:
-  - {name: sim_cell, node: sim_cell_node, required: true}
+  # sim_robot listens on safety_node's output only (as ur_rtde_node does on hardware); command sources keep
+  # publishing /servo_node/delta_twist_cmds and /gripper/command. sim_robot keeps its own filter (same core).
+  - name: sim_cell
+    node: sim_cell_node
+    required: true
+    args: [--ros-args, -r, "/servo_node/delta_twist_cmds:=/vtdp/safety/twist_cmd",
+           -r, "/gripper/command:=/vtdp/safety/gripper_cmd"]
+  - {name: safety, node: safety_node, required: true}
   - {name: twin_merger, node: twin_merger_node, required: true}
   # VASK planner: idle until a request on /vask/task_request; endpoint from config/vask.yaml
   - {name: vlm_planner, node: vlm_planner_node, required: false}
@@ -16,6 +23,7 @@ expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: true}
   sim_robot: {mode: realtime, safety_config: config/safety.yaml, task: "", seed: 0}
+  safety: {safety_config: config/safety.yaml, diagnostics_period_s: 0.5}
   sim_tactile: {rate_hz: 25.0}               # GelSight Mini frame rate
   sim_depth_camera: {rate_hz: 30.0, publish_images: true}
   twin_merger: &merger
