@@ -9,16 +9,24 @@ over); under it, leftovers of a process that died while recording (``.partial/``
 ``rejected/`` with a manifest entry (reason ``interrupted``) or deleted. SIGINT/SIGTERM stop the run: the
 open episode's bag is closed into ``rejected/`` and listed as ``interrupted``, then :class:`Interrupted`
 propagates. An episode listed as ``interrupted`` is recorded again by a run over its seed (its old bag is
-replaced); any other existing bag is refused.
+replaced); any other existing bag is refused, unless the run resumes (``resume``: episodes listed as finished
+are not run again).
+
+Scale: ``workers`` > 1 runs the episodes in worker processes (vtdp_ros.datagen.workers) while this process
+keeps the lock, the manifest and the planner; each episode's scene comes from its own seed, so the demos do
+not depend on the number of workers.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import dataclasses
 import re
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +41,8 @@ from vtdp_ros.datagen.recording import DatagenConfig, EpisodeInterrupted, record
 from vtdp_ros.graph.bagging import recover_partials
 
 INTERRUPTED = "interrupted"  # reject reason: SIGINT/SIGTERM, or the process died while recording
-__all__ = ["INTERRUPTED", "Interrupted", "PlanFailed", "Planner", "check_free", "episode_id", "generate"]
+__all__ = ["INTERRUPTED", "Interrupted", "PlanExecutorFactory", "PlanFailed", "Planner", "check_free", "episode_id",
+           "generate", "run_planned"]
 
 
 class PlanFailed(Exception):
@@ -78,12 +87,22 @@ def _recover(out_dir: Path, manifest: Manifest) -> None:
 
 def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
              executor_factory: Callable[[Any], Any], progress: Callable[[Iterable[int]], Iterable[int]] = iter,
-             world: Any = None) -> dict[str, Any]:
-    """Record ``episodes`` episodes (seeds seed..seed+episodes-1) into ``out_dir``; returns the run's figures."""
+             world: Any = None, *, workers: int = 1, resume: bool = False, pool: Any = None,
+             ros_domains: bool = False, torch_threads: int = 1) -> dict[str, Any]:
+    """Record ``episodes`` episodes (seeds seed..seed+episodes-1) into ``out_dir``; returns the run's figures.
+
+    ``workers`` 1 records in this process; more spawn that many worker processes
+    (vtdp_ros.datagen.workers.LocalProcessExecutor, or ``pool``: any EpisodeExecutor). Planning stays here,
+    so ``executor_factory`` must pickle for workers > 1. ``resume``: episodes of the seed range that the
+    manifest lists as finished (any reason but ``interrupted``) are not run again; their entries count in the
+    figures. ``ros_domains``: one ROS_DOMAIN_ID per worker (recording through the graph). Torch runs with
+    ``torch_threads`` in every process, so an episode's figures do not depend on ``workers``."""
     from sim_bridge.world import SimWorld
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     out_dir = Path(out_dir)
     seeds = [seed + i for i in range(episodes)]
     with interrupts.handling_signals(), FolderLock(out_dir, "vtdp datagen run"):
@@ -93,19 +112,40 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
                                           "contact_threshold_n": config.contact_threshold_n})
             _recover(out_dir, manifest)
             _list_unlisted(out_dir, manifest)
-        check_free(out_dir, [episode_id(task, s) for s in seeds], manifest)
+        finished = _finished(manifest, task, seeds) if resume else {}
+        todo = [s for s in seeds if s not in finished]
+        check_free(out_dir, [episode_id(task, s) for s in todo], manifest)
         entries: list[ManifestEntry] = []
         started = time.perf_counter()
         own_world = world is None
         world = world if world is not None else SimWorld(seed=seed)
         try:
-            for index in progress(range(episodes)):
-                entries.append(_one(world, task, seeds[index], out_dir, planner, config, executor_factory,
-                                    manifest))
+            with _torch_threads(torch_threads):
+                if todo and workers == 1 and pool is None:
+                    for index in progress(range(len(todo))):
+                        entries.append(_one(world, task, todo[index], out_dir, planner, config, executor_factory,
+                                            manifest))
+                elif todo:
+                    entries = _run_pool(world, task, todo, out_dir, planner, config, executor_factory, manifest,
+                                        pool, workers, ros_domains, torch_threads, progress)
         finally:
             if own_world:
                 world.close()
     seconds = time.perf_counter() - started
+    ran = {e.seed: e for e in entries}
+    final = [finished[s] if s in finished else ran[s] for s in seeds if s in finished or s in ran]
+    figures = _figures(task, episodes, final, out_dir)
+    kept_now = sum(e.kept for e in entries)
+    figures.update({
+        "seconds_per_episode": round(seconds / len(entries), 2) if entries else None,
+        # accepted demos per hour of this run's recording wall time (after the planner is loaded)
+        "kept_per_hour": round(kept_now * 3600.0 / seconds, 1) if entries and seconds > 0 else None,
+        "workers": pool.workers if pool is not None else workers,
+        "ran": len(entries), "resumed_finished": len(finished), "wall_s": round(seconds, 1)})
+    return figures
+
+
+def _figures(task: str, episodes: int, entries: list[ManifestEntry], out_dir: Path) -> dict[str, Any]:
     kept = [e for e in entries if e.kept]
     rejected: dict[str, int] = {}
     for entry in entries:
@@ -121,12 +161,121 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
             "mean_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
             "mean_hand_force_n_kept": round(float(np.mean(hand_kept)), 4) if hand_kept else None,
             "protective_stops": sum(e.protective_stop for e in entries),
-            "out": str(out_dir), "manifest": str(out_dir / MANIFEST),
-            "seconds_per_episode": round(seconds / episodes, 2)}
+            "out": str(out_dir), "manifest": str(out_dir / MANIFEST)}
 
 
-def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
-         executor_factory: Callable[[Any], Any], manifest: Manifest) -> ManifestEntry:
+def _finished(manifest: Manifest, task: str, seeds: list[int]) -> dict[int, ManifestEntry]:
+    """Entries of the seed range that a resumed run does not record again (every reason but interrupted)."""
+    names = {f.name for f in dataclasses.fields(ManifestEntry)}
+    found: dict[int, ManifestEntry] = {}
+    for seed in seeds:
+        entry = manifest.entries.get(episode_id(task, seed))
+        if entry is None or entry.get("reject_reason") == INTERRUPTED:
+            continue
+        try:
+            found[seed] = ManifestEntry(**{k: v for k, v in entry.items() if k in names})
+        except TypeError as error:
+            raise ValueError(f"{manifest.path}: entry {episode_id(task, seed)} cannot be resumed from: "
+                             f"{error}") from None
+    return found
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int) -> Iterator[None]:
+    """The same torch thread count in this process as in the workers (float reductions depend on it)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: Planner, config: DatagenConfig,
+              executor_factory: Callable[[Any], Any], manifest: Manifest, pool: Any, workers: int,
+              ros_domains: bool, torch_threads: int,
+              progress: Callable[[Iterable[int]], Iterable[int]]) -> list[ManifestEntry]:
+    """Plan here (in seed order), execute and record in the workers, K episodes in flight; the manifest is
+    written here only. A signal: every running episode is told to stop and its interrupted entry is listed."""
+    import concurrent.futures
+    import pickle
+
+    from vtdp_ros.datagen.workers import LocalProcessExecutor, WorkerDied, outcome_of
+
+    try:
+        pickle.dumps(executor_factory)
+    except Exception as error:  # noqa: BLE001 - any pickling failure means the same thing
+        raise ValueError(f"workers > 1 need an executor factory that pickles (a module-level class, e.g. "
+                         f"vtdp_ros.datagen.generate.PlanExecutorFactory); {executor_factory!r} does not: "
+                         f"{error}") from None
+    own_pool = pool is None
+    pool = pool if pool is not None else LocalProcessExecutor(workers, torch_threads, ros_domains)
+    bar = iter(progress(range(len(seeds))))
+    next(bar, None)
+    entries: list[ManifestEntry] = []
+    pending = collections.deque(seeds)
+    in_flight: dict[Any, int] = {}
+
+    def take(outcome: Any) -> None:
+        with interrupts.deferred():
+            for entry in outcome.entries:
+                manifest.add(entry)
+                entries.append(entry)
+
+    try:
+        try:
+            while pending or in_flight:
+                while pending and len(in_flight) < pool.workers:
+                    job = _plan(world, task, pending.popleft(), out_dir, planner, config, executor_factory, manifest)
+                    if isinstance(job, ManifestEntry):
+                        entries.append(job)
+                        next(bar, None)
+                    else:
+                        in_flight[pool.submit(job)] = job.seed
+                if not in_flight:
+                    continue
+                done, _ = concurrent.futures.wait(list(in_flight), return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    in_flight.pop(future)
+                    outcome = outcome_of(future)
+                    take(outcome)
+                    if outcome.interrupted_by is not None:  # a signal reached the worker: the run stops
+                        raise Interrupted(outcome.interrupted_by)
+                    next(bar, None)
+        except Interrupted:
+            pool.interrupt()
+            for future in list(in_flight):
+                try:
+                    take(outcome_of(future, timeout_s=30.0))
+                except (WorkerDied, concurrent.futures.TimeoutError):
+                    pass  # its bag stays under .partial/: the next run repairs it
+            raise
+    finally:
+        if own_pool:
+            pool.shutdown(cancel=True)
+    return entries
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanExecutorFactory:
+    """world -> PlanExecutor with the trained skills; a picklable factory for the worker processes."""
+
+    executor_config: Path | None = None
+    models_dir: Path | None = None
+
+    def __call__(self, world: Any) -> Any:
+        from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+
+        return PlanExecutor(world, world.task, load_executor_config(self.executor_config), self.models_dir)
+
+
+def _plan(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
+          executor_factory: Callable[[Any], Any], manifest: Manifest) -> Any:
+    """Reset the scene and plan: an EpisodeJob, or the plan_failed ManifestEntry (already listed)."""
+    from vtdp_ros.datagen.workers import EpisodeJob
+
     eid = episode_id(task, seed)
     started = time.perf_counter()
     with interrupts.deferred():  # this episode's new entry replaces an interrupted one: so does its bag
@@ -139,6 +288,26 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
                               None, 0, None, None, [], failure=str(error), seconds=time.perf_counter() - started)
         manifest.add(entry)
         return entry
+    return EpisodeJob(task, seed, plan, out_dir, config, executor_factory)
+
+
+def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
+         executor_factory: Callable[[Any], Any], manifest: Manifest) -> ManifestEntry:
+    started = time.perf_counter()
+    job = _plan(world, task, seed, out_dir, planner, config, executor_factory, manifest)
+    if isinstance(job, ManifestEntry):
+        return job
+    return run_planned(world, task, seed, job.plan, out_dir, config, executor_factory, manifest.add, started)
+
+
+def run_planned(world: Any, task: str, seed: int, plan: SkillPlan, out_dir: Path, config: DatagenConfig,
+                executor_factory: Callable[[Any], Any], add: Callable[[ManifestEntry], None],
+                started: float | None = None) -> ManifestEntry:
+    """Execute ``plan`` in ``world`` (scene already reset to ``seed``) while recording; judge, place the bag and
+    ``add`` its entry (the manifest's add here; a worker collects it for the parent). A signal: the bag is
+    closed into rejected/, its ``interrupted`` entry added, then the interrupt propagates."""
+    eid = episode_id(task, seed)
+    started = time.perf_counter() if started is None else started
     skills = [s.skill for s in plan.steps]
     try:
         executor = executor_factory(world)
@@ -146,14 +315,14 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
         entry = ManifestEntry(eid, task, seed, None, False, judge(False, None, None, 0, 0, f"{error}"), False, None, 0,
                               None, None, skills, failure=f"{type(error).__name__}: {error}",
                               seconds=time.perf_counter() - started)
-        manifest.add(entry)
+        add(entry)
         return entry
     with interrupts.deferred():  # from the bag's creation to its manifest entry: a signal waits for a whole step
         try:
             recording = record_episode(world, executor, plan, out_dir, eid, task, seed, config)
         except EpisodeInterrupted as stop:
             stopped = stop.recording
-            manifest.add(ManifestEntry(
+            add(ManifestEntry(
                 eid, task, seed, str(stopped.bag_path.relative_to(out_dir)), False, INTERRUPTED, False, None,
                 stopped.steps, stopped.mean_contact_force_n, stopped.peak_contact_force_n, skills,
                 failure=stopped.error, seconds=time.perf_counter() - started))
@@ -175,7 +344,7 @@ def _one(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, conf
             failure=recording.error if recording.error else (result.failure if result is not None else None),
             seconds=time.perf_counter() - started, mean_hand_force_n=hand_mean, peak_hand_force_n=hand_peak,
             protective_stop=bool(result is not None and result.protective_stop is not None))
-        manifest.add(entry)
+        add(entry)
     return entry
 
 
