@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-nodeps.txt setup.py
+$(STAMP): requirements.txt requirements-nodeps.txt requirements-dev.txt setup.py
 	@# open3d's import needs Debian's libusb-1.0-0
 	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq libusb-1.0-0)
 	@test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -16,6 +16,8 @@ $(STAMP): requirements.txt requirements-nodeps.txt setup.py
 	$(VPY) -m pip install -q -r requirements.txt
 	$(VPY) -m pip install -q --no-deps -r requirements-nodeps.txt
 	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
+	@# colcon beside the venv, not in it (it pins setuptools<80): PYTHONPATH=$(VENV)/colcon $(VPY) -m colcon build
+	$(VPY) -m pip install -q --upgrade --target $(VENV)/colcon -r requirements-dev.txt
 	@touch $(STAMP)
 
 demo: $(STAMP)
