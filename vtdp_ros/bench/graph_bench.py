@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> dict:
         [
             sys.executable,
             "-u",
-            str(REPO / "launch_scripts" / "sim_graph.py"),
+            "-m",  # the launch_scripts package: the same from a checkout and from an install
+            "launch_scripts.sim_graph",
             "--config",
             getattr(args, "config", "config/graphs/sim.yaml"),
         ],
