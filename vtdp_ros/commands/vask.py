@@ -208,6 +208,7 @@ def _run(args: argparse.Namespace) -> int:
     from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
     from vtdp_ros.planner.vlm_client import VLMConnectionError
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config, summarize
+    from vtdp_ros.skills.executor.transitions import transition_hooks
     from vtdp_ros.skills.library import load_skill_library
 
     if args.episodes < 1:
@@ -243,7 +244,10 @@ def _run(args: argparse.Namespace) -> int:
                 for key, count in result.infrastructure.items():
                     infrastructure[key] = infrastructure.get(key, 0) + count
                 executor = PlanExecutor(world, world.task, executor_config, args.models_dir)
-                outcome = executor.execute(result.plan)
+                # transitions: replanning after a failed step through the same backend, the judge (config/executor.yaml)
+                replanner, judge = transition_hooks(backend, instruction, library, args.task,
+                                                    executor_config.transitions, world_rgb)
+                outcome = executor.execute(result.plan, replanner=replanner, judge=judge)
                 episodes.append({"seed": seed, "planned": True, "result": outcome, "failure": outcome.failure,
                                  "plan": [{"skill": s.skill, "params": s.params} for s in result.plan.steps]})
     figures = summarize(args.task, episodes)

@@ -235,6 +235,10 @@ class EpisodeRecorder(ExecutionObserver):
     def skill_aborted(self, index: int, step: Any, error: BaseException) -> None:
         self.status(index, step.skill, "aborted", f"{type(error).__name__}: {error}")
 
+    def plan_started(self, plan: SkillPlan, replan: int) -> None:
+        """A replanned plan takes over after a failed step: it is written to the bag, its statuses carry its id."""
+        self.plan(plan)
+
     def record_step(self, action: np.ndarray) -> None:
         """Observation of the current state + the command about to be executed, one stamp (recorded before the
         step runs: a step whose execution raises is in the bag)."""

@@ -49,6 +49,9 @@ class PlanExecutor(SkillRunners, PrimitiveRunners):
         self._policies: dict[str, Any] = {}
         self._skill_configs: dict[str, SkillConfig] = {}
         self.held: Any = None
+        # defaults for execute(): a caller that only gets the executor (datagen's factory) sets them here
+        self.replanner: Replanner | None = None
+        self.judge: TransitionJudge | None = None
 
     # ---- binding ----
     def scene_objects(self) -> dict[str, ObjectBinding]:
@@ -140,7 +143,8 @@ class PlanExecutor(SkillRunners, PrimitiveRunners):
         asked for a new plan, up to ``transitions.max_replans`` times, and execution continues with it.
         """
         observer = observer or ExecutionObserver()
-        judge = judge or PredicateJudge()
+        judge = judge or self.judge or PredicateJudge()
+        replanner = replanner if replanner is not None else self.replanner
         self.check_plan(plan)
         self._load_policies(plan)
         threshold = float(load_yaml(config_dir() / "skill_training.yaml")["defaults"]["contact_threshold_n"])

@@ -168,3 +168,19 @@ def planner_replanner(instruction: str, client: Any, library: Any, vask_config: 
         return result.plan
 
     return replan
+
+
+def transition_hooks(backend: Any, instruction: str, library: Any, task: str, transitions: TransitionConfig,
+                     render: Callable[[Any], np.ndarray]) -> tuple[Replanner | None, TransitionJudge]:
+    """The replanner and judge a CLI run gets from its planner backend (vtdp_ros.planner.backends.PlannerBackend):
+    replanning through the same backend when ``max_replans`` > 0 (the failure told only to a VLM endpoint); the
+    VLM judge only when ``vlm_judge`` is on and the backend is an endpoint VLM, else the predicate."""
+    replanner = (planner_replanner(instruction, backend.client, library, backend.config, task, render,
+                                   tell_failure=bool(backend.is_vlm)) if transitions.max_replans > 0 else None)
+    judge: TransitionJudge = PredicateJudge()
+    if transitions.vlm_judge and backend.is_vlm:
+        from vtdp_ros.planner.vlm_client import ChatCompletionsClient
+
+        judge = VLMTransitionJudge(ChatCompletionsClient.from_endpoint(backend.config.vlm), render,
+                                   backend.config.vlm.max_plan_attempts)
+    return replanner, judge
