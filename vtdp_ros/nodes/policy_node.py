@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # spinning OpenMP threads collapse on a shared CPU
 
@@ -64,7 +63,10 @@ class PolicyNode(Node):
         if p["device"] not in ("cpu", "cuda") or (p["device"] == "cuda" and not torch.cuda.is_available()):
             raise ValueError(f"parameter device: expected 'cpu' or 'cuda' (when available), got {p['device']!r}")
         torch.set_num_threads(int(p["threads"]))
-        policy = load_policy(Path(str(p["checkpoint"])), device=str(p["device"]))
+        from vtdp_ros.graph.config import resolve_config_path
+
+        # models/... is found in the resolved models dir (checkout or installed share/vtdp_ros/models)
+        policy = load_policy(resolve_config_path(str(p["checkpoint"])), device=str(p["device"]))
         if "img" in policy.config.obs_keys:
             raise ValueError(f"{p['checkpoint']}: method {policy.config.method} reads RGB; policy_node serves the "
                              "point-cloud methods (vtdp, dp3)")
