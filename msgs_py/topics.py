@@ -185,6 +185,15 @@ EPISODE_EVENTS = TopicSpec("/vtdp/episode_events", _STRING, "events", "", "episo
 SKILL_PLAN = TopicSpec("/vtdp/skill_plan", _STRING, "latched", "", "validated skill plan", "skill_plan")
 SKILL_STATUS = TopicSpec("/vtdp/skill_status", _STRING, "events", "", "skill execution status", "skill_status")
 
+# SIM ONLY, PRIVILEGED: the simulator's ground truth after every step (every body's pose, velocity and joint
+# state, the gripper's target width, the pads' contact forces, the step's whole-hand contact accounting, the
+# protective stop and the task's own success predicate) as JSON (vtdp_ros/graph/privileged.py). Published by
+# sim_robot only with ``publish_privileged: true`` (config/graphs/sim_datagen.yaml), read by skill_executor_node
+# to run the skills (trained on privileged state); a real cell has no such topic, and policies never read it.
+PRIVILEGED_STATE = TopicSpec(
+    "/sim/privileged/state", _STRING, "record", "", "SIM ONLY privileged ground truth (JSON; not on hardware)"
+)
+
 # VASK planner (vlm_planner_node): a planning request in; the validated plan goes out on SKILL_PLAN (latched,
 # so a late executor still gets the last plan); progress and failures of planning on PLANNER_STATUS, as
 # SkillStatus with step_index -1 (the plan as a whole). A separate request topic from TASK_REQUEST: the

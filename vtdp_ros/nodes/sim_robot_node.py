@@ -30,7 +30,8 @@ StepListener = Callable[[float, bool], None]  # (sim_time_s, force_publish)
 class SimRobotNode(Node):
     def __init__(self, world=None) -> None:  # noqa: ANN001 - sim_bridge SimWorld (created when None)
         super().__init__(T.SIM_ROBOT_NODE)
-        p = declare(self, {"mode": "realtime", "safety_config": "config/safety.yaml", "task": "", "seed": 0})
+        p = declare(self, {"mode": "realtime", "safety_config": "config/safety.yaml", "task": "", "seed": 0,
+                           "publish_privileged": False})
         if world is None:
             from sim_bridge.world import SimWorld
 
@@ -41,6 +42,8 @@ class SimRobotNode(Node):
         specs = (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE)
         self._pubs = {s.name: publisher(self, s, deep=self.lockstep) for s in specs}
         self._clock_pub = publisher(self, T.CLOCK, qos="record" if self.lockstep else None)
+        # SIM ONLY privileged ground truth (vtdp_ros/graph/privileged.py) for skill_executor_node; off by default
+        self._privileged_pub = publisher(self, T.PRIVILEGED_STATE) if p["publish_privileged"] else None
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
         self._diag_pub = diagnostics_publisher(self)
         self.rejected = 0
@@ -128,6 +131,12 @@ class SimRobotNode(Node):
         self._clock_pub.publish(Clock(clock=ns_to_time(seconds_to_ns(s.sim_time_s))))
         for topic, msg in robot_state_messages(s, stamp).items():
             self._pubs[topic].publish(msg)
+        if self._privileged_pub is not None:
+            from std_msgs.msg import String
+
+            from vtdp_ros.graph.privileged import encode, privileged_state
+
+            self._privileged_pub.publish(String(data=encode(privileged_state(self.core.world))))
 
     def _on_reset(self, request, response):  # noqa: ANN001, ANN201
         task = str(self.get_parameter("task").value)
