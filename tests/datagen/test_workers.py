@@ -1,9 +1,15 @@
-"""`vtdp datagen --workers K`: worker processes give the same per-episode figures as one process, resume from
-the manifest, and an executor factory that cannot reach a worker is a clear error."""
+"""`vtdp datagen --workers K`: two worker processes, stopped by SIGTERM and resumed, give the same per-episode
+figures as one process; resume skips finished episodes; an executor factory that cannot reach a worker is a
+clear error."""
 
 from __future__ import annotations
 
 import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +22,7 @@ from vtdp_ros.datagen.recording import load_datagen_config
 OS_PLAN = SkillPlan("test-os", "stack the block", [SkillStep("grasp", {"target_object": "block"}),
                                                     SkillStep("move", {"target_object": "platform"}),
                                                     SkillStep("open", {})], task="OS")
+REPO = Path(__file__).resolve().parents[2]
 SEEDS = (1, 2)  # measured: seed 1 stacks the block (180 steps), seed 2 ends in a protective stop
 FIGURES = ("kept", "reject_reason", "task_success", "path_length_steps", "recorded_steps", "mean_contact_force_n",
            "peak_contact_force_n", "mean_hand_force_n", "peak_hand_force_n", "protective_stop", "plan_skills", "bag",
@@ -31,52 +38,84 @@ def _per_episode(out: Path) -> dict[str, dict]:
     return {e["episode_id"]: {k: e[k] for k in FIGURES} for e in episodes}
 
 
+def _cli(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--loopback", "--seed", str(SEEDS[0]),
+            "--episodes", str(len(SEEDS)), "--out", str(out), "--json", *extra]
+
+
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    config = load_datagen_config()
-    out = {}
-    figures = {}
-    for workers in (1, 2):
-        out[workers] = tmp_path_factory.mktemp(f"k{workers}")
-        figures[workers] = generate("OS", len(SEEDS), SEEDS[0], out[workers], _fixed_plan, config,
-                                    PlanExecutorFactory(), workers=workers)
-    return out, figures
+def reference(tmp_path_factory):
+    """One process (--workers 1), the loopback keyword planner's plan."""
+    out = tmp_path_factory.mktemp("k1")
+    proc = subprocess.run(_cli(out), cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out, json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_one_and_two_workers_give_identical_episodes(runs):
-    out, figures = runs
-    one, two = _per_episode(out[1]), _per_episode(out[2])
-    assert set(one) == {f"OS_seed{s:05d}" for s in SEEDS}
-    assert one == two
-    assert any(e["recorded_steps"] > 20 for e in one.values())  # real executions, not empty entries
+def test_two_workers_interrupted_then_resumed_equal_one_worker(reference, tmp_path):
+    ref_out, ref_figures = reference
+    out = tmp_path / "k2"
+    run = subprocess.Popen(_cli(out, "--workers", "2"), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        deadline = time.monotonic() + 150
+        while not ((out / ".partial").is_dir() and len(list((out / ".partial").iterdir())) >= 2):
+            assert run.poll() is None and time.monotonic() < deadline, run.communicate()[1][-2000:]
+            time.sleep(0.02)
+        run.send_signal(signal.SIGTERM)  # to the parent only: it stops both workers
+        _, err = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    assert run.returncode == 128 + signal.SIGTERM and "interrupted by SIGTERM" in err, err[-2000:]
+    assert "Traceback" not in err and not (out / ".partial").exists()
+    stopped = json.loads((out / MANIFEST).read_text())["episodes"]
+    interrupted = [e for e in stopped if e["reject_reason"] == INTERRUPTED]
+    assert interrupted and all((out / e["bag"] / "metadata.yaml").is_file() for e in interrupted)
+    resumed = subprocess.run(_cli(out, "--workers", "2", "--resume"), cwd=REPO, capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    figures = json.loads(resumed.stdout.strip().splitlines()[-1])
+    assert figures["workers"] == 2 and figures["ran"] == len(interrupted)
+    assert _per_episode(out) == _per_episode(ref_out)  # demos independent of K and of the interruption
+    assert any(e["recorded_steps"] > 20 for e in _per_episode(out).values())  # real executions
     for key in ("episodes", "recorded", "kept", "rejected", "mean_contact_force_n_kept", "protective_stops"):
-        assert figures[1][key] == figures[2][key], key
-    assert figures[1]["workers"] == 1 and figures[2]["workers"] == 2
-    assert figures[2]["kept_per_hour"] is not None and figures[2]["kept_per_hour"] >= 0
-    for folder in out.values():  # every bag placed, nothing left half-written
-        assert not (folder / ".partial").exists()
-        for entry in json.loads((folder / MANIFEST).read_text())["episodes"]:
-            assert (folder / entry["bag"] / "metadata.yaml").is_file()
+        assert figures[key] == ref_figures[key], key
+    assert figures["kept_per_hour"] is not None and ref_figures["kept_per_hour"] is not None
 
 
-def test_resume_skips_finished_and_runs_interrupted_again(runs, tmp_path):
-    import shutil
-
-    out, _ = runs
+def test_resume_skips_finished_and_runs_interrupted_again(reference, tmp_path):
+    ref_out, _ = reference
     folder = tmp_path / "resume"
-    shutil.copytree(out[1], folder)
+    shutil.copytree(ref_out, folder)
     manifest = json.loads((folder / MANIFEST).read_text())
     second = manifest["episodes"][1]
     before = {k: second[k] for k in FIGURES}
     second["reject_reason"] = INTERRUPTED  # as a run stopped by a signal leaves it
     (folder / MANIFEST).write_text(json.dumps(manifest))
+    planner = _plan_of(folder, manifest)
     with pytest.raises(FileExistsError):  # without resume the finished episode's bag is refused
-        generate("OS", len(SEEDS), SEEDS[0], folder, _fixed_plan, load_datagen_config(), PlanExecutorFactory())
-    figures = generate("OS", len(SEEDS), SEEDS[0], folder, _fixed_plan, load_datagen_config(), PlanExecutorFactory(),
+        generate("OS", len(SEEDS), SEEDS[0], folder, planner, load_datagen_config(), PlanExecutorFactory())
+    figures = generate("OS", len(SEEDS), SEEDS[0], folder, planner, load_datagen_config(), PlanExecutorFactory(),
                        resume=True)
     assert figures["resumed_finished"] == 1 and figures["ran"] == 1 and figures["episodes"] == 2
-    again = _per_episode(folder)[second["episode_id"]]
-    assert again == before  # recorded again from its seed: the same episode
+    assert _per_episode(folder)[second["episode_id"]] == before  # recorded again from its seed: the same episode
+
+
+def _plan_of(folder: Path, manifest: dict):
+    """The plan the reference run recorded (read back from its bag), as a fixed planner."""
+    from rosbags.highlevel import AnyReader
+
+    from msgs_py import semantic
+    from msgs_py import topics as T
+
+    entry = manifest["episodes"][0]
+    with AnyReader([folder / entry["bag"]]) as reader:
+        conns = [c for c in reader.connections if c.topic == T.SKILL_PLAN.name]
+        raw = next(reader.messages(connections=conns))
+        plan = semantic.decode(reader.deserialize(raw[2], conns[0].msgtype).data, semantic.SkillPlan)
+    return lambda _world, _seed: plan
 
 
 def test_workers_need_a_picklable_executor_factory(tmp_path):

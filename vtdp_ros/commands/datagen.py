@@ -11,6 +11,7 @@ episode only if the task succeeded with low contact force (config/datagen.yaml);
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -37,6 +38,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="skill checkpoints (default: models/skills)")
     parser.add_argument("--config", type=arguments.existing_file, default=None,
                         help="datagen config (default: config/datagen.yaml)")
+    parser.add_argument("--workers", type=arguments.positive_int, default=1,
+                        help="worker processes recording episodes (default 1: in this process); planning stays "
+                             "in this process, and each episode depends only on its seed")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue an interrupted run into --out: episodes the manifest lists as finished "
+                             "are not recorded again (interrupted ones are)")
+    parser.add_argument("--policy-rgb-px", type=arguments.nonnegative_int, default=None,
+                        help="record the D415 colour frame at N x N on /vtdp/policy/rgb every step, for the RGB "
+                             "policy variants (default: config recording.policy_rgb_size_px; 0 = off)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=_datagen)
 
@@ -45,17 +55,19 @@ def _datagen(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from vtdp_ros.commands.vask import world_rgb
-    from vtdp_ros.datagen.generate import PlanFailed, generate
+    from vtdp_ros.datagen.generate import PlanExecutorFactory, PlanFailed, generate
     from vtdp_ros.datagen.interrupts import Interrupted
     from vtdp_ros.datagen.recording import load_datagen_config
+    from vtdp_ros.datagen.workers import WorkerDied
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import PlanningFailedError, plan_task
     from vtdp_ros.planner.vlm_client import VLMConnectionError
-    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
     from vtdp_ros.skills.library import load_skill_library
 
     config = load_datagen_config(args.config)
+    if args.policy_rgb_px is not None:
+        config = dataclasses.replace(config, policy_rgb_size_px=args.policy_rgb_px)
     out = args.out if args.out is not None else Path(config.out_root) / args.task
     if args.out is None:
         arguments.check_output_dir(out, "out_root of the datagen config")
@@ -64,7 +76,6 @@ def _datagen(args: argparse.Namespace) -> int:
                          f"{arguments.MAX_SEED}")
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
-    executor_config = load_executor_config()
     with planner_backend(args, load_vask_config(), library) as backend:
         vask, client = backend.config, backend.client
 
@@ -81,11 +92,14 @@ def _datagen(args: argparse.Namespace) -> int:
 
         try:
             figures = generate(args.task, args.episodes, args.seed, out, planner, config,
-                               lambda world: PlanExecutor(world, world.task, executor_config, args.models_dir),
-                               progress)
+                               PlanExecutorFactory(None, args.models_dir), progress, workers=args.workers,
+                               resume=args.resume, ros_domains=getattr(args, "via", None) == "graph")
         except FileExistsError as error:  # an existing bag, or another live run holds the folder's lock
             print(f"vtdp datagen: error: {error}", file=sys.stderr)
             return 2
+        except WorkerDied as error:
+            print(f"vtdp datagen: error: {error}", file=sys.stderr)
+            return 1
         except Interrupted as stop:  # the open episode's bag is in rejected/, listed as interrupted
             print(f"vtdp datagen: {stop}; an episode being recorded was closed into {out / 'rejected'} (reason "
                   f"'interrupted'); finished episodes are kept", file=sys.stderr)
@@ -118,4 +132,5 @@ def _text(figures: dict[str, Any]) -> str:
         f"  rejected            {rejected}",
         f"  contact force kept  {figures['mean_contact_force_n_kept']} N (mean, contact periods, both pads)",
         f"  out                 {figures['out']} (manifest.json; rejected bags under rejected/)",
-        f"  time                {figures['seconds_per_episode']} s per episode"])
+        f"  time                {figures['seconds_per_episode']} s per episode, {figures['kept_per_hour']} kept "
+        f"per hour ({figures['workers']} worker(s); {figures['resumed_finished']} finished earlier)"])
