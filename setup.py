@@ -31,6 +31,7 @@ NODES = [
     "recorder_node",
     "vlm_planner_node",
     "policy_node",
+    "viewer_node",
 ]
 
 setup(
