@@ -29,17 +29,31 @@ class MergerSettings:
 
 
 class TwinMerger:
-    """Keeps the latest extrinsic, TCP and pad poses; turns clouds into fixed-size policy clouds."""
+    """Keeps the latest extrinsic, TCP and pad poses; turns clouds into fixed-size policy clouds.
 
-    def __init__(self, settings: MergerSettings, n_pads: int = 2, pose_by_stamp: bool = True) -> None:
+    Pads pair by stamp within ``pair_tolerance_ns`` (0: equal stamps, as the simulation stamps both pads; on
+    hardware two USB sensors are a few ms apart). With ``pose_by_stamp`` each pad's cloud takes the pad pose
+    whose stamp is nearest to the cloud's, within the same tolerance (equal in simulation); without it, the
+    newest pose (kinematics publishing at its own rate)."""
+
+    def __init__(self, settings: MergerSettings, n_pads: int = 2, pose_by_stamp: bool = True,
+                 pair_tolerance_ns: int = 0) -> None:
+        if pair_tolerance_ns < 0:
+            raise ValueError(f"pair_tolerance_ns must be >= 0, got {pair_tolerance_ns}")
         self.settings = settings
         self.T_base_camera: np.ndarray | None = None
         self.tcp_position_m: np.ndarray | None = None
         self.pad_pose: dict[str, np.ndarray] = {}
-        self._pending: dict[int, dict[str, dict[str, np.ndarray]]] = {}
+        # entries in arrival order: {"stamps": {side: ns}, "points": {side: (N, 3)}}
+        self._pending: list[dict[str, dict]] = []
+        self._poses: dict[str, list[tuple[int, np.ndarray]]] = {}  # per side: (stamp, pose), arrival order
         self.n_pads = n_pads
         self.pose_by_stamp = pose_by_stamp
-        self.max_pending = 64  # stamps waiting for their other pad / poses (2.5 s at 25 Hz)
+        self.pair_tolerance_ns = int(pair_tolerance_ns)
+        self.max_pending = 64  # clouds waiting for their other pad / poses (2.5 s at 25 Hz)
+        self.merged_stamp_ns: int | None = None  # stamp of the last merged tactile cloud (its newest pad's)
+        self.arm_twin = None  # an object with arm_points_base(): the twin arm replaces the real one
+        self.arm_margin_m = 0.01
 
     def set_camera_pose(self, position_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
         self.T_base_camera = pose_to_matrix(position_m, quat_xyzw)
@@ -50,19 +64,34 @@ class TwinMerger:
     def set_pad_pose(
         self, side: str, position_m: np.ndarray, quat_xyzw: np.ndarray, stamp_ns: int | None = None
     ) -> np.ndarray | None:
-        """Newest pose of a pad (base frame); may complete the tactile cloud of ``stamp_ns``."""
+        """Newest pose of a pad (base frame); may complete a waiting tactile cloud."""
         self.pad_pose[side] = pose_to_matrix(position_m, quat_xyzw)
         if stamp_ns is None:
             return None
-        self._entry(stamp_ns)["poses"][side] = self.pad_pose[side]
-        return self._try_merge(stamp_ns)
+        history = self._poses.setdefault(side, [])
+        history.append((int(stamp_ns), self.pad_pose[side]))
+        del history[: max(0, len(history) - self.max_pending)]
+        for entry in list(self._pending):
+            if side in entry["points"]:
+                merged = self._try_merge(entry)
+                if merged is not None:
+                    return merged
+        return None
 
-    def visual(self, points_camera: np.ndarray, seed: int = 0) -> np.ndarray | None:
-        """(n_visual, 3) base-frame cloud, or None until the camera extrinsic is known."""
+    def visual(self, points_camera: np.ndarray, seed: int = 0, keep: np.ndarray | None = None) -> np.ndarray | None:
+        """(n_visual, 3) base-frame cloud, or None until the camera extrinsic is known.
+
+        ``keep``: a mask over the points (the colour threshold); with an ``arm_twin`` set, the real points near
+        the twin arm are replaced by the twin's rendered ones before the crop."""
         if self.T_base_camera is None:
             return None
         s = self.settings
-        base = transform_points(self.T_base_camera, points_camera)
+        points = points_camera if keep is None else points_camera[keep]
+        base = transform_points(self.T_base_camera, points)
+        if self.arm_twin is not None:
+            from vtdp_ros.real.twin import replace_arm_points
+
+            base = replace_arm_points(base, self.arm_twin.arm_points_base(), self.arm_margin_m)
         cropped = crop(base, s.region, self.tcp_position_m)
         cropped = voxel_prefilter(cropped, s.voxel_m, s.prefilter_max_points, seed=seed)
         fallback = (
@@ -71,31 +100,48 @@ class TwinMerger:
         return policy_cloud(cropped, s.n_visual, fallback)
 
     def add_pad_points(self, side: str, stamp_ns: int, points_pad: np.ndarray) -> np.ndarray | None:
-        """Store one pad's contact cloud (pad frame); returns the merged (n_tactile, 3) base-frame
-        cloud once every pad's cloud of this stamp (and, with ``pose_by_stamp``, every pad's pose of
-        this stamp) is in, else None. Topics of the pads may arrive interleaved; a stamp that never
-        completes is dropped once ``max_pending`` newer ones wait."""
-        self._entry(stamp_ns)["points"][side] = np.asarray(points_pad, np.float32)
-        return self._try_merge(stamp_ns)
+        """Store one pad's contact cloud (pad frame); returns the merged (n_tactile, 3) base-frame cloud once
+        every pad's cloud of this stamp (within the tolerance) and their poses are in, else None. Topics of the
+        pads may arrive interleaved; a cloud that never completes is dropped once ``max_pending`` newer ones
+        wait."""
+        stamp_ns = int(stamp_ns)
+        best, best_gap = None, None
+        for entry in self._pending:  # the waiting cloud of the other pad(s) nearest in time
+            if side in entry["stamps"]:
+                continue
+            gap = max(abs(stamp_ns - t) for t in entry["stamps"].values())
+            if gap <= self.pair_tolerance_ns and (best_gap is None or gap < best_gap):
+                best, best_gap = entry, gap
+        if best is None:
+            best = {"stamps": {}, "points": {}}
+            self._pending.append(best)
+            del self._pending[: max(0, len(self._pending) - self.max_pending)]  # the oldest (sim time restarts)
+        best["stamps"][side] = stamp_ns
+        best["points"][side] = np.asarray(points_pad, np.float32)
+        return self._try_merge(best)
 
-    def _entry(self, stamp_ns: int) -> dict[str, dict[str, np.ndarray]]:
-        entry = self._pending.setdefault(stamp_ns, {"points": {}, "poses": {}})
-        while len(self._pending) > self.max_pending:
-            self._pending.pop(next(iter(self._pending)))  # the oldest entry (sim time restarts at a reset)
-        return entry
+    def _pose_for(self, side: str, stamp_ns: int) -> np.ndarray | None:
+        if not self.pose_by_stamp:
+            return self.pad_pose.get(side)
+        best, best_gap = None, None
+        for stamp, pose in reversed(self._poses.get(side, [])):  # newest first: equal gaps take the newest
+            gap = abs(stamp - stamp_ns)
+            if gap <= self.pair_tolerance_ns and (best_gap is None or gap < best_gap):
+                best, best_gap = pose, gap
+        return best
 
-    def _try_merge(self, stamp_ns: int) -> np.ndarray | None:
-        entry = self._pending.get(stamp_ns)
-        if entry is None or len(entry["points"]) < self.n_pads:
+    def _try_merge(self, entry: dict[str, dict]) -> np.ndarray | None:
+        if not any(e is entry for e in self._pending) or len(entry["points"]) < self.n_pads:
             return None
-        poses = entry["poses"] if self.pose_by_stamp else self.pad_pose
-        if any(side not in poses for side in entry["points"]):
+        poses = {side: self._pose_for(side, stamp) for side, stamp in entry["stamps"].items()}
+        if any(pose is None for pose in poses.values()):
             return None
-        # drop this stamp and every entry begun before it: by arrival, not by stamp value, because a lockstep
+        # drop this entry and every entry begun before it: by arrival, not by stamp value, because a lockstep
         # reset restarts sim time and the next episode's first stamps are smaller than the last ones
-        for stamp in list(self._pending)[: list(self._pending).index(stamp_ns) + 1]:
-            del self._pending[stamp]
+        index = next(i for i, e in enumerate(self._pending) if e is entry)
+        del self._pending[: index + 1]
         sides = sorted(entry["points"])
         merged = merge_pads([transform_points(poses[k], entry["points"][k]) for k in sides])
         fallback = np.mean([poses[k][:3, 3] for k in sides], axis=0)
+        self.merged_stamp_ns = max(entry["stamps"].values())
         return policy_cloud(merged, self.settings.n_tactile, fallback)

@@ -10,6 +10,12 @@ Logic lives in vtdp_ros.policy.runner. Modes (parameter ``mode``):
 - ``realtime``: a timer at ``control_hz`` executes the newest observation; a part missing or older than
   ``stale_observation_ms`` -> zero twist, gripper held at its target, STALE on /diagnostics.
 A missing or corrupt checkpoint is one error line and exit 2.
+
+On the real cell (digital-twin deployment, config/graphs/real.yaml): ``observation_pairing: newest`` builds each
+observation from the newest message of every part (drivers stamp independently; each part must still be younger
+than ``stale_observation_ms``), and ``proprio_alignment`` (config/calibration/proprio_alignment.yaml, `vtdp
+calibrate proprio`) maps the real proprioception onto the sim's (per dimension scale + offset) before the policy.
+Commands still go out on the command topics, which safety_node gates before the driver.
 """
 
 from __future__ import annotations
@@ -44,7 +50,12 @@ class PolicyNode(Node):
         super().__init__("policy")
         p = declare(self, {"checkpoint": "", "mode": "lockstep", "control_hz": 20.0, "n_action_steps": 0,
                            "stale_observation_ms": 200.0, "device": "cpu", "threads": 1, "seed": 0,
-                           "diagnostics_period_s": 0.5})
+                           "diagnostics_period_s": 0.5, "observation_pairing": "stamp", "proprio_alignment": ""})
+        if p["observation_pairing"] not in ("stamp", "newest"):
+            raise ValueError(f"parameter observation_pairing: expected 'stamp' or 'newest', got "
+                             f"{p['observation_pairing']!r}")
+        if p["observation_pairing"] == "newest" and p["mode"] != "realtime":
+            raise ValueError("parameter observation_pairing: 'newest' needs mode realtime (lockstep pairs by stamp)")
         if p["mode"] not in ("lockstep", "realtime"):
             raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', got {p['mode']!r}")
         for key in ("control_hz", "stale_observation_ms", "diagnostics_period_s"):
@@ -67,6 +78,13 @@ class PolicyNode(Node):
 
         # models/... is found in the resolved models dir (checkout or installed share/vtdp_ros/models)
         policy = load_policy(resolve_config_path(str(p["checkpoint"])), device=str(p["device"]))
+        self.alignment = None
+        if str(p["proprio_alignment"]):
+            from vtdp_ros.real.alignment import load_proprio_alignment
+
+            self.alignment = load_proprio_alignment(resolve_config_path(str(p["proprio_alignment"])))
+        self.pair_newest = p["observation_pairing"] == "newest"
+        self.newest_parts: dict[str, tuple[int, object]] = {}
         if "img" in policy.config.obs_keys:
             raise ValueError(f"{p['checkpoint']}: method {policy.config.method} reads RGB; policy_node serves the "
                              "point-cloud methods (vtdp, dp3)")
@@ -115,6 +133,10 @@ class PolicyNode(Node):
                 self.get_logger().warning(f"rejected {part} message: {error}")
                 return
             stamp = time_to_ns(msg.header.stamp)
+            if self.pair_newest:  # real drivers: every part its own stamp; the control timer takes the newest
+                self.assembler.newest[part] = stamp
+                self.newest_parts[part] = (stamp, value)
+                return
             self.pending_since.setdefault(stamp, time.monotonic())
             done = self.assembler.add(part, stamp, value)
             if done is not None:  # by arrival, as the assembler drops sets (sim time restarts at a reset)
@@ -135,7 +157,14 @@ class PolicyNode(Node):
             if self.waiting is not None:
                 self._on_observation(*self.waiting)
 
+    def _aligned(self, obs: dict) -> dict:
+        """The real proprioception mapped onto the sim's (identity without an alignment file)."""
+        if self.alignment is not None:
+            obs = {**obs, "state": self.alignment.apply(obs["state"])}
+        return obs
+
     def _on_observation(self, stamp: int, obs: dict) -> None:
+        obs = self._aligned(obs)
         new_episode = self.last_stamp is None or stamp <= self.last_stamp  # sim time restarts at every reset
         if not self.lockstep:
             if new_episode and self.last_stamp is not None:
@@ -166,6 +195,12 @@ class PolicyNode(Node):
 
     def _on_control_timer(self) -> None:
         stale = stale_parts(self.assembler.newest, now_ns(self), self.stale_ms)
+        if self.pair_newest and not stale and len(self.newest_parts) == len(PARTS):
+            from vtdp_ros.policy.runner import observation_from_parts
+
+            stamp = max(t for t, _ in self.newest_parts.values())
+            self.latest = (stamp, self._aligned(observation_from_parts({k: v for k, (_, v) in
+                                                                        self.newest_parts.items()})))
         if stale or self.latest is None:
             self.runner.queue = []  # re-plan from a fresh observation once it is back
             self._set_stale(stale or ["observation"])

@@ -1,17 +1,31 @@
 """twin_merger_node: camera cloud + both GelSight clouds -> policy-ready visual (256) and tactile (128)
 clouds in base, stamped with their source stamps; stale-sensor watchdog and malformed-input counts
-on /diagnostics."""
+on /diagnostics.
+
+On the real cell (config/graphs/real.yaml):
+- ``twin: true``: a PyBullet twin of the UR5 follows /joint_states (+ the gripper width) and its rendered arm
+  cloud replaces the real arm's points (vtdp_ros.real.twin); ``colour_drop_rgb_min/max`` threshold a background
+  colour away; the workspace crop follows as in simulation;
+- ``camera_calibration``: T_base_camera from `vtdp calibrate camera` (instead of the extrinsics topic);
+- the pads pair within ``pad_pair_tolerance_ms`` (two USB sensors are never stamped alike), and with
+  ``pad_pose_by_stamp`` each cloud takes the pad pose nearest its stamp, else the newest;
+- ``sensor_qos: auto`` subscribes best-effort in real-time mode, which matches reliable publishers and
+  best-effort (SENSOR_DATA) ones such as realsense-ros; lockstep keeps reliable deep queues;
+- ``tactile_alignment``: the real pad clouds mapped onto the simulated pads' (vtdp_ros.real.alignment).
+"""
 
 from __future__ import annotations
 
+import numpy as np
 from rclpy.node import Node
 
 from msgs_py import geometry, pointcloud2
 from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from msgs_py.stamps import require_frame, time_to_ns
+from msgs_py.topics import QosSpec
 from vtdp_ros.graph.cloud_ops import CropRegion
-from vtdp_ros.graph.config import load_safety
+from vtdp_ros.graph.config import load_safety, resolve_config_path
 from vtdp_ros.graph.merger import MergerSettings, TwinMerger
 from vtdp_ros.graph.watchdog import StaleWatchdog
 from vtdp_ros.nodes.common import (
@@ -50,17 +64,52 @@ class TwinMergerNode(Node):
                 # lockstep: crop a camera frame around the TCP of its own stamp (waits for that pose; a
                 # frame between state stamps takes the newest earlier pose), so the merge is deterministic
                 "tcp_by_stamp": False,
+                "pad_pair_tolerance_ms": 10.0,
+                "sensor_qos": "auto",  # auto: best_effort in real time, reliable (deep) in lockstep
+                "camera_calibration": "",  # YAML from `vtdp calibrate camera`; overrides camera_pose_base
+                "twin": False,
+                "twin_arm_margin_m": 0.01,
+                "twin_intrinsics": [0.0],  # fx, fy, cx, cy, width, height of the depth stream; [0.0]: sensors.yaml
+                "colour_drop_rgb_min": [-1.0],  # [-1.0]: no colour threshold
+                "colour_drop_rgb_max": [-1.0],
+                "tactile_alignment": "",  # YAML (config/calibration/alignment.yaml): real pads -> sim pads
             },
         )
         region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
+        tolerance_ms = float(p["pad_pair_tolerance_ms"])
+        if not tolerance_ms >= 0 or tolerance_ms == float("inf"):
+            raise ValueError(f"parameter pad_pair_tolerance_ms: expected a finite number >= 0, got {tolerance_ms}")
+        if p["sensor_qos"] not in ("auto", "reliable", "best_effort"):
+            raise ValueError(f"parameter sensor_qos: expected auto, reliable or best_effort, got {p['sensor_qos']!r}")
         self.core = TwinMerger(
             MergerSettings(
                 region, int(p["n_visual"]), int(p["n_tactile"]), int(p["prefilter_max_points"]), float(p["voxel_m"])
-            )
+            ),
+            pose_by_stamp=bool(p["pad_pose_by_stamp"]),
+            pair_tolerance_ns=int(round(tolerance_ms * 1e6)),
         )
         self.nan_policy = str(p["nan_policy"])
         if len(p["camera_pose_base"]) == 7:  # calibration from config instead of the extrinsics topic
             self.core.set_camera_pose(p["camera_pose_base"][:3], p["camera_pose_base"][3:])
+        self.T_base_camera_file = None
+        if str(p["camera_calibration"]):
+            from scipy.spatial.transform import Rotation
+
+            from vtdp_ros.real.twin import load_camera_calibration
+
+            self.T_base_camera_file = load_camera_calibration(resolve_config_path(str(p["camera_calibration"])))
+            self.core.set_camera_pose(self.T_base_camera_file[:3, 3],
+                                      Rotation.from_matrix(self.T_base_camera_file[:3, :3]).as_quat())
+        self.colour_drop = self._colour_box(p["colour_drop_rgb_min"], p["colour_drop_rgb_max"])
+        self.tactile_alignment = None
+        if str(p["tactile_alignment"]):
+            from vtdp_ros.real.alignment import load_tactile_alignment
+
+            self.tactile_alignment = load_tactile_alignment(resolve_config_path(str(p["tactile_alignment"])))
+        self.twin_joints = None
+        self.twin_width_m: float | None = None
+        if bool(p["twin"]):
+            self._start_twin(p)
         stale_s = load_safety(p["safety_config"]).stale_sensor_ms / 1000.0
         self.watchdog = StaleWatchdog({name: stale_s for name in INPUTS}, self._now_s(), float(p["startup_grace_s"]))
         self.rejected: dict[str, int] = {}
@@ -75,26 +124,83 @@ class TwinMergerNode(Node):
         self._visual_pub = publisher(self, T.POLICY_VISUAL, deep=deep)
         self._tactile_pub = publisher(self, T.POLICY_TACTILE, deep=deep)
         self._diag_pub = diagnostics_publisher(self)
+        reliability = p["sensor_qos"] if p["sensor_qos"] != "auto" else ("best_effort" if p["latest_only"] else
+                                                                         "reliable")
+        # best-effort readers match reliable and best-effort writers alike; lockstep needs every frame (reliable)
+        self.sensor_qos = {depth: QosSpec(reliability, "volatile", depth) for depth in (1, 5, 10, 200)}
+        stream, latest = (self.sensor_qos[5], self.sensor_qos[1]) if p["latest_only"] else (self.sensor_qos[200],) * 2
         # real-time: work on the newest frame only; lockstep: every frame (deterministic outputs)
-        subscription(self, T.CAMERA_POINTS, self._on_camera, qos="sensor_latest" if p["latest_only"] else "record")
+        subscription(self, T.CAMERA_POINTS, self._on_camera, qos=latest)
         subscription(self, T.CAMERA_EXTRINSICS, self._guard("camera_extrinsics", self._on_extrinsics))
-        subscription(self, T.TCP_POSE, self._guard("tcp", self._on_tcp))
+        subscription(self, T.TCP_POSE, self._guard("tcp", self._on_tcp),
+                     qos=self.sensor_qos[10] if p["latest_only"] else None)
         for side in T.PAD_SIDES:
             pads = T.pad_topics(side)
             subscription(
                 self,
                 pads.points,
                 self._guard(f"{side}_points", lambda m, s=side: self._on_pad(s, m)),
-                qos=None if p["latest_only"] else "record",
+                qos=stream,
             )
             subscription(
                 self,
                 pads.pose,
                 self._guard(f"{side}_pose", lambda m, s=side: self._on_pad_pose(s, m)),
-                qos=None if p["latest_only"] else "record",
+                qos=stream,
             )
+        if self.core.arm_twin is not None:
+            subscription(self, T.JOINT_STATES, self._guard("joint_states", self._on_joint_states),
+                         qos=self.sensor_qos[10])
+            subscription(self, T.GRIPPER_STATE, self._guard("gripper", self._on_gripper_state),
+                         qos=self.sensor_qos[10])
         steady_timer(self, float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
         steady_timer(self, 0.05, self._check_watchdog)
+
+    @staticmethod
+    def _colour_box(low: list, high: list) -> tuple[list[float], list[float]] | None:
+        if list(low) == [-1.0] and list(high) == [-1.0]:
+            return None
+        from vtdp_ros.real.twin import colour_keep_mask
+
+        colour_keep_mask(np.zeros((0, 3)), low, high)  # validates the box (ValueError naming it)
+        return list(low), list(high)
+
+    def _start_twin(self, p: dict) -> None:
+        from vtdp_ros.real.twin import ArmTwin, CameraModel
+
+        if self.core.T_base_camera is None:
+            raise ValueError("parameter twin: the twin needs the camera pose (camera_calibration or camera_pose_base)")
+        k = [float(v) for v in p["twin_intrinsics"]]
+        if k != [0.0] and (len(k) != 6 or min(k[0], k[1], k[4], k[5]) <= 0):
+            raise ValueError(f"parameter twin_intrinsics: expected fx, fy, cx, cy, width, height (> 0), got {k}")
+        camera = None if k == [0.0] else CameraModel(k[0], k[1], k[2], k[3], int(k[4]), int(k[5]))
+        twin = ArmTwin(self.core.T_base_camera, camera)
+        margin = float(p["twin_arm_margin_m"])
+        if not 0 < margin < 0.2:
+            raise ValueError(f"parameter twin_arm_margin_m: expected a number in (0, 0.2), got {margin}")
+        self.twin_joints = twin.joint_names
+        self.core.arm_margin_m = margin
+        self._twin = twin
+        self._twin_posed = False
+
+        class _Posed:  # renders only once the twin follows a joint state: before, there is no arm to replace
+            def arm_points_base(inner) -> np.ndarray:  # noqa: N805
+                return twin.arm_points_base() if self._twin_posed else np.zeros((0, 3), np.float32)
+
+        self.core.arm_twin = _Posed()
+
+    def _on_joint_states(self, msg) -> None:  # noqa: ANN001
+        state = geometry.msg_to_joint_state(msg, self.twin_joints)  # by name: drivers publish in their own order
+        self._twin.set_state(state.position, self.twin_width_m)
+        self._twin_posed = True
+
+    def _on_gripper_state(self, msg) -> None:  # noqa: ANN001
+        self.twin_width_m = float(geometry.msg_to_joint_state(msg, [T.GRIPPER_JOINT]).position[0])
+
+    def close(self) -> None:
+        twin = getattr(self, "_twin", None)
+        if twin is not None:
+            twin.close()
 
     def _now_s(self) -> float:
         """Node clock: wall time in real-time mode, sim time under use_sim_time (lockstep), so a
@@ -119,7 +225,15 @@ class TwinMergerNode(Node):
 
     def _camera(self, msg, tcp_ready: bool = False) -> None:  # noqa: ANN001
         require_frame(msg.header, T.CAMERA_DEPTH_FRAME)
-        xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
+        keep = None
+        if self.colour_drop is not None:
+            from vtdp_ros.real.twin import colour_keep_mask
+
+            fields = pointcloud2.msg_to_fields(msg, ("x", "y", "z", "rgb"), nan_policy=self.nan_policy)
+            xyz = np.ascontiguousarray(fields[:, :3])
+            keep = colour_keep_mask(pointcloud2.unpack_rgb(fields[:, 3]), *self.colour_drop)
+        else:
+            xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
         self.watchdog.feed("camera", self._now_s())
         stamp = time_to_ns(msg.header.stamp)
         if self.tcp_by_stamp and not tcp_ready:
@@ -128,7 +242,7 @@ class TwinMergerNode(Node):
                 self._frames_for_tcp.append(msg)  # its TCP pose is still to come
                 return
             self.core.set_tcp(self._tcp_poses[-1][1])
-        cloud = self.core.visual(xyz, seed=stamp % (2**32))
+        cloud = self.core.visual(xyz, seed=stamp % (2**32), keep=keep)
         self._waiting_cloud = msg if cloud is None else None  # no extrinsic yet: redo when it arrives
         if cloud is not None:
             self._visual_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
@@ -170,12 +284,17 @@ class TwinMergerNode(Node):
     def _on_pad(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.pad_frame(side))
         points = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
+        if self.tactile_alignment is not None:
+            points = self.tactile_alignment.apply(side, points)
         self.watchdog.feed("tactile", self._now_s())
         self._publish_tactile(self.core.add_pad_points(side, time_to_ns(msg.header.stamp), points), msg)
 
     def _publish_tactile(self, cloud, source) -> None:  # noqa: ANN001
         if cloud is not None:
-            self._tactile_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, time_to_ns(source.header.stamp)))
+            # the newest pad cloud's stamp (pads paired within the tolerance; equal in simulation)
+            stamp = self.core.merged_stamp_ns if self.core.merged_stamp_ns is not None else time_to_ns(
+                source.header.stamp)
+            self._tactile_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
             self.published["tactile"] += 1
 
     def _check_watchdog(self) -> None:
