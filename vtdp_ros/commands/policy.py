@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 
 from vtdp_ros import arguments
 
@@ -45,6 +46,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
                     help="inprocess: fast path in this process; graph: policy_node drives the lockstep sim graph "
                          "(config/graphs/sim_policy.yaml) over DDS")
+    ev.add_argument("--perturb", action="store_true",
+                    help="robustness run: object poses and sizes drawn from widened/shifted task ranges and extra "
+                         "sensor noise (config/policy/perturb.yaml); the JSON adds \"perturbation\" (in-process only)")
+    ev.add_argument("--perturb-config", type=arguments.existing_file, default=None,
+                    help="perturbation settings (default: config/policy/perturb.yaml); implies --perturb")
+    ev.add_argument("--save", action="store_true",
+                    help="also write the JSON to <results-dir>/<task>/<method>.json (<method>_perturbed.json with "
+                         "--perturb), where `vtdp policy report` reads it; without --save nothing is written")
+    ev.add_argument("--results-dir", type=arguments.output_dir, default=Path("results/policy"),
+                    help="folder for --save (default: results/policy)")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=_eval)
 
@@ -76,19 +87,43 @@ def _eval(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    from vtdp_ros.policy.policy import model_method
+
+    model_method(args.method)  # an unknown method is one line before anything runs (and never a file name)
+    perturb = bool(getattr(args, "perturb", False) or getattr(args, "perturb_config", None))
+    perturbation = None
+    if perturb:
+        from vtdp_ros.eval.perturbation import load_perturbation
+
+        perturbation = load_perturbation(args.perturb_config)
+    save_path = None
+    if getattr(args, "save", False):
+        save_path = result_path(args.results_dir, args.task, args.method, perturb)
+        arguments.check_output_file(save_path, "--save")  # before the evaluation runs, not after
     if getattr(args, "via", "inprocess") == "graph":
         from vtdp_ros.eval.graph_eval import evaluate_graph
 
         if args.workers != 1:
             raise ValueError("--via graph runs one graph: --workers must be 1")
+        if perturb:
+            raise ValueError("--perturb runs in-process only: drop --via graph")
         figures = evaluate_graph(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
                                  args.threads)
     else:
         figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
-                           args.threads, args.workers)
+                           args.threads, args.workers, perturbation)
+    if save_path is not None:
+        figures["checkpoint"] = str(args.checkpoint)
+        save_path.parent.mkdir(parents=True, exist_ok=True)
+        save_path.write_text(json.dumps(figures) + "\n")
     if args.json:
         print(json.dumps(figures))
     else:
         for key, value in figures.items():
             print(f"{key:<24} {value}")
     return 0
+
+
+def result_path(results_dir: Path, task: str, method: str, perturbed: bool = False) -> Path:
+    """Where ``--save`` writes an eval JSON and `vtdp policy report` looks for it."""
+    return Path(results_dir) / task / f"{method}{'_perturbed' if perturbed else ''}.json"

@@ -72,10 +72,22 @@ def command(core: Any, action7: np.ndarray) -> Any:
 
 
 def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
-                max_steps: int | None, contact_threshold_n: float, generator: torch.Generator) -> dict[str, Any]:
-    """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out."""
+                max_steps: int | None, contact_threshold_n: float, generator: torch.Generator,
+                perturbed: Any = None) -> dict[str, Any]:
+    """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out.
+
+    ``perturbed`` (PerturbedTask, ``--perturb``): the scene from the widened task config and noisy observations."""
     config = policy.config
-    core.reset(task, seed)
+    noise = None
+    if perturbed is None:
+        core.reset(task, seed)
+    else:
+        from sim_bridge.tasks import make_task
+        from vtdp_ros.eval.perturbation import ObservationNoise
+
+        core.reset(None, seed)  # homes the robot and clears the scene, as a task reset does before building
+        world.task = make_task(task, world, seed=seed, config=perturbed.config)
+        noise = ObservationNoise(perturbed.noise, seed)
     max_steps = max_steps or int(world.task.max_steps)
     image_size = config.encoder.image_size if "img" in config.obs_keys else None
     observer = PolicyObserver(core, observer_settings, image_size)
@@ -89,7 +101,9 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     steps, success, stop = 0, False, None
     while steps < max_steps:
         obs, forces = observer.observe()
-        contact_forces += [f for f in forces if f > contact_threshold_n]
+        contact_forces += [f for f in forces if f > contact_threshold_n]  # the true forces, never the noisy ones
+        if noise is not None:
+            obs = noise(obs)
         report = command(core, runner.act(obs))
         flags.update(f for f in report.flags if not f.startswith("clipped_"))
         steps += 1
@@ -100,9 +114,14 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         if world.task.success():
             success = True
             break
-    return {"seed": seed, "success": success, "steps": steps, "contact_forces_n": contact_forces,
-            "hand_step_means_n": list(hand.contact_step_means_n), "max_hand_force_n": hand.max_hand_force_n,
-            "protective_stop": stop, "predict_s": predict_s, "safety_flags": dict(flags)}
+    result = {"seed": seed, "success": success, "steps": steps, "contact_forces_n": contact_forces,
+              "hand_step_means_n": list(hand.contact_step_means_n), "max_hand_force_n": hand.max_hand_force_n,
+              "protective_stop": stop, "predict_s": predict_s, "safety_flags": dict(flags)}
+    if perturbed is not None:
+        from vtdp_ros.eval.perturbation import out_of_range
+
+        result["out_of_range"] = out_of_range(world.task.sampled, perturbed.train_ranges)
+    return result
 
 
 def _load_checked(method: str, checkpoint: Path) -> Any:
@@ -117,7 +136,7 @@ def _load_checked(method: str, checkpoint: Path) -> Any:
 
 
 def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
-                   threads: int) -> list[dict[str, Any]]:
+                   threads: int, perturbation: Any = None) -> list[dict[str, Any]]:
     """Per-episode results of the given scene seeds (one world; the sampling noise is seeded per episode, so
     an episode's result does not depend on how the seeds are split among workers)."""
     from sim_bridge.world import SimWorld
@@ -128,12 +147,17 @@ def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], m
     torch.set_num_threads(threads)
     policy = _load_checked(method, checkpoint)
     datagen = load_datagen_config()
+    perturbed = None
+    if perturbation is not None:
+        from vtdp_ros.eval.perturbation import PerturbedTask
+
+        perturbed = PerturbedTask.build(task, perturbation)
     results = []
     with SimWorld(seed=seeds[0]) as world:
         core = SimCellCore(world, load_safety(), "lockstep")
         for seed in seeds:
             results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
-                                       datagen.contact_threshold_n, torch.Generator().manual_seed(seed)))
+                                       datagen.contact_threshold_n, torch.Generator().manual_seed(seed), perturbed))
     return results
 
 
@@ -142,8 +166,9 @@ def _worker(args: tuple) -> list[dict[str, Any]]:
 
 
 def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
-             threads: int = 2, workers: int = 1) -> dict[str, Any]:
-    """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks)."""
+             threads: int = 2, workers: int = 1, perturbation: Any = None) -> dict[str, Any]:
+    """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks;
+    ``perturbation``: a vtdp_ros.eval.perturbation.Perturbation, described under the JSON's "perturbation")."""
     overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
     if overlap:
         raise ValueError(f"--seed {seed}: evaluation seeds {overlap[0]}..{overlap[-1]} overlap the demo seeds "
@@ -152,17 +177,22 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
         raise ValueError(f"workers must be >= 1, got {workers}")
     _load_checked(method, checkpoint)  # fail before starting anything
     seeds = list(range(seed, seed + episodes))
+    if perturbation is not None:
+        from vtdp_ros.eval.perturbation import PerturbedTask
+
+        PerturbedTask.build(task, perturbation)  # a perturbation that breaks the task config fails here
     if workers == 1:
-        return summarize(task, method, evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads))
+        return summarize(task, method, evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads,
+                                                      perturbation), perturbation)
     import multiprocessing
 
     blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
     with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
-        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads) for b in blocks])
-    return summarize(task, method, [r for part in parts for r in part])
+        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation) for b in blocks])
+    return summarize(task, method, [r for part in parts for r in part], perturbation)
 
 
-def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str, Any]:
+def summarize(task: str, method: str, results: list[dict[str, Any]], perturbation: Any = None) -> dict[str, Any]:
     successes = [r for r in results if r["success"]]
     forces = [f for r in results for f in r["contact_forces_n"]]
     hand = [f for r in results for f in r["hand_step_means_n"]]
@@ -170,7 +200,7 @@ def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str
     flags: collections.Counter = collections.Counter()
     for r in results:
         flags.update(r["safety_flags"])
-    return {
+    figures = {
         "task": task, "method": method, "episodes": len(results),
         "success_rate": round(len(successes) / len(results), 4) if results else 0.0,
         "avg_success_path_length": round(float(np.mean([r["steps"] for r in successes])), 2) if successes else None,
@@ -183,4 +213,12 @@ def summarize(task: str, method: str, results: list[dict[str, Any]]) -> dict[str
         "max_hand_force_n": round(max((r["max_hand_force_n"] for r in results), default=0.0), 4),
         "notes": "contact force: both pads' normal force over contact periods (as datagen); hand force: the "
                  "whole-hand contact-periods rule of sim_bridge.contacts (mean over contact steps)",
+        # per episode, in seed order: every pad normal force sample over contact periods (the report's box plots)
+        "episode_contact_forces_n": [[round(float(f), 4) for f in r["contact_forces_n"]] for r in results],
     }
+    if perturbation is not None:
+        from vtdp_ros.eval.perturbation import PerturbedTask
+
+        figures["perturbation"] = PerturbedTask.build(task, perturbation).describe(
+            [r.get("out_of_range", []) for r in results])
+    return figures
