@@ -36,6 +36,7 @@ gripper:
   activate_timeout_s: 10.0          # SET ACT 1 until GET STA says 3 (activated)
 teleop:
   device: keyboard                  # keyboard (stdin, no Enter needed on a terminal) | spacemouse (pyspacemouse)
+  frame: base                       # keys / axes move the TCP along base axes (needs the TCP pose) | tool0
   rate_hz: 20                       # TwistStamped rate while a key is held / the SpaceMouse is deflected
   linear_speed_m_s: 0.05            # full deflection / one key
   angular_speed_rad_s: 0.3

@@ -165,6 +165,7 @@ def load_gripper(path: str | Path = DEFAULT_PATH) -> GripperConfig:
 @dataclass(frozen=True)
 class TeleopConfig:
     device: str
+    frame: str
     rate_hz: float
     linear_speed_m_s: float
     angular_speed_rad_s: float
@@ -175,12 +176,13 @@ class TeleopConfig:
 
 
 def load_teleop(path: str | Path = DEFAULT_PATH) -> TeleopConfig:
-    keys = ("device", "rate_hz", "linear_speed_m_s", "angular_speed_rad_s", "key_hold_s", "gripper_step_m",
+    keys = ("device", "frame", "rate_hz", "linear_speed_m_s", "angular_speed_rad_s", "key_hold_s", "gripper_step_m",
             "gripper_force_n", "deadband")
     s, w = _section(path, "teleop", keys)
     at = {k: v.join(w, k) for k in keys}
     return TeleopConfig(
         device=v.text(s["device"], at["device"], choices=("keyboard", "spacemouse")),
+        frame=v.text(s["frame"], at["frame"], choices=("base", "tool0")),
         rate_hz=v.number(s["rate_hz"], at["rate_hz"], gt=0, le=200),
         linear_speed_m_s=v.number(s["linear_speed_m_s"], at["linear_speed_m_s"], gt=0),
         angular_speed_rad_s=v.number(s["angular_speed_rad_s"], at["angular_speed_rad_s"], gt=0),

@@ -1,0 +1,122 @@
+"""teleop_node (its own process, real DDS) driven through a pipe on its stdin: keys -> TwistStamped and gripper
+targets on the command topics safety_node reads, episode events for the recorder; the SpaceMouse without
+pyspacemouse (or without a device) is one error line and exit 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import ProcessGroup
+from graph.harness import REPO, Probe
+from scipy.spatial.transform import Rotation
+
+from msgs_py import geometry, semantic
+from msgs_py import topics as T
+from vtdp_ros.nodes.real_cell_config import load_teleop
+from vtdp_ros.nodes.teleop_node import base_to_tool0_twist
+
+CFG = load_teleop()
+DOWN = Rotation.from_rotvec([np.pi, 0, 0]).as_quat()  # tool pointing down, as at home
+
+
+@pytest.fixture(scope="module")
+def teleop(ros_domain: int) -> Iterator[tuple[Probe, subprocess.Popen]]:
+    group = ProcessGroup()
+    probe = Probe("teleop_probe")
+    try:
+        proc = group.start([sys.executable, "-m", "vtdp_ros.nodes.teleop_node", "--ros-args", "-p", "task:=pour"],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for spec in (T.TWIST_CMD, T.GRIPPER_CMD, T.EPISODE_EVENTS):
+            probe.listen(spec)
+        tcp = probe.publisher(T.TCP_POSE, wait_for_subscribers_s=30)
+        width = probe.publisher(T.GRIPPER_STATE)
+        assert probe.spin_until(lambda: probe.node.count_subscribers(T.TCP_POSE.name) > 0, 10)
+        probe.node.create_timer(0.05, lambda: (
+            tcp.publish(geometry.pose_to_msg([0.45, 0.0, 0.25], DOWN, T.BASE_FRAME)),
+            width.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.05]))))
+        assert probe.spin_until(lambda: probe.node.count_publishers(T.TWIST_CMD.name) > 0, 10)
+        probe.spin_for(0.5)
+        yield probe, proc
+    finally:
+        probe.close()
+        group.kill_all()
+
+
+def _keys(proc: subprocess.Popen, text: str) -> None:
+    assert proc.stdin is not None
+    proc.stdin.write(text.encode())
+    proc.stdin.flush()
+
+
+def test_base_frame_keys_become_tool0_twists() -> None:
+    # tool pointing down: base +x = tool0 +x, base +z = tool0 -z; a yaw about base z turns about tool0 -z
+    linear, angular = base_to_tool0_twist(np.array([0.05, 0, 0, 0, 0, 0]), DOWN, 0.15)
+    np.testing.assert_allclose(linear, [0.05, 0, 0], atol=1e-12)
+    linear, angular = base_to_tool0_twist(np.array([0, 0, 0.05, 0, 0, 0]), DOWN, 0.15)
+    np.testing.assert_allclose(linear, [0, 0, -0.05], atol=1e-12)
+    linear, angular = base_to_tool0_twist(np.array([0, 0, 0, 0, 0.3, 0]), DOWN, 0.15)  # pitch: TCP stays put
+    np.testing.assert_allclose(angular, [0, -0.3, 0], atol=1e-12)
+    np.testing.assert_allclose(linear + np.cross(angular, [0, 0, 0.15]), 0.0, atol=1e-12)
+
+
+def test_a_key_moves_for_the_hold_time_then_stops(teleop: tuple[Probe, subprocess.Popen]) -> None:
+    probe, proc = teleop
+    probe.messages[T.TWIST_CMD.name].clear()
+    sent = time.monotonic()
+    _keys(proc, "w")
+    assert probe.spin_until(lambda: len(probe.messages[T.TWIST_CMD.name]) >= 2
+                            and not geometry.msg_to_twist(probe.messages[T.TWIST_CMD.name][-1])[0].any(), 5)
+    twists = [geometry.msg_to_twist(m) for m in probe.messages[T.TWIST_CMD.name]]
+    moving = [lin for lin, _ in twists if lin.any()]
+    assert moving and all(np.allclose(lin, [CFG.linear_speed_m_s, 0, 0]) for lin in moving)
+    assert probe.messages[T.TWIST_CMD.name][-1].header.frame_id == T.TOOL0_FRAME
+    # at rate_hz for about key_hold_s (fewer on a loaded machine, never many more), then one stop
+    assert 1 <= len(moving) <= CFG.key_hold_s * CFG.rate_hz + 2, len(moving)
+    assert time.monotonic() - sent < 3.0
+    probe.messages[T.TWIST_CMD.name].clear()
+    _keys(proc, "r")  # up in base = -z in tool0 (pointing down)
+    assert probe.spin_until(lambda: probe.messages[T.TWIST_CMD.name], 5)
+    np.testing.assert_allclose(geometry.msg_to_twist(probe.messages[T.TWIST_CMD.name][0])[0],
+                               [0, 0, -CFG.linear_speed_m_s], atol=1e-9)
+
+
+def test_gripper_keys_step_from_the_measured_width(teleop: tuple[Probe, subprocess.Popen]) -> None:
+    probe, proc = teleop
+    _keys(proc, "c")
+    assert probe.spin_until(lambda: probe.messages[T.GRIPPER_CMD.name], 5)
+    msg = probe.messages[T.GRIPPER_CMD.name][-1]
+    assert list(msg.name) == [T.GRIPPER_JOINT]
+    assert msg.position[0] == pytest.approx(0.05 - CFG.gripper_step_m) and msg.effort[0] == CFG.gripper_force_n
+    _keys(proc, "vv")
+    assert probe.spin_until(lambda: probe.messages[T.GRIPPER_CMD.name][-1].position[0]
+                            == pytest.approx(0.05 + CFG.gripper_step_m), 5)
+
+
+def test_episode_keys_start_and_end_a_recorded_episode(teleop: tuple[Probe, subprocess.Popen]) -> None:
+    probe, proc = teleop
+    _keys(proc, "x")  # unknown key: ignored, no crash
+    _keys(proc, "n")
+    assert probe.spin_until(lambda: probe.messages[T.EPISODE_EVENTS.name], 5)
+    _keys(proc, "m")
+    assert probe.spin_until(lambda: len(probe.messages[T.EPISODE_EVENTS.name]) >= 2, 5)
+    start, end = (semantic.decode(m, semantic.EpisodeEvent) for m in probe.messages[T.EPISODE_EVENTS.name][:2])
+    assert (start.event, end.event) == ("start", "end") and start.episode_id == end.episode_id
+    assert start.task == "pour" and start.episode_id.startswith("teleop_pour_") and end.success
+    assert proc.poll() is None
+
+
+def test_spacemouse_without_pyspacemouse_or_device_is_one_error_line(tmp_path, ros_domain: int) -> None:  # noqa: ANN001
+    config = tmp_path / "real_cell.yaml"
+    config.write_text((REPO / "config/real_cell.yaml").read_text().replace("device: keyboard", "device: spacemouse"))
+    proc = subprocess.run([sys.executable, "-m", "vtdp_ros.nodes.teleop_node", "--ros-args", "-p",
+                           f"config:={config}"], capture_output=True, text=True, timeout=60, cwd=REPO,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2
+    lines = [line for line in (proc.stdout + proc.stderr).splitlines()
+             if line.strip() and not line.startswith("pybullet build")]
+    assert len(lines) == 1 and ("pyspacemouse" in lines[0] or "SpaceMouse" in lines[0]), lines
