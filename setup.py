@@ -32,6 +32,13 @@ NODES = [
     "vlm_planner_node",
     "policy_node",
     "viewer_node",
+    # the real cell's drivers and command path (config/real_cell.yaml)
+    "safety_node",
+    "ur_rtde_node",
+    "realsense_node",
+    "gripper_node",
+    "kinematics_node",
+    "teleop_node",
 ]
 
 setup(
