@@ -1,93 +1,195 @@
-"""`vtdp demo`: bring the simulated cell up, move, grasp a block gently, and write sensor figures."""
+"""`vtdp demo` (`make demo`): the main job on embedded defaults, offline.
+
+Plan "Grasp the block and stack it onto the platform" in the OS scene with the grounded planner (no network),
+execute the plan with the trained skills while recording one rosbag2 (vtdp_ros.datagen.recording), judge it with
+the paper's demo filter (config/datagen.yaml), and write ``demo_summary.json`` and ``demo.png`` (+ the D415's
+last frame, ``camera_view.png``). The task may fail with the current checkpoints: the summary says so.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vtdp_ros import arguments
 
+TASK = "OS"
+INSTRUCTION = "Grasp the block and stack it onto the platform"
+BAG_DIR = "episode"  # demo_out/episode/<id>: the one recorded bag (replaced by each run)
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("demo", help="simulated cell: commanded motion + tactile grasp, with figures")
+    parser = subparsers.add_parser(
+        "demo", help="the main job on embedded defaults: plan the OS stack offline, execute it with the skills, "
+                     "record one bag, write a summary and a picture")
     # a string default goes through `type` too, so the default folder is checked like a given one
     parser.add_argument("--out", type=arguments.output_dir, default="demo_out",
-                        help="output folder for PNGs and JSON")
-    parser.add_argument("--seed", type=arguments.seed, default=0)
+                        help="output folder (summary JSON, PNG, the bag under episode/)")
+    parser.add_argument("--seed", type=arguments.seed, default=0, help="scene seed of the OS task")
+    parser.add_argument("--planner", choices=("grounded", "keyword"), default="grounded",
+                        help="grounded: the offline default; keyword: the loopback rule-table fixture")
+    parser.add_argument("--models-dir", type=arguments.existing_dir, default=None,
+                        help="skill checkpoints (default: models/skills)")
     parser.set_defaults(func=run)
 
 
-def _drive(world, action: list[float], steps: int) -> None:
-    for _ in range(steps):
-        world.step(np.asarray(action, dtype=float))
-
-
 def run(args: argparse.Namespace) -> int:
+    """Plan -> execute while recording -> judge with the paper's filter -> summary + picture. An execution that
+    fails the task is a valid outcome (reported as such); exit 1 only when nothing could be planned or run."""
+    import shutil
+    import time
+
+    from tqdm import tqdm
+
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.commands.vask import world_rgb
+    from vtdp_ros.datagen.filtering import judge
+    from vtdp_ros.datagen.recording import EpisodeInterrupted, load_datagen_config, record_episode
+    from vtdp_ros.planner.backends import open_planner
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.vask import PlanningFailedError, plan_task
+    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+    from vtdp_ros.skills.library import load_skill_library
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    bag_root = out / BAG_DIR
+    if bag_root.exists():
+        shutil.rmtree(bag_root)  # the demo's own folder: each run records its one bag afresh
+    summary: dict[str, Any] = {"task": TASK, "instruction": INSTRUCTION, "seed": args.seed, "planner": args.planner}
+    started = time.perf_counter()
+    config = load_datagen_config()
+    library = load_skill_library()
+    steps = tqdm(total=4, desc="demo", unit="stage", file=sys.stderr)
+    with SimWorld(seed=args.seed) as world:
+        world.reset(task=TASK, seed=args.seed)
+        start_rgb = world_rgb(world)
+        steps.set_postfix_str(f"planning ({args.planner})")
+        try:
+            with open_planner(args.planner, load_vask_config(), library) as backend:
+                planned = plan_task(INSTRUCTION, start_rgb, backend.client, library, backend.config, task=TASK)
+        except (PlanningFailedError, ValueError) as error:
+            steps.close()
+            summary.update({"planned": False, "plan_error": f"{type(error).__name__}: {error}",
+                            "task_success": False, "seconds": round(time.perf_counter() - started, 1)})
+            _write(out, summary, start_rgb, None, None)
+            print(f"vtdp demo: planning failed: {error}; summary in {out / 'demo_summary.json'}", file=sys.stderr)
+            return 1
+        plan = planned.plan
+        summary.update({"planned": True, "plan": [{"skill": s.skill, "params": s.params} for s in plan.steps],
+                        "plan_attempts": planned.attempts})
+        steps.update()
+        steps.set_postfix_str("executing + recording")
+        executor = PlanExecutor(world, world.task, load_executor_config(), args.models_dir)
+        try:
+            recording = record_episode(world, executor, plan, bag_root, f"{TASK}_seed{args.seed:05d}", TASK,
+                                       args.seed, config)
+        except EpisodeInterrupted as stop:  # Ctrl-C: the bag is closed (rejected/); stop as asked
+            raise stop.interrupt from None
+        steps.update()
+        end_rgb = world_rgb(world)
+        frame = world.capture_camera()
+        readings = world.read_tactile()
+    steps.update()
+    result = recording.result
+    hand = result.hand_forces() if result is not None else None
+    has_hand = hand is not None and bool(hand.contact_step_means_n)
+    reason = judge(bool(result is not None and result.task_success), recording.mean_contact_force_n,
+                   recording.peak_contact_force_n, config.max_mean_contact_force_n, config.max_peak_contact_force_n,
+                   recording.error, hand_mean_n=hand.mean_hand_force_n if has_hand else None,
+                   hand_peak_n=hand.max_hand_force_n if has_hand else None,
+                   max_hand_mean_n=config.max_mean_hand_force_n, max_hand_peak_n=config.max_peak_hand_force_n)
+    bag_mb = sum(f.stat().st_size for f in recording.bag_path.rglob("*") if f.is_file()) / 1e6
+    summary.update({
+        "task_success": bool(result is not None and result.task_success),
+        "failure": recording.error or (result.failure if result is not None else None),
+        "step_outcomes": [{"skill": r.skill, "kind": r.kind, "outcome": r.outcome, "steps": r.steps}
+                          for r in (result.records if result is not None else [])],
+        "path_length_steps": result.control_steps if result is not None else None,
+        "recorded_steps": recording.steps,
+        "mean_contact_force_n": _round(recording.mean_contact_force_n),
+        "peak_contact_force_n": _round(recording.peak_contact_force_n),
+        "mean_hand_force_n": _round(hand.mean_hand_force_n) if has_hand else None,
+        "protective_stop": result.protective_stop if result is not None else None,
+        "kept_by_filter": reason is None, "reject_reason": reason,
+        "bag": str(recording.bag_path), "bag_mb": round(bag_mb, 2),
+        "bag_messages": dict(sorted(recording.counts.items())),
+        "pads": {r.pad_name: {"normal_force_n": round(float(r.normal_force_n), 3),
+                              "tactile_points": int(r.points_pad.shape[0])} for r in readings},
+        "seconds": round(time.perf_counter() - started, 1),
+    })
+    _write(out, summary, start_rgb, end_rgb, recording, frame)
+    steps.update()
+    steps.close()
+    verdict = "succeeded" if summary["task_success"] else f"did not succeed ({summary['failure']})"
+    print(f"OS stack, seed {args.seed}, planner {args.planner}: "
+          + " -> ".join(s["skill"] for s in summary["plan"]) + f"; the task {verdict}")
+    print(f"  {summary['path_length_steps']} control steps, contact force mean {summary['mean_contact_force_n']} N "
+          f"peak {summary['peak_contact_force_n']} N; filter: {'kept' if reason is None else reason}")
+    print(f"  bag {summary['bag']} ({summary['bag_mb']} MB); summary and picture in {out}/")
+    return 0
+
+
+def _round(value: float | None) -> float | None:
+    return None if value is None else round(float(value), 4)
+
+
+def _write(out: Path, summary: dict[str, Any], start_rgb: Any, end_rgb: Any, recording: Any,
+           frame: Any = None) -> None:
+    """demo_summary.json, demo.png (scene before / after, pad forces over the episode from the bag) and
+    camera_view.png (the D415's last colour + depth frame)."""
     import cv2
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from tqdm import tqdm
 
-    from sim_bridge.world import SimWorld
-
-    args.out.mkdir(parents=True, exist_ok=True)
-    with SimWorld(seed=args.seed) as world:
-        home = world.robot.tcp_matrix()[:3, 3]
-        block_size_m = 0.04
-        block = world.add_box([block_size_m] * 3, [home[0], home[1], block_size_m / 2], mass_kg=0.1,
-                              rgba=(0.85, 0.2, 0.2, 1.0))
-        world.task_bodies.append(block)
-        # Tool frame at home: x = base x, y = base -y, z = base -z (pointing down).
-        phases = [
-            ("square: +x", [0.008, 0, 0, 0, 0, 0, 0], 8), ("square: +y", [0, 0.008, 0, 0, 0, 0, 0], 8),
-            ("square: -x", [-0.008, 0, 0, 0, 0, 0, 0], 8), ("square: -y", [0, -0.008, 0, 0, 0, 0, 0], 8),
-            ("descend", [0, 0, 0.009, 0, 0, 0, 0], 25),
-            ("close to contact", [0, 0, 0, 0, 0, 0, -0.004], 11),
-            ("gentle squeeze", [0, 0, 0, 0, 0, 0, -0.001], 12),
-            ("lift", [0, 0, -0.008, 0, 0, 0, 0], 12),
-            ("hold", [0, 0, 0, 0, 0, 0, 0], 10),
-        ]
-        for _name, action, steps in tqdm(phases, desc="demo motion", unit="phase"):
-            _drive(world, action, steps)
-        frame = world.capture_camera()
-        readings = world.read_tactile()
-        block_z = world_block_height(world, block)
-
-    depth_vis = cv2.applyColorMap(cv2.convertScaleAbs(frame.depth_mm, alpha=255.0 / max(1, frame.depth_mm.max())),
-                                  cv2.COLORMAP_TURBO)
-    cv2.imwrite(str(args.out / "camera_view.png"), np.hstack([frame.rgb[:, :, ::-1], depth_vis]))
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4), constrained_layout=True)
-    for axis, reading in zip(axes, readings, strict=True):
-        image = axis.imshow(reading.depth_image * 1e3, cmap="viridis", origin="lower")
-        axis.set_title(f"{reading.pad_name} pad: {reading.points_pad.shape[0]} pts, {reading.normal_force_n:.2f} N")
-        axis.set_xlabel("pad y taxel")
-        axis.set_ylabel("pad x taxel")
-        fig.colorbar(image, ax=axis, label="penetration depth (mm)")
-    fig.savefig(args.out / "tactile_clouds.png", dpi=120)
+    files = [out / "demo_summary.json", out / "demo.png"]
+    forces = _pad_forces(recording.bag_path) if recording is not None else {}
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
+    axes[0].imshow(start_rgb)
+    axes[0].set_title(f"{TASK} seed {summary['seed']}: start")
+    if end_rgb is not None:
+        axes[1].imshow(end_rgb)
+    axes[1].set_title("end: task " + ("succeeded" if summary.get("task_success") else "not achieved"))
+    for axis in axes[:2]:
+        axis.axis("off")
+    for pad, series in forces.items():
+        axes[2].plot(np.arange(len(series)) * 0.05, series, label=f"{pad} pad")
+    axes[2].set_xlabel("sim time (s)")
+    axes[2].set_ylabel("pad normal force (N)")
+    axes[2].set_title("GelSight contact force (from the bag)" if forces else "no execution recorded")
+    if forces:
+        axes[2].legend()
+    plan = " -> ".join(s["skill"] for s in summary.get("plan", [])) or "no plan"
+    fig.suptitle(f'"{INSTRUCTION}" ({summary["planner"]}): {plan}')
+    fig.savefig(out / "demo.png", dpi=100)
     plt.close(fig)
-    summary = {
-        "block_lifted_m": round(block_z - block_size_m / 2, 4),
-        "pads": {r.pad_name: {"normal_force_n": round(r.normal_force_n, 3),
-                              "shear_force_n": [round(float(v), 3) for v in r.shear_force_n],
-                              "torque_nm": round(r.torque_nm, 5), "tactile_points": int(r.points_pad.shape[0]),
-                              "max_depth_mm": round(float(r.depth_m.max() * 1e3) if len(r.depth_m) else 0.0, 3)}
-                 for r in readings},
-        "camera_points": int(frame.points_camera.shape[0]),
-        "files": [str(args.out / "camera_view.png"), str(args.out / "tactile_clouds.png")],
-    }
-    (args.out / "demo_summary.json").write_text(json.dumps(summary, indent=2))
-    for pad, values in summary["pads"].items():
-        print(f"{pad:>5} pad: normal {values['normal_force_n']:.2f} N, shear {values['shear_force_n']} N, "
-              f"torque {values['torque_nm']:.4f} N m, {values['tactile_points']} tactile points")
-    print(f"block lifted by {summary['block_lifted_m'] * 100:.1f} cm; figures in {args.out}/")
-    return 0
+    if frame is not None:
+        depth_vis = cv2.applyColorMap(cv2.convertScaleAbs(frame.depth_mm, alpha=255.0 / max(1, frame.depth_mm.max())),
+                                      cv2.COLORMAP_TURBO)
+        cv2.imwrite(str(out / "camera_view.png"), np.hstack([frame.rgb[:, :, ::-1], depth_vis]))
+        files.append(out / "camera_view.png")
+    summary["files"] = [str(f) for f in files]
+    (out / "demo_summary.json").write_text(json.dumps(summary, indent=2))
 
 
-def world_block_height(world, block: int) -> float:
-    import pybullet as p
+def _pad_forces(bag: Path) -> dict[str, list[float]]:
+    """Per pad, the contact wrench's normal force at every recorded step (read back from the bag)."""
+    from rosbags.highlevel import AnyReader
 
-    return float(p.getBasePositionAndOrientation(block, physicsClientId=world.client)[0][2])
+    from msgs_py import topics as T
+
+    series: dict[str, list[float]] = {}
+    with AnyReader([bag]) as reader:
+        for side in T.PAD_SIDES:
+            topic = T.pad_topics(side).contact.name
+            conns = [c for c in reader.connections if c.topic == topic]
+            series[side] = [abs(float(reader.deserialize(raw, c.msgtype).wrench.force.z))
+                            for c, _, raw in reader.messages(connections=conns)]
+    return series
