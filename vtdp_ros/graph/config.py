@@ -86,6 +86,8 @@ def load_safety(path: str | Path = "config/safety.yaml") -> SafetyLimits:
     """SafetyLimits from config/safety.yaml."""
     data = load_yaml(path)
     name = resolve_config_path(path).name
+    if "workspace" in data:
+        _workspace_from(data, name)  # safety_node's section: a broken one fails every loader of this file
     command, contact, sensors = (_section(data, k, name) for k in ("command", "contact", "sensors"))
     # zero or negative limits make no sense (a zero speed freezes the arm); NaN/inf would disable the filter
     return SafetyLimits(
@@ -108,10 +110,13 @@ class WorkspaceBox:
 
 def load_workspace(path: str | Path = "config/safety.yaml") -> WorkspaceBox:
     """WorkspaceBox from the ``workspace`` section of config/safety.yaml (min < max on every axis)."""
-    data = load_yaml(path)
-    where = v.join(resolve_config_path(path).name, "workspace")
+    return _workspace_from(load_yaml(path), resolve_config_path(path).name)
+
+
+def _workspace_from(data: dict[str, Any], name: str) -> WorkspaceBox:
+    where = v.join(name, "workspace")
     try:
-        section = v.mapping(v.require_key(data, "workspace", resolve_config_path(path).name), where)
+        section = v.mapping(v.require_key(data, "workspace", name), where)
         v.check_keys(section, ("tcp_min_m", "tcp_max_m"), where)
         low = v.number_list(v.require_key(section, "tcp_min_m", where), v.join(where, "tcp_min_m"), length=3)
         high = v.number_list(v.require_key(section, "tcp_max_m", where), v.join(where, "tcp_max_m"), length=3)
