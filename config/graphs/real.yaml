@@ -21,8 +21,13 @@ expect_groups: []
 parameters:
   launcher: {require_messages: true}
   twin_merger:
-    # hand-eye calibration of the D415 depth optical frame in base: x, y, z, qx, qy, qz, qw
-    camera_pose_base: [1.05, 0.0, 0.62, 0.0, 0.0, 0.0, 1.0]
+    # the D415 depth optical frame in base (`vtdp calibrate camera`; the committed file is the sim's nominal mount)
+    camera_calibration: config/calibration/camera.yaml
+    twin: true                               # PyBullet twin of the UR5 follows /joint_states; its arm replaces the real
+    twin_arm_margin_m: 0.015                 # real points this close to the twin arm are dropped
+    tactile_alignment: config/calibration/tactile_alignment.yaml   # real GelSight clouds -> the sim pads'
+    pad_pair_tolerance_ms: 10.0              # two USB GelSights are stamped independently (a few ms apart)
+    sensor_qos: best_effort                  # matches realsense-ros SENSOR_DATA and reliable writers (reliable: fewer drops)
     crop_box_min_m: [0.15, -0.4, 0.005]
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12

@@ -222,7 +222,7 @@ def test_node_twin_best_effort_and_pad_tolerance(scene: SimScene, tmp_path: Path
     calibration = write_camera_calibration(tmp_path / "camera.yaml", scene.T_base_camera, 0.0, 0)
     node = [sys.executable, "-m", "vtdp_ros.nodes.twin_merger_node", "--ros-args",
             "-p", f"camera_calibration:={calibration}", "-p", "twin:=true", "-p", "pad_pose_by_stamp:=false",
-            "-p", "voxel_m:=0.005", "-p", "startup_grace_s:=30.0"]
+            "-p", "voxel_m:=0.005", "-p", "startup_grace_s:=30.0", "-p", "sensor_qos:=best_effort"]
     probe = Probe("twin_probe")
     try:
         probe.listen(T.POLICY_VISUAL)

@@ -9,8 +9,9 @@ On the real cell (config/graphs/real.yaml):
 - ``camera_calibration``: T_base_camera from `vtdp calibrate camera` (instead of the extrinsics topic);
 - the pads pair within ``pad_pair_tolerance_ms`` (two USB sensors are never stamped alike), and with
   ``pad_pose_by_stamp`` each cloud takes the pad pose nearest its stamp, else the newest;
-- ``sensor_qos: auto`` subscribes best-effort in real-time mode, which matches reliable publishers and
-  best-effort (SENSOR_DATA) ones such as realsense-ros; lockstep keeps reliable deep queues;
+- ``sensor_qos: best_effort`` subscribes the sensor streams best-effort, which matches reliable publishers and
+  best-effort (SENSOR_DATA) ones such as realsense-ros (default ``reliable``: a best-effort reader of a reliable
+  writer gets best-effort delivery, and large clouds lose fragments on a loaded host);
 - ``tactile_alignment``: the real pad clouds mapped onto the simulated pads' (vtdp_ros.real.alignment).
 """
 
@@ -65,7 +66,9 @@ class TwinMergerNode(Node):
                 # frame between state stamps takes the newest earlier pose), so the merge is deterministic
                 "tcp_by_stamp": False,
                 "pad_pair_tolerance_ms": 10.0,
-                "sensor_qos": "auto",  # auto: best_effort in real time, reliable (deep) in lockstep
+                # reliable, or best_effort: matches best-effort writers (realsense-ros with SENSOR_DATA) too, but then
+                # a reliable writer's large clouds arrive best-effort as well (fragments lost under load: frames drop)
+                "sensor_qos": "reliable",
                 "camera_calibration": "",  # YAML from `vtdp calibrate camera`; overrides camera_pose_base
                 "twin": False,
                 "twin_arm_margin_m": 0.01,
@@ -79,8 +82,8 @@ class TwinMergerNode(Node):
         tolerance_ms = float(p["pad_pair_tolerance_ms"])
         if not tolerance_ms >= 0 or tolerance_ms == float("inf"):
             raise ValueError(f"parameter pad_pair_tolerance_ms: expected a finite number >= 0, got {tolerance_ms}")
-        if p["sensor_qos"] not in ("auto", "reliable", "best_effort"):
-            raise ValueError(f"parameter sensor_qos: expected auto, reliable or best_effort, got {p['sensor_qos']!r}")
+        if p["sensor_qos"] not in ("reliable", "best_effort"):
+            raise ValueError(f"parameter sensor_qos: expected reliable or best_effort, got {p['sensor_qos']!r}")
         self.core = TwinMerger(
             MergerSettings(
                 region, int(p["n_visual"]), int(p["n_tactile"]), int(p["prefilter_max_points"]), float(p["voxel_m"])
@@ -124,9 +127,9 @@ class TwinMergerNode(Node):
         self._visual_pub = publisher(self, T.POLICY_VISUAL, deep=deep)
         self._tactile_pub = publisher(self, T.POLICY_TACTILE, deep=deep)
         self._diag_pub = diagnostics_publisher(self)
-        reliability = p["sensor_qos"] if p["sensor_qos"] != "auto" else ("best_effort" if p["latest_only"] else
-                                                                         "reliable")
-        # best-effort readers match reliable and best-effort writers alike; lockstep needs every frame (reliable)
+        if p["sensor_qos"] == "best_effort" and not p["latest_only"]:
+            raise ValueError("parameter sensor_qos: best_effort needs latest_only (lockstep needs every frame)")
+        reliability = str(p["sensor_qos"])
         self.sensor_qos = {depth: QosSpec(reliability, "volatile", depth) for depth in (1, 5, 10, 200)}
         stream, latest = (self.sensor_qos[5], self.sensor_qos[1]) if p["latest_only"] else (self.sensor_qos[200],) * 2
         # real-time: work on the newest frame only; lockstep: every frame (deterministic outputs)
