@@ -39,6 +39,7 @@ NODES = [
     "gripper_node",
     "kinematics_node",
     "teleop_node",
+    "gelsight_node",
 ]
 
 setup(

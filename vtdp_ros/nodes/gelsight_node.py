@@ -59,7 +59,9 @@ class GelSightNode(Node):
             raise ValueError(f"parameter reference_frames: expected an integer >= 1, got {p['reference_frames']}")
         if not str(p["lut"]):
             raise ValueError("parameter lut: a lookup table from `vtdp gelsight calibrate` is required")
-        lut = GradientLUT.load(str(p["lut"]))
+        from vtdp_ros.graph.config import resolve_config_path
+
+        lut = GradientLUT.load(resolve_config_path(str(p["lut"])))
         from sim_bridge.config import load_cell_config
         from vtdp_ros.real.gelsight_depth import PadGeometry
 
