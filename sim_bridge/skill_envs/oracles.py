@@ -13,7 +13,15 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
-from sim_bridge.tasks.reference import OPEN_WIDTH_M, down_pose, object_grasp_z_m, squeeze_width_m
+from sim_bridge.tasks.reference import (
+    GENTLE_GRIP_SAFETY,
+    OPEN_WIDTH_M,
+    PB_GRIP_EXTRA_N,
+    down_pose,
+    grip_force_n,
+    object_grasp_z_m,
+    squeeze_width_m,
+)
 from sim_bridge.transforms import invert, wrap_symmetric
 
 
@@ -176,4 +184,104 @@ class HorizontalPullOracle:
         return _pose_action(env, handle @ self.grasp_in_handle @ ahead, robot.target_gripper_width_m(), speed)
 
 
-ORACLES = {"grasp": GraspOracle, "horizontal_pull": HorizontalPullOracle}
+# ---- Skills v2 item 6: coverage (object families, both rotation signs, a cup with a ball, the lid arc) ----
+def _family(env) -> str:
+    """The env's object family this episode ("block" for an env without family keys)."""
+    weights = env.family_weights() if hasattr(env, "family_weights") else None
+    return env.object_family if weights is not None else "block"
+
+
+class FamilyGraspOracle:
+    """Grasp on every object family. Blocks: exactly GraspOracle (delegated). Knob, drawer handle, cup: rise
+    above the pinch point, descend open, squeeze the pads to a gentle force through the compliant drive;
+    then the cup is lifted with its ball, a knob or handle is only held still (their success is the pinch)."""
+
+    def __init__(self, env, approach_m: float = 0.06, fixed_grip_n: float = 6.0, cup_grip_max_n: float = 12.0) -> None:
+        self.env = env
+        self.approach_m = approach_m
+        self.fixed_grip_n = fixed_grip_n      # per finger on a knob / stem: nothing to carry, only to hold
+        self.cup_grip_max_n = cup_grip_max_n  # per finger: two pads stay well below the 40 N crush limit
+        self.block_oracle = GraspOracle(env)
+        self.reset()
+
+    def reset(self) -> None:
+        self.block_oracle.reset()
+        self.phase = "above"
+        self.wait = 0
+        self._width_m: float | None = None
+
+    def _grasp(self) -> tuple[np.ndarray, float]:
+        """(TCP grasp pose, commanded squeeze width) of this episode's object (privileged ground truth)."""
+        from sim_bridge.skill_envs import families
+
+        env = self.env
+        world = env.world
+        target = env.block
+        yaw = families.grasp_yaw_rad(target, world)
+        if isinstance(target, families.HandleTarget):
+            grasp = target.pose(world) @ _offset(np.array([HorizontalPullOracle.stem_inset_m, 0.0, 0.0]))
+            grasp[:3, :3] = down_pose(np.zeros(3), yaw)[:3, :3]
+            return grasp, squeeze_width_m(target.size_m[1], world, self.fixed_grip_n)
+        if isinstance(target, families.KnobTarget):
+            grasp = down_pose(target.position(world) + np.array([0.0, 0.0, 0.004]), yaw)
+            return grasp, squeeze_width_m(target.size_m[1], world, self.fixed_grip_n)
+        bottom = target.cup.position(world)
+        grasp = down_pose(bottom + np.array([0.0, 0.0, target.grasp_height_m()]), yaw)
+        if self._width_m is None:
+            ball_kg = p.getDynamicsInfo(target.cup.ball_id, -1, physicsClientId=world.client)[0]
+            force_n = min(grip_force_n(world, target.body_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N,
+                          self.cup_grip_max_n)
+            self._width_m = squeeze_width_m(target.size_m[1], world, force_n)
+        return grasp, self._width_m
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        family = _family(env)
+        if family == "block":
+            return self.block_oracle.act()
+        robot = env.world.robot
+        here = robot.tcp_matrix()[:3, 3]
+        if self.phase in ("above", "descend"):
+            if self.phase == "above":
+                # seen from above; the descent goes to this pose (a cup nudged by a finger must not be chased)
+                self._grasp_pose, _ = self._grasp()
+            grasp = self._grasp_pose
+            if self.phase == "above":
+                above = grasp.copy()
+                above[2, 3] += self.approach_m
+                target = above
+                # Rise first when low and off to the side, so the fingers never sweep the object.
+                if here[2] < above[2, 3] - 0.01 and np.linalg.norm(here[:2] - above[:2, 3]) > 0.02:
+                    target = above.copy()
+                    target[:2, 3] = here[:2]
+                if np.linalg.norm(here - above[:3, 3]) < 0.004:
+                    self.phase = "descend"
+                return _pose_action(env, target, OPEN_WIDTH_M)
+            if np.linalg.norm(here - grasp[:3, 3]) < 0.002:
+                self.phase = "squeeze"
+            return _pose_action(env, grasp, OPEN_WIDTH_M, speed=0.3)
+        # Squeeze and hold at the grasp pose itself: the commanded pose runs a little ahead of the measured
+        # one on the descent, and holding that would press the pads along the fixed knob / stem.
+        hold = self._grasp_pose
+        if self.phase == "squeeze":
+            _, width_m = self._grasp()
+            if abs(robot.target_gripper_width_m() - width_m) < 1e-4:
+                self.wait += 1
+                if self.wait >= 4 and env.grasped():
+                    self.phase = "lift" if family == "cup" else "hold"
+            return _pose_action(env, hold, width_m)
+        width_m = robot.target_gripper_width_m()
+        if self.phase == "hold":
+            return _pose_action(env, hold, width_m)
+        lift = hold.copy()
+        lift[2, 3] = self._grasp_pose[2, 3] + env.goal["target_lift_m"] + 0.015
+        return _pose_action(env, lift, width_m, speed=0.5)
+
+
+def _offset(offset_m: np.ndarray) -> np.ndarray:
+    transform = np.eye(4)
+    transform[:3, 3] = offset_m
+    return transform
+
+
+ORACLES = {"grasp": FamilyGraspOracle, "horizontal_pull": HorizontalPullOracle}
