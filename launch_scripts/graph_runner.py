@@ -16,6 +16,7 @@ import signal
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,8 +32,11 @@ def say(line: str) -> None:
     print(f"[graph] {line}", flush=True)
 
 
-def parse_args(default_config: str, argv: list[str] | None) -> argparse.Namespace:
+def parse_args(default_config: str, argv: list[str] | None,
+               add_arguments: Callable[[argparse.ArgumentParser], None] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    if add_arguments is not None:  # a launch script's own options (real_graph.py: --drivers, --viewer)
+        add_arguments(parser)
     parser.add_argument("--config", default=default_config, help="graph YAML (config/graphs/*.yaml)")
     parser.add_argument(
         "--set",
@@ -69,9 +73,13 @@ class _IdleProbe:
         pass
 
 
-def run_graph(default_config: str, argv: list[str] | None = None, drivers_external: bool = False) -> int:
-    args = parse_args(default_config, argv)
+def run_graph(default_config: str, argv: list[str] | None = None, drivers_external: bool = False,
+              add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+              adjust: Callable[[GraphConfig, argparse.Namespace], GraphConfig] | None = None) -> int:
+    args = parse_args(default_config, argv, add_arguments)
     config = load_graph(args.config)
+    if adjust is not None:  # e.g. the driver switch of real_graph.py, before anything starts
+        config = adjust(config, args)
     configure_ros_env(config.ros_env)  # before rclpy is imported (probe below)
     from launch_scripts.topic_probe import TopicProbe
     from msgs_py.topics import GROUPS

@@ -1,5 +1,5 @@
-# The real cell: drivers (Universal_Robots_ROS2_Driver, realsense-ros, GelSight Mini node) run
-# outside; we start the twin merger and the recorder and check that every driver topic is alive.
+# The real cell: the drivers (ours or the vendors', `drivers` below), safety node, twin merger, recorder and
+# planner; the launcher checks that every driver topic is alive (README "Running on the real robot").
 name: real
 ros_env:
   ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST   # set SUBNET here if the drivers run on another host
@@ -15,6 +15,23 @@ processes:
   - {name: safety, node: safety_node, required: true}
   # VASK planner: idle until a request on /vask/task_request; endpoint from config/vask.yaml
   - {name: vlm_planner, node: vlm_planner_node, required: false}
+# Drivers, `launch_scripts/real_graph.py --drivers ours|vendor` (vtdp_ros/graph/drivers.py). Both publish the
+# same topics (msgs_py/topics.py uses the vendors' names and frames), so only the drivers' processes change:
+#   ours:   ur_rtde_node (RTDE speedL at 125 Hz: the primary command path) and realsense_node (pyrealsense2);
+#   vendor: Universal_Robots_ROS2_Driver + MoveIt Servo and realsense-ros, started outside. Servo must read
+#           safety_node's output (cartesian_command_in_topic: /vtdp/safety/twist_cmd), never
+#           /servo_node/delta_twist_cmds (the unfiltered command topic every command source publishes on).
+# The gripper, the GelSight pads and the pad kinematics are ours in both modes (the wheels lack the vendors'
+# control_msgs / ur_msgs). `remap`: per process {from: to}, for a vendor launched under other names.
+drivers:
+  default: ours
+  ours:
+    processes:
+      - {name: ur_rtde, node: ur_rtde_node, required: true}
+      - {name: realsense, node: realsense_node, required: true}
+  vendor:
+    processes: []
+    remap: {}          # e.g. twin_merger: {/joint_states: /ur5/joint_states} for a namespaced UR driver
 # pad_poses: pad frames in base, from a kinematics publisher (FK of /joint_states + gripper width)
 driver_groups: [ur_driver, gripper, realsense, gelsight, pad_poses]
 expect_groups: []

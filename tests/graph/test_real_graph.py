@@ -15,7 +15,8 @@ from vtdp_ros.graph.config import load_graph
 def test_real_graph_names_every_missing_driver_topic_and_stops_on_ctrl_c(ros_processes: ProcessGroup) -> None:
     config = load_graph("config/graphs/real.yaml")
     launcher = Launcher(
-        ros_processes, "config/graphs/real.yaml", script="real_graph.py", extra_args=["--startup-timeout-s", "4"]
+        ros_processes, "config/graphs/real.yaml", script="real_graph.py",
+        extra_args=["--drivers", "vendor", "--startup-timeout-s", "4"],  # drivers started outside (none here)
     )
     drivers = [spec for group in config.driver_groups for spec in T.GROUPS[group]]
     for spec in drivers:

@@ -150,6 +150,8 @@ class GraphConfig:
     startup_timeout_s: float
     shutdown_grace_s: float
     death_report_grace_s: float
+    drivers: Any = None  # vtdp_ros.graph.drivers.DriverSwitch (real.yaml: ours or the vendors' drivers)
+    drivers_mode: str | None = None  # the mode apply_drivers chose
 
 
 def load_graph(path: str | Path) -> GraphConfig:
@@ -164,7 +166,7 @@ def load_graph(path: str | Path) -> GraphConfig:
         raise GraphConfigError(str(error)) from None
 
 
-_GRAPH_KEYS = ("name", "processes", "parameters", "expect_groups", "driver_groups", "ros_env", "timing")
+_GRAPH_KEYS = ("name", "processes", "parameters", "expect_groups", "driver_groups", "ros_env", "timing", "drivers")
 _PROCESS_KEYS = ("name", "node", "required", "args")
 
 
@@ -207,7 +209,16 @@ def _build_graph(data: dict[str, Any], where: str, default_name: str) -> GraphCo
         startup_timeout_s=_number(timing, "startup_timeout_s", f"{where}: timing"),
         shutdown_grace_s=_number(timing, "shutdown_grace_s", f"{where}: timing", exclusive=False),
         death_report_grace_s=_number(timing, "death_report_grace_s", f"{where}: timing", exclusive=False),
+        drivers=_drivers(data, where),
     )
+
+
+def _drivers(data: dict[str, Any], where: str) -> Any:
+    if "drivers" not in data:
+        return None
+    from vtdp_ros.graph.drivers import parse_drivers
+
+    return parse_drivers(data["drivers"], v.join(where, "drivers"))
 
 
 def check_twin_merger(params: dict[str, Any], where: str) -> None:
