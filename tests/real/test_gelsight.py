@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from msgs_py import images, pointcloud2
 from msgs_py import topics as T
@@ -183,12 +184,12 @@ def test_node_publishes_the_sim_topics(tmp_path: Path, lut_and_reference, ros_pr
     sequence = tmp_path / "camera"
     sequence.mkdir()
     true_m, image = press((165.0, 118.0), 0.0023, rng)
-    for k in range(300):  # 5 no-contact frames for the reference, then the press, at 25 Hz: 12 s of camera
+    for k in range(100):  # 5 no-contact frames for the reference, then the press, at 25 Hz: 4 s of camera
         _write_rgb(sequence / f"frame_{k:04d}.png", flat(rng) if k < 5 else image)
     probe = Probe("gelsight_probe")
     try:
         pads = T.pad_topics("left")
-        for spec in (pads.points, pads.depth, pads.contact, T.pad_image_topic("left")):
+        for spec in (pads.points, pads.depth, pads.contact, T.pad_image_topic("left"), T.DIAGNOSTICS):
             probe.listen(spec)
         ros_processes.start(_node(str(sequence / "frame_%04d.png"), lut_path, "-p", "reference_frames:=5"))
         assert probe.spin_until(lambda: len(probe.messages[pads.points.name]) >= 3, 30.0), "no tactile cloud"
@@ -206,6 +207,16 @@ def test_node_publishes_the_sim_topics(tmp_path: Path, lut_and_reference, ros_pr
         assert wrench.force.z > 0 and wrench.force.x == 0.0
         image_msg = probe.messages[T.pad_image_topic("left").name][-1]
         assert image_msg.encoding == "rgb8" and (image_msg.height, image_msg.width) == SHAPE
+
+        def camera_lost() -> bool:  # the sequence ends as an unplugged camera does: read() fails
+            return any(status.level == DiagnosticStatus.ERROR and "no frame" in status.message
+                       for array in probe.messages[T.DIAGNOSTICS.name] for status in array.status)
+
+        assert probe.spin_until(camera_lost, 15.0), "no ERROR on /diagnostics after the camera stopped"
+        # the node reopens the camera once a second (an image sequence then plays again from its start) and
+        # takes a new no-contact reference before it publishes again
+        count = len(probe.messages[pads.points.name])
+        assert probe.spin_until(lambda: len(probe.messages[pads.points.name]) > count, 10.0), "never reopened"
     finally:
         probe.close()
     time.sleep(0.1)

@@ -12,7 +12,7 @@ first ``reference_frames`` frames (no contact!) are averaged into the reference.
 the kinematics publisher, not from here. ``device``: a camera index ("0") or a path (/dev/v4l/by-id/..., or an
 image sequence such as frames/%03d.png, which OpenCV plays like a camera). No camera: one error line, exit 2;
 frames lost mid-run: ERROR on /diagnostics, nothing published (downstream stale watchdogs stop motion), reopened
-once a second.
+once a second (then a new no-contact reference is taken).
 """
 
 from __future__ import annotations
@@ -135,7 +135,10 @@ class GelSightNode(Node):
         self._last_reopen = time.monotonic()
         try:
             self.capture = open_camera(self.device)
-            self.get_logger().info(f"camera {self.device} reopened")
+            # a new reference: the sensor may have been touched or moved while it was away
+            self.reconstructor.reference = None
+            self._reference_frames = []
+            self.get_logger().info(f"camera {self.device} reopened; taking a new no-contact reference")
         except ValueError:
             self.capture = None
 
