@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +121,75 @@ def test_spacemouse_without_pyspacemouse_or_device_is_one_error_line(tmp_path, r
     lines = [line for line in (proc.stdout + proc.stderr).splitlines()
              if line.strip() and not line.startswith("pybullet build")]
     assert len(lines) == 1 and ("pyspacemouse" in lines[0] or "SpaceMouse" in lines[0]), lines
+
+
+def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, tmp_path) -> None:  # noqa: ANN001
+    """teleop -> safety_node -> the (fake) driver's topic, and recorder_node writes the episode's bag."""
+    from rosbags.rosbag2 import Reader
+
+    group = ProcessGroup()
+    probe = Probe("demo_probe")
+    out_dir = tmp_path / "episodes"
+    try:
+        teleop = group.start([sys.executable, "-m", "vtdp_ros.nodes.teleop_node", "--ros-args", "-p", "task:=demo",
+                              "-r", "__node:=teleop_demo"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        group.start([sys.executable, "-m", "vtdp_ros.nodes.safety_node"], stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL)
+        group.start([sys.executable, "-m", "vtdp_ros.nodes.recorder_node", "--ros-args", "-p", f"out_dir:={out_dir}",
+                     "-p", "end_grace_s:=0.5"], stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL)
+        probe.listen(T.EPISODE_EVENTS)
+        probe.listen(T.SAFE_TWIST_CMD)
+        pubs = {s.name: probe.node.create_publisher(s.msg_class, s.name, T.qos_profile(s.qos))
+                for s in (T.TCP_POSE, T.GRIPPER_STATE, *[x for side in T.PAD_SIDES
+                                                          for x in (T.pad_topics(side).contact,
+                                                                    T.pad_topics(side).pose)])}
+
+        def sensors() -> None:  # the cell at rest: what safety_node needs to let commands through
+            pubs[T.TCP_POSE.name].publish(geometry.pose_to_msg([0.45, 0.0, 0.25], DOWN, T.BASE_FRAME))
+            pubs[T.GRIPPER_STATE.name].publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.05]))
+            for side in T.PAD_SIDES:
+                pads = T.pad_topics(side)
+                pubs[pads.pose.name].publish(geometry.pose_to_msg([0.45, 0.0, 0.25], DOWN, T.BASE_FRAME))
+                pubs[pads.contact.name].publish(geometry.contact_to_wrench_msg(0.0, [0, 0], 0.0, T.pad_frame(side)))
+
+        probe.node.create_timer(0.05, sensors)
+        def readers(topic: str) -> set[str]:
+            return {info.node_name for info in probe.node.get_subscriptions_info_by_topic(topic)}
+
+        def ready() -> bool:
+            writers = {i.node_name for i in probe.node.get_publishers_info_by_topic(T.TWIST_CMD.name)}
+            return ({"safety", "recorder"} <= readers(T.TWIST_CMD.name) and "recorder" in readers(T.EPISODE_EVENTS.name)
+                    and "teleop_demo" in writers)
+
+        assert probe.spin_until(ready, 40)
+        probe.spin_for(1.0)
+
+        def event(kind: str) -> semantic.EpisodeEvent | None:
+            for msg in probe.messages[T.EPISODE_EVENTS.name]:
+                decoded = semantic.decode(msg, semantic.EpisodeEvent)
+                if decoded.event == kind:
+                    return decoded
+            return None
+
+        _keys(teleop, "n")
+        assert probe.spin_until(lambda: event("recorder_opened") is not None, 20)
+        _keys(teleop, "w")
+        probe.spin_for(0.6)
+        _keys(teleop, "c")
+        probe.spin_for(0.3)
+        _keys(teleop, "m")
+        assert probe.spin_until(lambda: event("recorder_closed") is not None, 30)
+        closed = event("recorder_closed")
+        assert closed.info["finished"], closed.info
+        moved = [geometry.msg_to_twist(m)[0] for m in probe.messages[T.SAFE_TWIST_CMD.name]]
+        assert any(np.allclose(v, [CFG.linear_speed_m_s, 0, 0]) for v in moved)  # through the gate, unchanged
+        with Reader(Path(closed.info["path"])) as reader:
+            counts: dict[str, int] = {}
+            for connection, _, _ in reader.messages():
+                counts[connection.topic] = counts.get(connection.topic, 0) + 1
+        assert counts.get(T.TWIST_CMD.name, 0) >= 2 and counts.get(T.GRIPPER_CMD.name, 0) == 1, counts
+    finally:
+        probe.close()
+        group.kill_all()
