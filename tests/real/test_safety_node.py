@@ -188,3 +188,16 @@ def test_bad_safety_config_is_one_error_line_and_exit_2(tmp_path, ros_domain: in
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("pybullet build")]
     assert len(lines) == 1 and "workspace.tcp_max_m" in lines[0], proc.stderr
+
+
+def test_both_graphs_put_safety_node_before_the_driver() -> None:
+    from vtdp_ros.graph.config import load_graph
+
+    for name in ("sim", "real"):
+        graph = load_graph(f"config/graphs/{name}.yaml")
+        assert "safety_node" in [p.node for p in graph.processes], name
+        assert graph.parameters["safety"]["safety_config"] == "config/safety.yaml"
+    sim_cell = next(p for p in load_graph("config/graphs/sim.yaml").processes if p.node == "sim_cell_node")
+    remaps = {a for a in sim_cell.args if ":=" in a}
+    assert remaps == {f"{T.TWIST_CMD.name}:={T.SAFE_TWIST_CMD.name}",
+                      f"{T.GRIPPER_CMD.name}:={T.SAFE_GRIPPER_CMD.name}"}
