@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint venv clean
+.PHONY: demo test lint venv clean interfaces
 
 venv: $(STAMP)
 
@@ -18,7 +18,12 @@ $(STAMP): requirements.txt requirements-nodeps.txt requirements-dev.txt setup.py
 	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
 	@# colcon beside the venv, not in it (it pins setuptools<80): PYTHONPATH=$(VENV)/colcon $(VPY) -m colcon build
 	$(VPY) -m pip install -q --upgrade --target $(VENV)/colcon -r requirements-dev.txt
+	@# tf2_msgs for the vendors' /tf (the wheels lack it); optional: the project runs without it
+	@$(MAKE) --no-print-directory interfaces || echo "make venv: tf2_msgs not built (see above); /tf is not read"
 	@touch $(STAMP)
+
+interfaces:
+	interfaces/build.sh $(VENV)
 
 demo: $(STAMP)
 	$(VENV)/bin/vtdp demo --out demo_out

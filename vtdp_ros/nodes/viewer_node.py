@@ -5,13 +5,15 @@ status. Sensor messages are forwarded as they arrive on ROS (raw CDR bytes, neve
 ros2msg schema), so Foxglove's 3D / Image panels show them natively; the semantic JSON topics (plan,
 skill status, planner status, episode events) go out as JSON objects. Poses (TCP, pads, the camera
 extrinsic) become foxglove.FrameTransform messages on ``/vtdp/viewer/transforms`` so the 3D panel can
-place every frame in ``base`` without tf2 (the wheels have no tf2_msgs).
+place every frame in ``base`` without tf2_msgs (the wheels lack it); where interfaces/build.sh installed it,
+the vendors' /tf and /tf_static are forwarded as well.
 
 Parameters: ``host`` (127.0.0.1: loopback only; another address exposes the stream to the network),
 ``port`` (8765; 0 = any free port), ``topics`` (contract keys or ``group:<name>``), ``gelsight_images``
 (also the real GelSight Mini camera images), ``max_rate_hz`` (per channel; 0 = every message),
 ``camera_pose_base`` (x, y, z, qx, qy, qz, qw of the depth optical frame in base, when no extrinsics
-topic is published). The bound address is logged as ``viewer: foxglove ws://HOST:PORT``.
+topic is published), ``forward_tf`` (the vendors' /tf and /tf_static too, where tf2_msgs is installed).
+The bound address is logged as ``viewer: foxglove ws://HOST:PORT``.
 
     ros2 run vtdp_ros viewer_node --ros-args -p port:=8765
     .venv/bin/python -m vtdp_ros.nodes.viewer_node          # from a checkout
@@ -40,6 +42,7 @@ DEFAULT_TOPICS = [
     "skill_plan", "skill_status", "planner_status", "episode_events",
 ]
 TRANSFORM_TOPIC = "/vtdp/viewer/transforms"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 _BUILTINS = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
              "int64", "uint64", "string", "wstring"}
 _SEPARATOR = "=" * 80
@@ -127,7 +130,8 @@ def check_parameters(p: dict[str, Any]) -> dict[str, Any]:
                             f"got {len(pose)}")
     pose = v.number_list(pose, f"{where} camera_pose_base")
     return {"host": host, "port": port, "specs": specs, "max_rate_hz": rate, "camera_pose_base": pose,
-            "gelsight_images": v.boolean(p["gelsight_images"], f"{where} gelsight_images")}
+            "gelsight_images": v.boolean(p["gelsight_images"], f"{where} gelsight_images"),
+            "forward_tf": v.boolean(p["forward_tf"], f"{where} forward_tf")}
 
 
 class ViewerNode(Node):
@@ -135,7 +139,7 @@ class ViewerNode(Node):
         super().__init__("viewer")
         p = check_parameters(declare(self, {
             "host": "127.0.0.1", "port": 8765, "topics": DEFAULT_TOPICS, "gelsight_images": True,
-            "max_rate_hz": 15.0, "camera_pose_base": [0.0],
+            "max_rate_hz": 15.0, "camera_pose_base": [0.0], "forward_tf": True,
         }))
         import foxglove
         from foxglove.channels import FrameTransformChannel
@@ -158,6 +162,7 @@ class ViewerNode(Node):
                 # newest sample only: a slow viewer must never queue up heavy clouds
                 qos = "sensor_latest" if spec.qos == "sensor" else None
                 subscription(self, spec, self._raw_forwarder(spec.name), qos=qos, raw=True)
+        self.tf_forwarded = self._forward_tf() if p["forward_tf"] else []
         self.transforms = FrameTransformChannel(TRANSFORM_TOPIC)
         self._static: list[Any] = []
         if len(p["camera_pose_base"]) == 7:
@@ -174,22 +179,45 @@ class ViewerNode(Node):
         print(f"viewer: foxglove ws://{p['host']}:{self.server.port} ({len(self.channels)} channels + "
               f"{TRANSFORM_TOPIC})", flush=True)
 
+    def _forward_tf(self) -> list[str]:
+        """The vendors' /tf and /tf_static (UR driver, realsense-ros) as they are, where tf2_msgs is installed
+        (the wheels lack it: interfaces/build.sh). Not contract topics: their type is optional here."""
+        import foxglove
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            self.get_logger().info("tf2_msgs not installed (interfaces/build.sh): /tf and /tf_static not forwarded")
+            return []
+        schema = foxglove.Schema(name=TF_TYPE, encoding="ros2msg", data=ros2msg_definition(TF_TYPE).encode())
+        for topic, durability, depth in (("/tf", DurabilityPolicy.VOLATILE, 100),
+                                         ("/tf_static", DurabilityPolicy.TRANSIENT_LOCAL, 1)):
+            # tf2_ros's broadcaster QoS: reliable; the static one transient-local (a late reader gets it)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=durability)
+            self.channels[topic] = foxglove.Channel(topic, message_encoding="cdr", schema=schema)
+            forward = self._raw_forwarder(topic, rate_limited=topic != "/tf_static")
+            self.create_subscription(TFMessage, topic, forward, qos, raw=True)
+        return ["/tf", "/tf_static"]
+
     # ---- forwarding ----------------------------------------------------------------------------
-    def _due(self, topic: str) -> bool:
+    def _due(self, topic: str, rate_limited: bool = True) -> bool:
         """Rate limit per channel, and nothing to do while no client listens."""
         channel = self.channels.get(topic)
         if channel is not None and not channel.has_sinks():
             return False
         now = time.monotonic_ns()
-        if self.min_period_ns and now - self._last_ns.get(topic, -self.min_period_ns) < self.min_period_ns:
+        if (rate_limited and self.min_period_ns
+                and now - self._last_ns.get(topic, -self.min_period_ns) < self.min_period_ns):
             return False
         self._last_ns[topic] = now
         self.forwarded[topic] = self.forwarded.get(topic, 0) + 1
         return True
 
-    def _raw_forwarder(self, topic: str):  # noqa: ANN202
+    def _raw_forwarder(self, topic: str, rate_limited: bool = True):  # noqa: ANN202
         def forward(data: bytes) -> None:
-            if self._due(topic):
+            if self._due(topic, rate_limited):
                 self.channels[topic].log(bytes(data), log_time=time.time_ns())
 
         return forward
