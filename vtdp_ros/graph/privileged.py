@@ -45,6 +45,9 @@ def privileged_state(world: Any) -> dict[str, Any]:
     event = world.protective_stop_event
     task = getattr(world, "task", None)
     return {"kind": KIND, "sim_time_s": float(world.sim_time_s), "bodies": bodies,
+            # in creation order: a world reset several times reuses freed body ids in another order, so a
+            # mirror matches the task's bodies by this order, not by id
+            "task_bodies": [int(b) for b in world.task_bodies],
             "target_gripper_width_m": float(world.robot.target_gripper_width_m()), "pad_forces": forces,
             "contacts": dataclasses.asdict(world.last_contacts),
             "protective_stop": None if event is None else dataclasses.asdict(event),
@@ -95,13 +98,15 @@ class TwinWorld(SimWorld):
 
     def sync(self, state: dict[str, Any]) -> None:
         client = self.client
-        known = {str(p.getBodyUniqueId(i, physicsClientId=client))
-                 for i in range(p.getNumBodies(physicsClientId=client))}
-        if set(state["bodies"]) != known:
-            raise ValueError(f"privileged state: bodies {sorted(state['bodies'])} do not match the twin's "
-                             f"{sorted(known)} (a different task or seed?)")
+        cell_tasks, own_tasks = [int(b) for b in state.get("task_bodies", [])], [int(b) for b in self.task_bodies]
+        known = {p.getBodyUniqueId(i, physicsClientId=client) for i in range(p.getNumBodies(physicsClientId=client))}
+        fixed = known - set(own_tasks)  # table, robot: created once with the world, the same ids in both
+        mapping = {b: b for b in fixed} | dict(zip(cell_tasks, own_tasks, strict=False))
+        if len(cell_tasks) != len(own_tasks) or {int(k) for k in state["bodies"]} != set(mapping):
+            raise ValueError(f"privileged state: bodies {sorted(state['bodies'])} (task bodies {cell_tasks}) do not "
+                             f"match the twin's {sorted(known)} (task bodies {own_tasks}): a different task or seed?")
         for key, body in state["bodies"].items():
-            uid = int(key)
+            uid = mapping[int(key)]
             p.resetBasePositionAndOrientation(uid, body["pos"], body["orn"], physicsClientId=client)
             p.resetBaseVelocity(uid, body["lin"], body["ang"], physicsClientId=client)
             for joint, (q, qd) in enumerate(zip(body["q"], body["qd"], strict=True)):

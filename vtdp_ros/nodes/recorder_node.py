@@ -124,7 +124,11 @@ class RecorderNode(Node):
             self.get_logger().error(f"cannot record episode {event.episode_id!r}: {error}")
             return
         for topic, data in self._latched.items():
-            self.bag.write(topic, header_from_cdr(data)[0], data)
+            # latched state (the camera extrinsic) is re-written; a latched semantic String (the skill plan) is not:
+            # it may be an earlier episode's, and it has no header to parse (the episode's executor publishes the
+            # plan it runs after the start event)
+            if topic not in self._headerless:
+                self.bag.write(topic, header_from_cdr(data)[0], data)
         for topic, log_ns, data in self.window.start(start_ns):
             self.bag.write(topic, log_ns, data)
         info = {"path": str(self.bag.partial_path)}
