@@ -64,7 +64,8 @@ def camera(ros_domain: int, tmp_path_factory: pytest.TempPathFactory) -> Iterato
     text = text.replace("color: {width: 640, height: 480, fps: 30}", f"color: {{width: {W}, height: {H}, fps: 30}}")
     text = text.replace("frame_timeout_s: 5.0", "frame_timeout_s: 0.5")
     config.write_text(text)
-    rclpy.init()
+    context = rclpy.Context()  # the node's own context: the probe is a separate DDS participant
+    rclpy.init(context=context)
     probe = Probe("rs_probe")
     for spec in (T.CAMERA_DEPTH, T.CAMERA_COLOR, T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR_INFO, T.CAMERA_POINTS,
                  T.DIAGNOSTICS):
@@ -75,8 +76,8 @@ def camera(ros_domain: int, tmp_path_factory: pytest.TempPathFactory) -> Iterato
         sources.append(FakeSource(cfg))
         return sources[-1]
 
-    node = RealsenseNode(factory, config=str(config))
-    executor = SingleThreadedExecutor()
+    node = RealsenseNode(factory, config=str(config), context=context)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
@@ -88,7 +89,7 @@ def camera(ros_domain: int, tmp_path_factory: pytest.TempPathFactory) -> Iterato
         thread.join(timeout=5)
         node.destroy_node()
         probe.close()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=context)
 
 
 def test_depth_to_points_and_colour_projection() -> None:

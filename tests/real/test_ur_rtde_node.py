@@ -33,20 +33,20 @@ LIMITS = load_safety()
 
 @pytest.fixture(scope="module")
 def probe(ros_domain: int) -> Iterator[Probe]:
-    rclpy.init()
     probe = Probe("ur_probe")
     for spec in (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.ROBOT_STATUS, T.DIAGNOSTICS):
         probe.listen(spec)
     yield probe
     probe.close()
-    rclpy.try_shutdown()
 
 
 @pytest.fixture
 def robot(probe: Probe) -> Iterator[tuple[FakeUr, UrRtdeNode, object]]:
     ur = FakeUr()
-    node = UrRtdeNode(connect=lambda ip: RtdeLink(FakeControl(ur), FakeReceive(ur)))
-    executor = SingleThreadedExecutor()
+    context = rclpy.Context()  # the node's own context: the probe is a separate DDS participant
+    rclpy.init(context=context)
+    node = UrRtdeNode(connect=lambda ip: RtdeLink(FakeControl(ur), FakeReceive(ur)), context=context)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
@@ -62,6 +62,7 @@ def robot(probe: Probe) -> Iterator[tuple[FakeUr, UrRtdeNode, object]]:
         executor.shutdown()
         thread.join(timeout=5)
         node.destroy_node()
+        rclpy.try_shutdown(context=context)
         probe.node.destroy_publisher(twist)
 
 

@@ -141,10 +141,10 @@ def colorize(points_depth: np.ndarray, rgb: np.ndarray, geometry: StreamGeometry
 
 
 class RealsenseNode(Node):
-    def __init__(self, source_factory=None, config: str = DEFAULT_PATH) -> None:  # noqa: ANN001
+    def __init__(self, source_factory=None, config: str = DEFAULT_PATH, context=None) -> None:  # noqa: ANN001
         """``source_factory``: Callable[[RealsenseConfig], CameraSource] (default: the pyrealsense2 one);
-        ``config``: the default of the ``config`` parameter."""
-        super().__init__("realsense")
+        ``config``: the default of the ``config`` parameter; ``context``: an rclpy context (default: global)."""
+        super().__init__("realsense", context=context)
         p = declare(self, {"config": config, "diagnostics_period_s": 1.0})
         self.cfg = load_realsense(p["config"])
         self.source: CameraSource = (source_factory or RealsenseSource)(self.cfg)

@@ -166,8 +166,10 @@ def tcp_force_to_tool0_wrench(tcp_force: np.ndarray, tcp_rotvec: np.ndarray,
 
 
 class UrRtdeNode(Node):
-    def __init__(self, connect: Connect | None = None) -> None:
-        super().__init__("ur_rtde")
+    def __init__(self, connect: Connect | None = None, context=None) -> None:  # noqa: ANN001 - rclpy Context
+        """``connect``: robot IP -> RtdeLink (default: the real ur-rtde classes); ``context``: an rclpy context
+        (default: the global one)."""
+        super().__init__("ur_rtde", context=context)
         p = declare(self, {"config": DEFAULT_PATH, "safety_config": "config/safety.yaml"})
         self.cfg: UrRtdeConfig = load_ur_rtde(p["config"])
         self.limits = load_safety(p["safety_config"])
