@@ -22,7 +22,8 @@ mkdir -p "$BUILD"
 # (/opt/python/cp311-cp311/...); point them at this interpreter's, or CMake refuses the targets.
 INCLUDE=$("$TOOLS/bin/python" -c "import sysconfig; print(sysconfig.get_paths()['include'])")
 SITE=$("$TOOLS/bin/python" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
-grep -rl --include='*.cmake' /opt/python/cp311-cp311 "$TOOLS/share" 2>/dev/null | xargs -r sed -i \
+# (grep finds nothing once patched: not an error)
+{ grep -rl --include='*.cmake' /opt/python/cp311-cp311 "$TOOLS/share" 2>/dev/null || true; } | xargs -r sed -i \
   -e "s#/opt/python/cp311-cp311/include/python3.11#$INCLUDE#g" \
   -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages#$SITE#g"
 for manifest in interfaces/*/package.xml; do
