@@ -111,3 +111,19 @@ skills:
       start_distance_m: [0.10, 0.20]
       start_elevation_rad: [0.3, 1.3]
       start_azimuth_rad: [-0.8, 0.8]
+  open_lid:
+    # Skills v2 item 6 (new skill, config/skills.yaml "Open lid"): with the OP lid's knob pinched, swing the
+    # hinged lid open along its arc to a goal angle (sim_bridge/skill_envs/lid_open.py). The box, lid mass,
+    # hinge friction and placement come from config/tasks/OP.yaml. Tool x/z + rotation about the pinch axis
+    # (parallel to the hinge) + gripper. The scripted solver needs ~70-110 steps (0.01-0.02 rad/step).
+    max_steps: 150
+    action_axes: [ax, az, ary, ac]
+    success_tolerance_rad: 0.05      # goals from 1.25 rad: a success leaves the lid open (>= 1.2) for OP
+    hold_steps: 3
+    demo_episodes: 30                 # SAC from demonstrations (LidOpenOracle), as grasp and horizontal_pull
+    # As grasp: losing the knob (failure) must cost more than the rest of a slow episode, and the bonus must
+    # still count after ~100 steps of arc.
+    reward: {success: 50.0, failure: 25.0, protective_stop: 10.0}
+    randomization:
+      initial_grip_n: [4.0, 8.0]      # per finger, at the start pinch
+      goal_angle_rad: [1.25, 1.5]     # OP counts the lid open from 1.2 rad; the hinge stop is at 2.0

@@ -9,9 +9,10 @@ def skill_env_classes() -> dict[str, type[SkillEnv]]:
     from sim_bridge.skill_envs.grasp import GraspEnv
     from sim_bridge.skill_envs.holding import LateralMoveEnv, MoveEnv, RotateEnv
     from sim_bridge.skill_envs.horizontal_pull import HorizontalPullEnv
+    from sim_bridge.skill_envs.lid_open import LidOpenEnv
 
     return {"grasp": GraspEnv, "rotate": RotateEnv, "move": MoveEnv, "lateral_move": LateralMoveEnv,
-            "horizontal_pull": HorizontalPullEnv}
+            "horizontal_pull": HorizontalPullEnv, "open_lid": LidOpenEnv}
 
 
 def make_skill_env(skill: str, force_penalty: bool = True) -> SkillEnv:

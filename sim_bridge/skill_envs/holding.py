@@ -7,9 +7,10 @@ on a randomized block; the skill then has to keep the grasp while doing its own 
 from __future__ import annotations
 
 import numpy as np
+import pybullet as p
 
 from sim_bridge import objects
-from sim_bridge.skill_envs import rewards
+from sim_bridge.skill_envs import families, rewards
 from sim_bridge.skill_envs.base import SkillEnv, uniform
 from sim_bridge.transforms import quat_to_matrix
 
@@ -56,6 +57,82 @@ class HeldObjectSkillEnv(SkillEnv):
                     return
         self.no_contact_steps = 0  # rare: the last attempt stands; the episode then starts near failure
 
+    # ---- object families (opt-in: family_weight_<block|cup> keys; sim_bridge/skill_envs/families.py) -----
+    supported_families: tuple[str, ...] = ("block", "cup")
+
+    def family_weights(self) -> dict[str, float] | None:
+        """Normalized family weights of this skill's config, None in the default block-only mode."""
+        weights = families.family_weights(self.config.extra, f"skill_training.yaml: skills.{self.skill_name}")
+        families.check_families(weights, self.supported_families, self.skill_name)
+        return weights
+
+    def _spawn_held_object(self, options: dict) -> None:
+        """Default: a held block (_spawn_held_block). Family mode: a block or the PB cup with its ball, drawn
+        by weight (options["object_family"] forces one); the family goes to env.object_family.
+
+        Opt-in ``lift_before_start_m`` (skill key) replaces the skill's set-up lift: a pour-angle rotation
+        (1.7-1.8 rad) of an object lifted only 8 cm puts wrist_2_link into the table (measured: 400 N).
+        """
+        if "lift_before_start_m" in self.config.extra:
+            self.lift_before_start_m = float(self.config.extra["lift_before_start_m"])
+        weights = self.family_weights()
+        if weights is None:
+            self._spawn_held_block()
+            return
+        family = str(options.get("object_family") or families.draw_family(self.rng, weights))
+        if family not in weights:
+            raise ValueError(f"object_family {family!r} is not one of this env's families {sorted(weights)}")
+        self.object_family = family
+        if family == "cup":
+            self._spawn_held_cup()
+        else:
+            self._spawn_held_block()
+
+    def _with_family(self, task: np.ndarray) -> np.ndarray:
+        """Family mode: the family (one-hot) is part of the observation."""
+        if self.family_weights() is None:
+            return task
+        return np.concatenate([task, families.one_hot(self.object_family)])
+
+    def _spawn_held_cup(self, max_draws: int = 3) -> None:
+        """The PB cup with its ball, pinched at 0.6 of its height (as the PB reference) and lifted gently.
+
+        Per-finger force: what holds cup + ball (privileged true masses and friction, GENTLE_GRIP_SAFETY) plus
+        PB_GRIP_EXTRA_N against turning in the pinch, at most cup_grip_max_n (default 12 N: both pads stay well
+        below the 40 N crush limit). Lift: ``cup_lift_before_start_m`` (default: the skill's own lift), so a
+        pour-angle rotation keeps the wrist above the table.
+        """
+        from sim_bridge.tasks.reference import GENTLE_GRIP_SAFETY, PB_GRIP_EXTRA_N, grip_force_n, squeeze_width_m
+        from sim_bridge.transforms import wrap_symmetric
+
+        lift_m = float(self.config.extra.get("cup_lift_before_start_m", self.lift_before_start_m))
+        max_force_n = float(self.config.extra.get("cup_grip_max_n", 12.0))
+        for _ in range(max_draws):
+            self.world.remove_task_bodies()
+            xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
+            self.block = families.add_cup_scene(self.world, self.rng, xy_m)
+            cup = self.block.cup
+            pose = cup.pose(self.world)
+            yaw = wrap_symmetric(float(np.arctan2(pose[1, 0], pose[0, 0])), families.YAW_SYMMETRY_RAD["cup"])
+            self.place_tcp(pose[:3, 3] + np.array([0.0, 0.0, self.block.grasp_height_m()]), yaw_rad=yaw,
+                           width_m=min(self.block.size_m[1] + 0.012, 0.085))
+            ball_kg = p.getDynamicsInfo(cup.ball_id, -1, physicsClientId=self.world.client)[0]
+            force_n = min(grip_force_n(self.world, cup.cup_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N,
+                          max_force_n)
+            self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, force_n))
+            for _ in range(int(round(lift_m / self.setup_lift_step_m))):
+                self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
+            for _ in range(3):
+                self.world.hold()
+            self.read_forces()
+            if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
+                break
+        self.no_contact_steps = 0
+
+    def ball_in_cup(self) -> bool:
+        """Family mode with a cup: its ball is still inside (always True for a block)."""
+        return not isinstance(self.block, families.CupTarget) or self.block.ball_in_cup(self.world)
+
     def seated_offset_m(self) -> float:
         """Distance of the held block's centre from the TCP (the pads' centre)."""
         return float(np.linalg.norm(self.block.position(self.world) - self.world.robot.tcp_matrix()[:3, 3]))
@@ -75,7 +152,7 @@ class MoveEnv(HeldObjectSkillEnv):
     lift_before_start_m = 0.03
 
     def _setup_scene(self, options: dict) -> None:
-        self._spawn_held_block()
+        self._spawn_held_object(options)
         r = self.config.randomization
         start = self.block.position(self.world)
         offset = np.array([uniform(self.rng, r["goal_offset_xy_m"]), uniform(self.rng, r["goal_offset_xy_m"]),
@@ -85,8 +162,8 @@ class MoveEnv(HeldObjectSkillEnv):
     def _observe_task(self) -> np.ndarray:
         position = self.block.position(self.world)
         velocity = objects.body_velocity(self.world, self.block.body_id)[0]
-        return np.concatenate([(self.goal["target_position_m"] - position) * 10, self._held_object_offset(),
-                               velocity])
+        return self._with_family(np.concatenate([(self.goal["target_position_m"] - position) * 10,
+                                                 self._held_object_offset(), velocity]))
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward
@@ -95,7 +172,9 @@ class MoveEnv(HeldObjectSkillEnv):
         progress = (rewards.distance_term(distance_m, weights["distance_scale_per_m"])
                     + rewards.contact_reward(*in_contact, weights["contact"]))
         achieved = distance_m < self.config.extra["success_radius_m"] and self.grasped()
-        return progress, achieved, self._dropped()
+        # a cup is carried with its ball: spilling it is a failure, and no success (always in for a block)
+        ball_in = self.ball_in_cup()
+        return progress, achieved and ball_in, self._dropped() or not ball_in
 
 
 class RotateEnv(HeldObjectSkillEnv):
@@ -105,9 +184,12 @@ class RotateEnv(HeldObjectSkillEnv):
     lift_before_start_m = 0.08
 
     def _setup_scene(self, options: dict) -> None:
-        self._spawn_held_block()
+        self._spawn_held_object(options)
         r = self.config.randomization
-        self.goal = {"angle_rad": float(options.get("angle_rad", uniform(self.rng, r["goal_angle_rad"])))}
+        # drawn even when options give the angle, as before (the episode's random stream is unchanged)
+        drawn_rad = (uniform_union(self.rng, r["goal_angle_ranges_rad"]) if "goal_angle_ranges_rad" in r
+                     else uniform(self.rng, r["goal_angle_rad"]))
+        self.goal = {"angle_rad": float(options.get("angle_rad", drawn_rad))}
         tcp = self.world.robot.tcp_matrix()
         self.axis_base = tcp[:3, 0].copy()
         self.object_rotation_start = self.block.pose(self.world)[:3, :3].copy()
@@ -125,8 +207,8 @@ class RotateEnv(HeldObjectSkillEnv):
     def _observe_task(self) -> np.ndarray:
         object_angle = self.object_angle_rad()
         gripper_angle = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
-        return np.concatenate([[self.goal["angle_rad"] - object_angle, object_angle, gripper_angle - object_angle],
-                               self._held_object_offset()])
+        return self._with_family(np.concatenate([[self.goal["angle_rad"] - object_angle, object_angle,
+                                                  gripper_angle - object_angle], self._held_object_offset()]))
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward
@@ -142,7 +224,10 @@ class LateralMoveEnv(HeldObjectSkillEnv):
 
     skill_name = "lateral_move"
 
+    supported_families = ("block",)
+
     def _setup_scene(self, options: dict) -> None:
+        self.family_weights()   # family keys other than block are a clear error here, not ignored
         self._spawn_held_block()
         r = self.config.randomization
         heading_rad = float(options.get("heading_rad", self.rng.uniform(-np.pi, np.pi)))
@@ -170,6 +255,16 @@ class LateralMoveEnv(HeldObjectSkillEnv):
                     - 0.5 * max(0.0, lift_m - max_lift_m) / max_lift_m)
         achieved = distance_m < self.config.extra["success_radius_m"] and lift_m <= max_lift_m and self.grasped()
         return progress, achieved, self._dropped()
+
+
+def uniform_union(rng: np.random.Generator, ranges: list[list[float]]) -> float:
+    """Uniform over a union of [low, high] ranges (by length): Rotate's both-sign goal angles, e.g.
+    goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.8]] (opt-in; without it goal_angle_rad is used)."""
+    lengths = np.array([high - low for low, high in ranges], dtype=float)
+    if lengths.sum() <= 0:
+        return float(ranges[int(rng.integers(len(ranges)))][0])
+    index = int(rng.choice(len(ranges), p=lengths / lengths.sum()))
+    return uniform(rng, ranges[index])
 
 
 def object_tilt_rad(rotation_quat_xyzw: np.ndarray) -> float:

@@ -284,4 +284,94 @@ def _offset(offset_m: np.ndarray) -> np.ndarray:
     return transform
 
 
-ORACLES = {"grasp": FamilyGraspOracle, "horizontal_pull": HorizontalPullOracle}
+class RotateOracle:
+    """Turn the gripper about the TCP x axis until the held object (block or cup) is at the goal angle.
+
+    Servoes on the object's own angle (privileged), so a lag of the object in the pinch is made up; at most
+    ``speed`` x the per-step rotation bound, proportional over the last ``slow_rad``. The grip is held."""
+
+    def __init__(self, env, speed: float = 1.0, slow_rad: float = 0.25) -> None:
+        self.env = env
+        self.speed = speed
+        self.slow_rad = slow_rad
+
+    def reset(self) -> None:
+        pass
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        error_rad = env.goal["angle_rad"] - env.object_angle_rad()
+        fraction = float(np.clip(error_rad / self.slow_rad, -1.0, 1.0))
+        action = np.zeros(len(env.axis_index))
+        action[env.config.action_axes.index("arx")] = self.speed * fraction
+        return np.clip(action, -1.0, 1.0)
+
+
+class MoveOracle:
+    """Carry the held object (block, or a cup with its ball) in a straight line to the goal position.
+
+    The TCP servoes by the object's remaining offset (privileged object position), at ``speed`` x the
+    per-step bound (``cup_speed`` with a cup: a gentler start and stop keeps the ball in). The set-up grip
+    of a heavy block can be too weak to carry it: once the object has slid ``slip_m`` in the pinch, the
+    oracle squeezes 1 mm tighter per step (up to ``max_pad_n`` per pad) and halves its speed."""
+
+    def __init__(self, env, speed: float = 0.5, cup_speed: float = 0.5, slip_m: float = 0.003,
+                 max_pad_n: float = 9.0) -> None:
+        self.env = env
+        self.speed = speed
+        self.cup_speed = cup_speed
+        self.slip_m = slip_m
+        self.max_pad_n = max_pad_n
+        self.reset()
+
+    def reset(self) -> None:
+        self.offset0: np.ndarray | None = None
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        robot = env.world.robot
+        offset = env.block.position(env.world) - robot.tcp_matrix()[:3, 3]
+        if self.offset0 is None:
+            self.offset0 = offset
+        target = robot.target_tcp_matrix().copy()
+        target[:3, 3] += env.goal["target_position_m"] - env.block.position(env.world)
+        speed = self.cup_speed if _family(env) == "cup" else self.speed
+        width_m = robot.target_gripper_width_m()
+        if float(np.linalg.norm(offset - self.offset0)) > self.slip_m:
+            speed *= 0.5
+            if max(env.pad_normal_forces()) < self.max_pad_n:
+                width_m -= 0.001
+        return _pose_action(env, target, width_m, speed=speed)
+
+
+class LidOpenOracle:
+    """Follow the knob's arc about the hinge (as the OP reference): the commanded grip pose is the start grip
+    turned about the hinge axis by a commanded angle that advances 0.02 rad/step (0.01 past 0.8 rad, where
+    the wrist turns past ~45 deg); it stops advancing once the lid itself is within ``lead_rad`` of the goal
+    (the compliant pinch lets the lid lag the command a little), then holds."""
+
+    def __init__(self, env, lead_rad: float = 0.03) -> None:
+        self.env = env
+        self.lead_rad = lead_rad
+        self.reset()
+
+    def reset(self) -> None:
+        self.grip_in_hinge: np.ndarray | None = None
+        self.angle_rad = 0.0
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        robot = env.world.robot
+        if self.grip_in_hinge is None:
+            self.grip_in_hinge = invert(env.hinge_start) @ robot.target_tcp_matrix()
+            self.angle_rad = env.lid_angle_rad()
+        if env.lid_angle_rad() < env.goal["lid_angle_rad"] - self.lead_rad:
+            self.angle_rad += 0.02 if self.angle_rad < 0.8 else 0.01
+        rotation = np.eye(4)
+        rotation[:3, :3] = Rotation.from_rotvec(env.hinge_axis_local * self.angle_rad).as_matrix()
+        target = env.hinge_start @ rotation @ self.grip_in_hinge
+        return _pose_action(env, target, robot.target_gripper_width_m())
+
+
+ORACLES = {"grasp": FamilyGraspOracle, "horizontal_pull": HorizontalPullOracle, "rotate": RotateOracle,
+           "move": MoveOracle, "open_lid": LidOpenOracle}

@@ -1,0 +1,81 @@
+"""Open lid: with the lid's knob pinched, swing the hinged lid open along its arc to a goal angle.
+
+The OP task's box (config/tasks/OP.yaml: geometry, lid mass, hinge friction, placement) with the lid closed;
+the episode starts with the knob pinched between the pads (the state a Grasp on the knob ends in). The
+goal is a lid angle (goal_angle_rad, e.g. 1.2-1.5 rad: OP counts the lid open from 1.2 rad). The pivot
+is part of the goal: the observation holds the hinge point and axis relative to the TCP, as a Lateral
+move with a pivot goal would, so one policy serves any box pose.
+
+Action axes (config/skill_training.yaml): tool x and z (the arc lies in the tool x-z plane: the hinge
+axis is parallel to the pinch axis, tool y), rotation about tool y (the wrist turns with the lid, so
+the pinch is not twisted) and the gripper. Rewards as the other skills: -tanh of the angle error, C_r,
+F_p on the whole-hand force (base class), success bonus; losing the knob ends the episode as a failure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+from sim_bridge.skill_envs import families, rewards
+from sim_bridge.skill_envs.base import SkillEnv, uniform
+from sim_bridge.transforms import invert
+
+
+class LidOpenEnv(SkillEnv):
+    skill_name = "open_lid"
+    object_family = "knob"
+    max_setup_draws = 3
+
+    def _setup_scene(self, options: dict) -> None:
+        from sim_bridge.tasks.reference import down_pose, squeeze_width_m
+
+        r = self.config.randomization
+        for _ in range(self.max_setup_draws):
+            self.world.remove_task_bodies()
+            self.block = families.add_knob_scene(self.world, self.rng)
+            self.box = self.block.box
+            yaw = families.grasp_yaw_rad(self.block, self.world)
+            grasp = down_pose(self.block.position(self.world) + np.array([0.0, 0.0, 0.004]), yaw)
+            self.place_tcp(grasp[:3, 3], yaw_rad=yaw)
+            grip_n = uniform(self.rng, r["initial_grip_n"])
+            self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, grip_n))
+            self.read_forces()
+            if self.grasped() and not self.world.protective_stop:
+                break
+        self.no_contact_steps = 0
+        self.hinge_start = self.box.hinge_pose(self.world).copy()
+        joint_axis = np.asarray(p.getJointInfo(self.box.body_id, self.box.lid_joint,
+                                               physicsClientId=self.world.client)[13], dtype=float)
+        self.hinge_axis_local = joint_axis / np.linalg.norm(joint_axis)
+        self.hinge_axis = self.hinge_start[:3, :3] @ self.hinge_axis_local   # base frame
+        goal = float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"])))
+        if not 0.0 <= goal <= self.box.spec.lid_max_rad:
+            raise ValueError(f"lid_angle_rad {goal} outside the hinge's range [0, {self.box.spec.lid_max_rad}]")
+        self.goal = {"lid_angle_rad": goal}
+
+    def lid_angle_rad(self) -> float:
+        return self.box.lid_angle_rad(self.world)
+
+    def _observe_task(self) -> np.ndarray:
+        tcp = self.world.robot.tcp_matrix()
+        angle = self.lid_angle_rad()
+        knob = self.block.position(self.world)
+        return np.concatenate([[angle, self.goal["lid_angle_rad"] - angle],
+                               (self.hinge_start[:3, 3] - tcp[:3, 3]) * 10, self.hinge_axis,
+                               (knob - tcp[:3, 3]) * 10,
+                               # the knob in the tool frame: how the pinch sits (slip along the pads shows here)
+                               (invert(tcp) @ np.append(knob, 1.0))[:3] * 10])
+
+    def _dropped(self) -> bool:
+        self.no_contact_steps = 0 if any(self.pads_in_contact()) else self.no_contact_steps + 1
+        return self.no_contact_steps >= 3
+
+    def _evaluate(self) -> tuple[float, bool, bool]:
+        weights = self.config.reward
+        error_rad = abs(self.goal["lid_angle_rad"] - self.lid_angle_rad())
+        in_contact = self.pads_in_contact()
+        progress = (rewards.distance_term(error_rad, weights.get("angle_scale_per_rad", 2.0))
+                    + rewards.contact_reward(*in_contact, weights["contact"]))
+        achieved = error_rad < self.config.extra["success_tolerance_rad"] and self.grasped()
+        return progress, achieved, self._dropped()
