@@ -63,6 +63,26 @@ def test_contract_topics_publish_with_declared_type_and_frame(realtime: tuple[La
     assert not problems, "\n".join(problems)
 
 
+def test_twists_move_the_arm_through_safety_node(realtime: tuple[Launcher, Probe]) -> None:
+    """Command sources publish the ordinary twist topic; sim_robot only executes safety_node's output."""
+    from msgs_py import geometry
+
+    _, probe = realtime
+    probe.listen(T.TCP_POSE)
+    probe.listen(T.SAFE_TWIST_CMD)
+    assert {i.node_name for i in probe.node.get_publishers_info_by_topic(T.SAFE_TWIST_CMD.name)} == {"safety"}
+    assert "sim_robot" not in {i.node_name for i in probe.node.get_subscriptions_info_by_topic(T.TWIST_CMD.name)}
+    twist = probe.publisher(T.TWIST_CMD)
+    assert probe.spin_until(lambda: len(probe.messages[T.TCP_POSE.name]) > 3, 10)
+    start = geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0]
+    for _ in range(30):  # 1.5 s at 3 cm/s along tool0 y
+        twist.publish(geometry.twist_to_msg([0.0, 0.03, 0.0], [0.0, 0.0, 0.0], T.TOOL0_FRAME))
+        probe.spin_for(0.05)
+    probe.spin_for(0.5)
+    moved_m = np.linalg.norm(geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0] - start)
+    assert probe.messages[T.SAFE_TWIST_CMD.name] and 0.02 < moved_m < 0.06, moved_m
+
+
 def _merger_values(probe: Probe) -> dict[str, str]:
     values: dict[str, str] = {}
     for array in probe.messages[T.DIAGNOSTICS.name]:
