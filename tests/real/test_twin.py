@@ -81,18 +81,18 @@ def _to_base(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def _calibration_file(tmp_path: Path, T_base_camera: np.ndarray, noise_m: float = 0.001) -> Path:
-    """`vtdp calibrate camera` on 12 TCP marker positions seen by the camera with ``noise_m`` of noise."""
+    """`vtdp calibrate camera` on 12 TCP marker positions seen by the camera with ``noise_m`` of noise (the
+    command's functions in-process; the command itself in test_kabsch_and_calibration_file)."""
     rng = np.random.default_rng(5)
     base = rng.uniform([0.3, -0.25, 0.05], [0.7, 0.25, 0.4], (12, 3))
     camera = _to_base(np.linalg.inv(T_base_camera), base) + rng.normal(0, noise_m, base.shape)
     pairs = tmp_path / "pairs.yaml"
     pairs.write_text(yaml.safe_dump({"pairs": [{"camera_m": c.tolist(), "base_m": b.tolist()}
                                                for c, b in zip(camera, base, strict=True)]}))
-    out = tmp_path / "camera.yaml"
-    done = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "calibrate", "camera", "--points", str(pairs),
-                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    return out
+    camera_m, base_m = read_point_pairs(pairs)
+    transform, rms_m = kabsch(camera_m, base_m)
+    assert rms_m < 2 * noise_m
+    return write_camera_calibration(tmp_path / "camera.yaml", transform, rms_m, len(camera_m))
 
 
 def test_twin_arm_lines_up_with_the_simulated_arm(tmp_path: Path) -> None:
@@ -148,6 +148,44 @@ def test_twin_replaces_the_real_arm(scene: SimScene) -> None:
     assert len(kept_real) > 0.9 * int((~scene.is_arm).sum())  # the scene is not
 
 
+def test_twin_renders_with_the_real_streams_intrinsics(scene: SimScene) -> None:
+    """A 640 x 480 depth profile (config/real_cell.yaml) instead of the sim's 424 x 240: the twin re-renders with
+    it (twin_merger takes it from camera_info) and its arm still lines up, with ~4x the points (fx doubles)."""
+    from vtdp_ros.real.twin import CameraModel
+
+    twin = ArmTwin(scene.T_base_camera)
+    try:
+        twin.set_state(scene.joints, scene.width_m)
+        sim_size = twin.arm_points_base()
+        twin.set_camera_model(CameraModel(612.0, 612.0, 320.0, 240.0, 640, 480))
+        large = twin.arm_points_base()
+        with pytest.raises(ValueError, match="fx, fy, width, height > 0"):
+            twin.set_camera_model(CameraModel(0.0, 612.0, 320.0, 240.0, 640, 480))
+    finally:
+        twin.close()
+    assert 3.5 < len(large) / len(sim_size) < 4.5
+    assert np.percentile(cKDTree(sim_size).query(large)[0], 95) < 0.005
+
+
+def test_colour_threshold() -> None:
+    from vtdp_ros.real.twin import colour_keep_mask
+
+    rgb = np.array([[30, 140, 40], [200, 200, 200], [35, 150, 45]])
+    np.testing.assert_array_equal(colour_keep_mask(rgb, [20, 120, 20], [60, 180, 70]), [False, True, False])
+    assert colour_keep_mask(rgb, [], []).all()
+    with pytest.raises(ValueError, match="min <= max"):
+        colour_keep_mask(rgb, [60, 0, 0], [20, 255, 255])
+
+
+@pytest.mark.parametrize("param", ["sensor_qos:=fast", "twin:=true"])  # twin without a camera pose
+def test_bad_parameter_is_one_error_line(param: str, ros_domain: int) -> None:
+    done = subprocess.run([sys.executable, "-m", "vtdp_ros.nodes.twin_merger_node", "--ros-args", "-p", param],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    lines = [line for line in done.stderr.splitlines() if "error" in line.lower()]
+    assert done.returncode == 2 and len(lines) == 1 and lines[0].startswith("twin_merger_node: error: "), done.stderr
+    assert "Traceback" not in done.stderr
+
+
 def test_kabsch_and_calibration_file(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     truth = np.eye(4)
@@ -170,7 +208,15 @@ def test_kabsch_and_calibration_file(tmp_path: Path) -> None:
     bad.write_text("pairs: [{camera_m: [0, 0, 1], base: [0, 0, 0]}]\n")
     with pytest.raises(ValueError, match=r"pairs\[0\].base: unknown key"):
         read_point_pairs(bad)
-    # the command refuses a fit that does not close (pairs out of order): one line, exit 2
+    # the command: a fit, and the refusal of one that does not close (pairs out of order): one line, exit 2
+    pairs = tmp_path / "pairs.yaml"
+    base = _to_base(truth, camera)
+    pairs.write_text(yaml.safe_dump({"pairs": [{"camera_m": c.tolist(), "base_m": b.tolist()}
+                                               for c, b in zip(camera, base, strict=True)]}))
+    from vtdp_ros.cli import main
+
+    assert main(["calibrate", "camera", "--points", str(pairs), "--out", str(tmp_path / "fit.yaml")]) == 0
+    np.testing.assert_allclose(load_camera_calibration(tmp_path / "fit.yaml"), truth, atol=1e-6)
     pairs = tmp_path / "shuffled.yaml"
     base = _to_base(truth, camera)
     pairs.write_text(yaml.safe_dump({"pairs": [{"camera_m": c.tolist(), "base_m": b.tolist()}

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 
-from msgs_py import geometry, pointcloud2
+from msgs_py import geometry, images, pointcloud2
 from msgs_py import topics as T
 from msgs_py.errors import MessageFormatError
 from msgs_py.stamps import require_frame, time_to_ns
@@ -72,7 +72,8 @@ class TwinMergerNode(Node):
                 "camera_calibration": "",  # YAML from `vtdp calibrate camera`; overrides camera_pose_base
                 "twin": False,
                 "twin_arm_margin_m": 0.01,
-                "twin_intrinsics": [0.0],  # fx, fy, cx, cy, width, height of the depth stream; [0.0]: sensors.yaml
+                # fx, fy, cx, cy, width, height of the depth stream; [0.0]: its camera_info (sensors.yaml until then)
+                "twin_intrinsics": [0.0],
                 "colour_drop_rgb_min": [-1.0],  # [-1.0]: no colour threshold
                 "colour_drop_rgb_max": [-1.0],
                 "tactile_alignment": "",  # YAML (config/calibration/alignment.yaml): real pads -> sim pads
@@ -156,6 +157,9 @@ class TwinMergerNode(Node):
                          qos=self.sensor_qos[10])
             subscription(self, T.GRIPPER_STATE, self._guard("gripper", self._on_gripper_state),
                          qos=self.sensor_qos[10])
+            if self._twin_intrinsics_from_info:
+                subscription(self, T.CAMERA_DEPTH_INFO, self._guard("depth_info", self._on_depth_info),
+                             qos=self.sensor_qos[1])
         steady_timer(self, float(p["diagnostics_period_s"]), self._on_diagnostics_timer)
         steady_timer(self, 0.05, self._check_watchdog)
 
@@ -178,6 +182,7 @@ class TwinMergerNode(Node):
             raise ValueError(f"parameter twin_intrinsics: expected fx, fy, cx, cy, width, height (> 0), got {k}")
         camera = None if k == [0.0] else CameraModel(k[0], k[1], k[2], k[3], int(k[4]), int(k[5]))
         twin = ArmTwin(self.core.T_base_camera, camera)
+        self._twin_intrinsics_from_info = camera is None
         margin = float(p["twin_arm_margin_m"])
         if not 0 < margin < 0.2:
             raise ValueError(f"parameter twin_arm_margin_m: expected a number in (0, 0.2), got {margin}")
@@ -185,12 +190,20 @@ class TwinMergerNode(Node):
         self.core.arm_margin_m = margin
         self._twin = twin
         self._twin_posed = False
+        self.core.arm_twin = self  # arm_points_base() below
 
-        class _Posed:  # renders only once the twin follows a joint state: before, there is no arm to replace
-            def arm_points_base(inner) -> np.ndarray:  # noqa: N805
-                return twin.arm_points_base() if self._twin_posed else np.zeros((0, 3), np.float32)
+    def arm_points_base(self) -> np.ndarray:
+        """The twin's arm cloud, once the twin follows a joint state (before, there is no arm to replace)."""
+        return self._twin.arm_points_base() if self._twin_posed else np.zeros((0, 3), np.float32)
 
-        self.core.arm_twin = _Posed()
+    def _on_depth_info(self, msg) -> None:  # noqa: ANN001
+        from vtdp_ros.real.twin import CameraModel
+
+        k = images.intrinsics_from_camera_info(msg)
+        camera = CameraModel(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+        if camera != self._twin.camera_model:
+            self._twin.set_camera_model(camera)
+            self.get_logger().info(f"twin camera from camera_info: {k.width}x{k.height}, fx {k.fx:.1f}")
 
     def _on_joint_states(self, msg) -> None:  # noqa: ANN001
         state = geometry.msg_to_joint_state(msg, self.twin_joints)  # by name: drivers publish in their own order

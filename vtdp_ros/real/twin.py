@@ -79,18 +79,26 @@ class ArmTwin:
         from sim_bridge.robot import UR5TactileGripper
 
         config = load_cell_config()
-        d415 = config.sensors.d415
-        if camera is not None:
-            d415 = dataclasses.replace(
-                d415, profile={**d415.profile, "width": int(camera.width), "height": int(camera.height)},
-                intrinsics={"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy})
-        d415 = dataclasses.replace(d415, noise={**d415.noise, "enabled": False})
         self._p = p
+        self._camera_class = D415Sim
+        self._d415 = dataclasses.replace(config.sensors.d415, noise={**config.sensors.d415.noise, "enabled": False})
         self.client = p.connect(p.DIRECT)
         self.robot = UR5TactileGripper(self.client, config.robot, config.sensors.gelsight_mini)
         self.joint_names = list(self.robot.joint_names)
-        self.camera = _PosedCamera(D415Sim, self.client, d415, np.asarray(T_base_camera, float))
-        self.near_m = float(d415.depth_range_m[0])
+        self.camera_model: CameraModel | None = None
+        self.camera = _PosedCamera(D415Sim, self.client, self._d415, np.asarray(T_base_camera, float))
+        if camera is not None:
+            self.set_camera_model(camera)
+
+    def set_camera_model(self, camera: CameraModel) -> None:
+        """Render with the real depth stream's intrinsics and size (e.g. from its camera_info)."""
+        if min(camera.fx, camera.fy) <= 0 or min(camera.width, camera.height) <= 0:
+            raise ValueError(f"camera model needs fx, fy, width, height > 0, got {camera}")
+        d415 = dataclasses.replace(
+            self._d415, profile={**self._d415.profile, "width": int(camera.width), "height": int(camera.height)},
+            intrinsics={"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy})
+        self.camera = _PosedCamera(self._camera_class, self.client, d415, self.camera.sim.T_base_camera)
+        self.camera_model = camera
 
     def set_state(self, joint_positions_rad: Sequence[float], gripper_width_m: float | None = None) -> None:
         """Pose the twin (UR joint order of sim_bridge's robot config; the width splits over both fingers)."""
