@@ -39,7 +39,7 @@ def _node_argv(*params: str) -> list[str]:
 
 @pytest.mark.parametrize("param, says", [("port:=70000", "port: expected 0..65535"),
                                          ("topics:=[no_such_topic]", "unknown topic key 'no_such_topic'"),
-                                         ("max_rate_hz:=-1.0", "max_rate_hz")])
+                                         ("max_rate_hz:=-1.0", "max_rate_hz"), ("sensor_qos:=fast", "sensor_qos")])
 def test_bad_parameter_is_one_error_line(param: str, says: str, ros_domain: int) -> None:
     run = subprocess.run(_node_argv(param), capture_output=True, text=True, timeout=120, cwd=REPO)
     errors = [line for line in run.stderr.splitlines() if "error" in line]
@@ -74,8 +74,10 @@ def test_live_stream_over_websocket(ros_processes, ros_domain: int) -> None:
         cloud = pointcloud2.xyz_to_msg(np.arange(30, dtype=np.float32).reshape(10, 3) / 100, T.BASE_FRAME,
                                        stamp_ns=123_000_000_456)
         status_text = json.dumps({"step_index": 0, "skill": "grasp", "state": "running"})
-        pubs = {spec.name: probe.publisher(spec, wait_for_subscribers_s=20)
-                for spec in (T.POLICY_VISUAL, T.SKILL_STATUS, T.TCP_POSE)}
+        pubs = {spec.name: probe.publisher(spec, wait_for_subscribers_s=20) for spec in (T.SKILL_STATUS, T.TCP_POSE)}
+        # the cloud from a best-effort writer (as realsense-ros with SENSOR_DATA): a reliable reader would get nothing
+        pubs[T.POLICY_VISUAL.name] = probe.node.create_publisher(
+            T.POLICY_VISUAL.msg_class, T.POLICY_VISUAL.name, T.qos_profile(T.QosSpec("best_effort", "volatile", 5)))
         from geometry_msgs.msg import PoseStamped
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import PointCloud2

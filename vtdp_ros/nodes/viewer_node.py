@@ -12,7 +12,8 @@ Parameters: ``host`` (127.0.0.1: loopback only; another address exposes the stre
 ``port`` (8765; 0 = any free port), ``topics`` (contract keys or ``group:<name>``), ``gelsight_images``
 (also the real GelSight Mini camera images), ``max_rate_hz`` (per channel; 0 = every message),
 ``camera_pose_base`` (x, y, z, qx, qy, qz, qw of the depth optical frame in base, when no extrinsics
-topic is published), ``forward_tf`` (the vendors' /tf and /tf_static too, where tf2_msgs is installed).
+topic is published), ``forward_tf`` (the vendors' /tf and /tf_static too, where tf2_msgs is installed),
+``sensor_qos`` (best_effort: sensor streams from reliable and SENSOR_DATA publishers alike; or reliable).
 The bound address is logged as ``viewer: foxglove ws://HOST:PORT``.
 
     ros2 run vtdp_ros viewer_node --ros-args -p port:=8765
@@ -131,7 +132,8 @@ def check_parameters(p: dict[str, Any]) -> dict[str, Any]:
     pose = v.number_list(pose, f"{where} camera_pose_base")
     return {"host": host, "port": port, "specs": specs, "max_rate_hz": rate, "camera_pose_base": pose,
             "gelsight_images": v.boolean(p["gelsight_images"], f"{where} gelsight_images"),
-            "forward_tf": v.boolean(p["forward_tf"], f"{where} forward_tf")}
+            "forward_tf": v.boolean(p["forward_tf"], f"{where} forward_tf"),
+            "sensor_qos": v.text(p["sensor_qos"], f"{where} sensor_qos", choices=("best_effort", "reliable"))}
 
 
 class ViewerNode(Node):
@@ -139,7 +141,7 @@ class ViewerNode(Node):
         super().__init__("viewer")
         p = check_parameters(declare(self, {
             "host": "127.0.0.1", "port": 8765, "topics": DEFAULT_TOPICS, "gelsight_images": True,
-            "max_rate_hz": 15.0, "camera_pose_base": [0.0], "forward_tf": True,
+            "max_rate_hz": 15.0, "camera_pose_base": [0.0], "forward_tf": True, "sensor_qos": "best_effort",
         }))
         import foxglove
         from foxglove.channels import FrameTransformChannel
@@ -159,9 +161,11 @@ class ViewerNode(Node):
                 schema = foxglove.Schema(name=spec.msg_type, encoding="ros2msg",
                                          data=ros2msg_definition(spec.msg_type).encode())
                 self.channels[spec.name] = foxglove.Channel(spec.name, message_encoding="cdr", schema=schema)
-                # newest sample only: a slow viewer must never queue up heavy clouds
-                qos = "sensor_latest" if spec.qos == "sensor" else None
-                subscription(self, spec, self._raw_forwarder(spec.name), qos=qos, raw=True)
+                # newest sample only (a slow viewer must never queue up heavy clouds), best-effort by default:
+                # it matches reliable writers and realsense-ros launched with the SENSOR_DATA QoS alike
+                qos = T.QosSpec(p["sensor_qos"], "volatile", 1) if spec.qos == "sensor" else T.QOS[spec.qos]
+                self.create_subscription(spec.msg_class, spec.name, self._raw_forwarder(spec.name),
+                                         T.qos_profile(qos), raw=True)
         self.tf_forwarded = self._forward_tf() if p["forward_tf"] else []
         self.transforms = FrameTransformChannel(TRANSFORM_TOPIC)
         self._static: list[Any] = []
