@@ -59,6 +59,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=_eval)
 
+    report = sub.add_parser("report", help="the paper's Tables 3 and 4 beside ours (markdown) and plots, from "
+                                           "saved eval JSONs")
+    report.add_argument("--results", type=arguments.existing_dir, default=Path("results/policy"),
+                        help="folder of <task>/<method>.json files (`vtdp policy eval ... --save`)")
+    report.add_argument("--out", type=arguments.output_dir, default=None,
+                        help="where report.md, success.png and contact_forces.png go (default: --results)")
+    report.add_argument("--vlm-planning", type=arguments.existing_file, action="append", default=None,
+                        metavar="FILE", help="`vtdp vask run --mode waypoints --json` output for Table 4's VLM "
+                                             "Planning row (repeat per task; default: "
+                                             "<results>/<task>/vlm_planning.json)")
+    report.add_argument("--json", action="store_true", help="print one JSON object")
+    report.set_defaults(func=_report)
+
 
 def _device(name: str) -> str:
     import torch
@@ -127,3 +140,14 @@ def _eval(args: argparse.Namespace) -> int:
 def result_path(results_dir: Path, task: str, method: str, perturbed: bool = False) -> Path:
     """Where ``--save`` writes an eval JSON and `vtdp policy report` looks for it."""
     return Path(results_dir) / task / f"{method}{'_perturbed' if perturbed else ''}.json"
+
+
+def _report(args: argparse.Namespace) -> int:
+    from vtdp_ros.policy.report import write_report
+
+    summary = write_report(args.results, args.out, args.vlm_planning)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['report']} ({', '.join(summary['plots'])})")
+    return 0

@@ -215,6 +215,8 @@ def summarize(task: str, method: str, results: list[dict[str, Any]], perturbatio
                  "whole-hand contact-periods rule of sim_bridge.contacts (mean over contact steps)",
         # per episode, in seed order: every pad normal force sample over contact periods (the report's box plots)
         "episode_contact_forces_n": [[round(float(f), 4) for f in r["contact_forces_n"]] for r in results],
+        # per episode: the whole-hand force of each contact step (sim_bridge.contacts), as avg_hand_force_n uses
+        "episode_hand_forces_n": [[round(float(f), 4) for f in r["hand_step_means_n"]] for r in results],
     }
     if perturbation is not None:
         from vtdp_ros.eval.perturbation import PerturbedTask

@@ -1,0 +1,121 @@
+"""`vtdp policy report`: Tables 3 and 4 with the paper's numbers beside ours, "not run" cells, the robustness
+table and the plots, from real eval JSONs (1-episode `vtdp policy eval --save` runs of tiny checkpoints, the
+committed OS checkpoint's 30-episode eval.json, a recorded `vtdp vask run --json`); clear errors for bad inputs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.policy.test_model import SHAPES, TINY
+from vtdp_ros.cli import main
+from vtdp_ros.policy.checkpoint import save_checkpoint
+from vtdp_ros.policy.policy import make_policy
+from vtdp_ros.policy.report import ReportError, collect, load_vlm_planning, write_report
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[2]
+DATA = Path(__file__).resolve().parent / "fixtures"
+# recorded with `vtdp vask run --task OS --episodes 1 --seed 1000 --loopback --json` (skills mode, before --mode)
+VASK_RUN = DATA / "vask_run_OS_seed1000_loopback.json"
+
+
+def _checkpoint(folder: Path, method: str) -> Path:
+    import dataclasses
+
+    torch.manual_seed(0)
+    policy = make_policy(dataclasses.replace(TINY, method=method), SHAPES)
+    return save_checkpoint(folder / f"{method}.safetensors", policy, policy)
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("report")
+    results = folder / "results"
+    committed = REPO / "models/policy/vtdp_OS/policy_fp16.safetensors"
+    # the committed OS checkpoint on seed 1002 touches the scene and trips the protective stop at step 37
+    runs = [("OS", "vtdp", committed, ["--seed", "1002", "--max-steps", "40"]),
+            ("OS", "dp3", None, []), ("OP", "vtdp", None, []), ("OS", "vtdp", None, ["--perturb"])]
+    for task, method, checkpoint, extra in runs:
+        code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
+                     str(checkpoint or _checkpoint(folder, method)), "--episodes", "1", "--seed", "700",
+                     "--max-steps", "3", "--threads", "1", "--save", "--results-dir", str(results), "--json", *extra])
+        assert code == 0
+    shutil.copy(VASK_RUN, results / "OS" / "vlm_planning.json")
+    return results
+
+
+def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
+    capsys.readouterr()
+    out = tmp_path / "out"
+    assert main(["policy", "report", "--results", str(results), "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["results"]["nominal"] == {"vtdp": ["OP", "OS"], "dp3": ["OS"], "vlm_planning": ["OS"]}
+    assert summary["results"]["perturbed"] == {"vtdp": ["OS"]}
+    text = (out / "report.md").read_text()
+    rows: dict[str, str] = {}
+    for line in text.splitlines():
+        if line.startswith("| ") and " | " in line:
+            rows.setdefault(" | ".join(line.split(" | ")[:2]), line)  # the first table's row
+    # Table 3: the paper's row verbatim, ours with episode counts, partial averages labelled, absent cells "not run"
+    assert "| PC (vision w/ tactile): VT-DP | paper | 0.90 | 0.73 | 0.63 | 0.90 | 28 | 0.79 | 0.0134 |" in text
+    ours = rows["| VT-DP | ours"]
+    assert "| 0.00 (n=1) | 0.00 (n=1) | not run | not run |" in ours and "(2/4 tasks)" in ours
+    saved = json.loads((results / "OS" / "vtdp.json").read_text())
+    assert saved["protective_stops"] == 1 and saved["episode_hand_forces_n"][0]  # real whole-hand samples
+    assert rows["| RGB | ours"].count("not run") == 7  # 4 tasks, freq, avg, var
+    # Table 4: the VLM Planning row from the vask run JSON (1 successful episode, 212 steps, 4.8988 N)
+    assert "| VLM Planning (vask run --mode waypoints) | ours | 1.00 (n=1) | not run | not run | not run |" in text
+    assert "| 212 (n=1) |" in text and "| 4.899 (n=1) |" in text
+    assert "| VLM Planning | paper | 170 | 306 | / | 345 |" in text
+    assert "| oracle_demos + VT-DP (privileged scripted demos, stand-in for human data) | ours | not run |" in text
+    assert "| Human data+VT-DP | paper | 0.809 | 0.493 | 0.932 | 0.196 |" in text
+    assert "| VASK+VT-DP | ours | no contact (n=1) | no contact (n=1) |" in text  # no pad force: not a zero
+    assert "| VASK+VT-DP | 1 of 1 | 0 of 1 | not run | not run |" in text  # protective stops
+    assert "does not state its mode" in text  # the recorded vask run JSON predates --mode
+    # robustness: nominal -> perturbed, with how many episodes left the training ranges
+    assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
+    for name in ("success.png", "contact_forces.png"):
+        assert (out / name).stat().st_size > 10_000 and f"]({name})" in text
+
+
+def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
+    """models/policy/vtdp_OS/eval.json was captured from stdout (PyBullet banner lines first)."""
+    (tmp_path / "OS").mkdir()
+    shutil.copy(REPO / "models/policy/vtdp_OS/eval.json", tmp_path / "OS" / "vtdp.json")
+    summary = write_report(tmp_path)
+    text = (tmp_path / "report.md").read_text()
+    assert summary["results"]["nominal"] == {"vtdp": ["OS"]}
+    assert "| VT-DP | ours | 0.00 (n=30) | not run |" in text and "| 3.087 (n=30) |" in text
+    assert "Robustness" not in text  # no perturbed results
+
+
+def test_bad_inputs_fail_naming_the_file(results, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    (bad / "OS").mkdir(parents=True)
+    data = json.loads((results / "OS" / "dp3.json").read_text())
+    (bad / "OS" / "vtdp.json").write_text(json.dumps(data))  # a dp3 result filed as vtdp
+    with pytest.raises(ReportError, match=r"vtdp.json: method is 'dp3', but the file is for method 'vtdp'"):
+        collect(bad)
+    (bad / "OS" / "vtdp.json").write_text(json.dumps({**data, "method": "vtdp", "success_rate": "high"}))
+    with pytest.raises(ReportError, match="success_rate: expected a finite number"):
+        collect(bad)
+    (bad / "OS" / "vtdp.json").write_text("not json")
+    with pytest.raises(ReportError, match="not a JSON object"):
+        collect(bad)
+    skills = tmp_path / "skills.json"
+    skills.write_text(json.dumps({**json.loads(VASK_RUN.read_text()), "mode": "skills"}))
+    with pytest.raises(ReportError, match="needs `vask run --mode waypoints`"):
+        load_vlm_planning(skills)
+    with pytest.raises(ReportError, match="task is 'OS', expected PB"):
+        load_vlm_planning(VASK_RUN, "PB")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:  # argparse's one-line error
+        main(["policy", "report", "--results", str(tmp_path / "none")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such directory" in err[0]
