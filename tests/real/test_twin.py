@@ -258,6 +258,23 @@ def test_pads_3_ms_apart_merge() -> None:
     assert merger.merged_stamp_ns == 43_000_000
 
 
+def test_pad_poses_of_an_old_episode_are_not_reused() -> None:
+    """Lockstep: sim time restarts at a reset, so a new episode's first stamps repeat the old episode's; a pose
+    that paired once is spent and the new cloud waits for its own pose."""
+    merger = TwinMerger(MergerSettings(CropRegion.from_lists([-1, -1, 0], [1, 1, 1], 0.1), 16, 8, 100, 0.0))
+    quat = np.array([0.0, 0.0, 0.0, 1.0])
+    for t in (50, 100, 150):  # episode A
+        for side in T.PAD_SIDES:
+            merger.set_pad_pose(side, np.array([0.4, 0.0, 0.1]), quat, t)
+        merger.add_pad_points("left", t, np.zeros((1, 3)))
+        assert merger.add_pad_points("right", t, np.zeros((1, 3))) is not None
+    for side in T.PAD_SIDES:  # episode B, stamp 50 again: no pose of stamp 50 is left
+        assert merger.add_pad_points(side, 50, np.zeros((1, 3))) is None
+    merger.set_pad_pose("left", np.array([0.6, 0.0, 0.2]), quat, 50)
+    out = merger.set_pad_pose("right", np.array([0.6, 0.0, 0.2]), quat, 50)
+    np.testing.assert_allclose(out, [[0.6, 0.0, 0.2]] * 8, atol=1e-6)
+
+
 def test_node_twin_best_effort_and_pad_tolerance(scene: SimScene, tmp_path: Path, ros_processes) -> None:  # noqa: ANN001
     """twin_merger_node as on the real graph: best-effort publishers (realsense-ros SENSOR_DATA) are received, two
     pads 3 ms apart merge, and a camera cloud without the arm (the D415 missed it) gets the twin's arm."""

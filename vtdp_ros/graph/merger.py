@@ -120,22 +120,28 @@ class TwinMerger:
         best["points"][side] = np.asarray(points_pad, np.float32)
         return self._try_merge(best)
 
-    def _pose_for(self, side: str, stamp_ns: int) -> np.ndarray | None:
+    def _pose_for(self, side: str, stamp_ns: int) -> tuple[np.ndarray | None, int]:
+        """The pose for a cloud of ``stamp_ns`` and its index in the side's history (-1: the newest pose)."""
         if not self.pose_by_stamp:
-            return self.pad_pose.get(side)
-        best, best_gap = None, None
-        for stamp, pose in reversed(self._poses.get(side, [])):  # newest first: equal gaps take the newest
-            gap = abs(stamp - stamp_ns)
+            return self.pad_pose.get(side), -1
+        best, best_gap, best_index = None, None, -1
+        history = self._poses.get(side, [])
+        for index in range(len(history) - 1, -1, -1):  # newest first: equal gaps take the newest
+            gap = abs(history[index][0] - stamp_ns)
             if gap <= self.pair_tolerance_ns and (best_gap is None or gap < best_gap):
-                best, best_gap = pose, gap
-        return best
+                best, best_gap, best_index = history[index][1], gap, index
+        return best, best_index
 
     def _try_merge(self, entry: dict[str, dict]) -> np.ndarray | None:
         if not any(e is entry for e in self._pending) or len(entry["points"]) < self.n_pads:
             return None
-        poses = {side: self._pose_for(side, stamp) for side, stamp in entry["stamps"].items()}
-        if any(pose is None for pose in poses.values()):
+        found = {side: self._pose_for(side, stamp) for side, stamp in entry["stamps"].items()}
+        if any(pose is None for pose, _ in found.values()):
             return None
+        poses = {side: pose for side, (pose, _) in found.items()}
+        for side, (_, index) in found.items():  # the used pose and those that arrived before it are spent: after a
+            if index >= 0:  # lockstep reset sim time restarts, and an old episode's pose must not pair with a new stamp
+                del self._poses[side][: index + 1]
         # drop this entry and every entry begun before it: by arrival, not by stamp value, because a lockstep
         # reset restarts sim time and the next episode's first stamps are smaller than the last ones
         index = next(i for i, e in enumerate(self._pending) if e is entry)
