@@ -57,7 +57,7 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
                        planner: dict[str, Any] | None = None, models_dir: Path | None = None,
                        fixed_plan: FixedPlan | None = None, graph: str = GRAPH,
                        progress: Callable[[Iterable[int]], Iterable[int]] = iter,
-                       episode_timeout_s: float = 600.0) -> dict[str, Any]:
+                       episode_timeout_s: float = 600.0, executor_config: Path | None = None) -> dict[str, Any]:
     """Record ``episodes`` episodes through the graph; the run's figures (the in-process keys, plus ``via``).
 
     ``planner``: vlm_planner parameters (planner, base_url, model, api_key_env, timeout_s); ``fixed_plan``:
@@ -83,6 +83,8 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
     parameters.setdefault("recorder", {})["out_dir"] = str(out_dir)
     parameters.setdefault("sim_robot", {})["publish_privileged"] = True
     parameters.setdefault("skill_executor", {})["models_dir"] = str(Path(models_dir).resolve()) if models_dir else ""
+    if executor_config is not None:
+        parameters["skill_executor"]["executor_config"] = str(Path(executor_config).resolve())
     parameters.setdefault("vlm_planner", {}).update({k: v for k, v in (planner or {}).items() if v is not None})
     skip = {"vlm_planner"} if fixed_plan is not None else set()
     if fixed_plan is not None:  # no planner to ask again: a failed step ends the episode, as in-process
@@ -138,7 +140,8 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
             "protective_stops": sum(e.protective_stop for e in entries),
             "out": str(out_dir), "manifest": str(out_dir / MANIFEST),
             "seconds_per_episode": round(seconds / episodes, 2),
-            "kept_per_hour": round(len(kept) / seconds * 3600, 1) if seconds > 0 else None, "via": "graph"}
+            "kept_per_hour": round(len(kept) / seconds * 3600, 1) if seconds > 0 else None, "via": "graph",
+            "workers": 1, "resumed_finished": 0}
 
 
 class _Driver:

@@ -60,10 +60,19 @@ def encode(state: dict[str, Any]) -> str:
 
 def decode(text: str) -> dict[str, Any]:
     """The state dict; ValueError naming the problem for a message that is not one."""
+    def finite(value: str) -> float:
+        number = float(value)
+        if not np.isfinite(number):
+            raise ValueError(f"non-finite number {value}")
+        return number
+
+    def constant(name: str) -> float:
+        raise ValueError(f"non-finite number {name}")
+
     try:
-        state = json.loads(text)
+        state = json.loads(text, parse_float=finite, parse_constant=constant)
     except ValueError as error:
-        raise ValueError(f"privileged state: not JSON ({error})") from None
+        raise ValueError(f"privileged state: not JSON with finite numbers ({error})") from None
     if not isinstance(state, dict) or state.get("kind") != KIND:
         raise ValueError(f"privileged state: expected an object with kind {KIND!r}")
     for key in ("sim_time_s", "bodies", "target_gripper_width_m", "pad_forces", "contacts", "task_success"):

@@ -257,7 +257,7 @@ class SkillExecutorNode(Node):
                 "protective_stop": result.protective_stop,
                 "mean_hand_force_n": hand.mean_hand_force_n if hand.contact_step_means_n else None,
                 "max_hand_force_n": hand.max_hand_force_n if hand.contact_step_means_n else None,
-                "skills": [r.skill for r in result.records]}
+                "skills": [s.skill for s in plan.steps]}  # the plan's skills, as the in-process manifest lists
         self._event(semantic.EpisodeEvent("end", episode, task=task, seed=seed, success=bool(result.task_success),
                                           info=info))
 

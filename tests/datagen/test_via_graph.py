@@ -1,0 +1,146 @@
+"""`vtdp datagen --via graph` records the same episode as the in-process path (VASK v2 item 5).
+
+One seeded OS episode with a short fixed plan (the scripted approach, then the learned Grasp; settle_steps 5 to
+keep it short), recorded in-process (vtdp_ros.datagen.generate) and through the lockstep graph (sim_cell with the
+SIM ONLY privileged state, twin_merger, recorder_node, skill_executor_node; no planner process: the driver
+publishes the plan). The bags are compared, not the task's success:
+
+- topics: the same, except /vtdp/episode_events, which recorder_node acts on and keeps out of the bag;
+- counts and stamps: commands equal; every observation topic holds exactly one more message in the graph bag,
+  the observation the cell published after the last command (stamped one control period later);
+- per-step values at equal stamps: every numeric field within 1e-9 (poses, joints, wrenches, commands) and every
+  point-cloud byte equal; the plan and the skill statuses equal; the manifest's figures equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from msgs_py.semantic import SkillPlan, SkillStep
+from sim_bridge.config import config_dir
+from vtdp_ros.datagen.generate import episode_id, generate
+from vtdp_ros.datagen.graph import generate_via_graph
+from vtdp_ros.datagen.recording import load_datagen_config
+from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+
+TASK, SEED = "OS", 3
+STEPS = [SkillStep("grasp", {"target_object": "block"})]
+TOLERANCE = 1e-9
+EVENTS = "/vtdp/episode_events"
+COMMANDS = ("/servo_node/delta_twist_cmds", "/gripper/command")
+SEMANTIC = ("/vtdp/skill_plan", "/vtdp/skill_status", "/vtdp/extrinsics/camera_depth_optical_frame")
+
+
+def _plan(task: str, seed: int, eid: str) -> SkillPlan:
+    return SkillPlan(eid, "grasp the block", STEPS, task=task)
+
+
+def _messages(bag: Path) -> dict[str, list[tuple[int, Any]]]:
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list[tuple[int, Any]]] = {}
+    with AnyReader([bag]) as reader:
+        for connection, stamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((stamp, reader.deserialize(raw, connection.msgtype)))
+    return out
+
+
+def _flatten(value: Any, path: str = "") -> list[tuple[str, Any]]:
+    """(field path, leaf) of a deserialized message: numbers, strings, byte arrays."""
+    if isinstance(value, np.ndarray):
+        return [(path, value)]
+    if isinstance(value, (int, float, str, bool)):
+        return [(path, value)]
+    if isinstance(value, (list, tuple)):
+        return [item for i, v in enumerate(value) for item in _flatten(v, f"{path}[{i}]")]
+    if dataclasses.is_dataclass(value):
+        return [item for f in dataclasses.fields(value) if f.name != "__msgtype__"
+                for item in _flatten(getattr(value, f.name), f"{path}.{f.name}")]
+    return [(path, value)]
+
+
+def _largest_difference(a: Any, b: Any) -> float:
+    worst = 0.0
+    for (path_a, x), (path_b, y) in zip(_flatten(a), _flatten(b), strict=True):
+        assert path_a == path_b
+        if isinstance(x, np.ndarray):
+            assert x.shape == y.shape, path_a
+            if x.dtype == np.uint8:  # point-cloud bytes: equal
+                assert np.array_equal(x, y), f"{path_a}: bytes differ"
+            elif x.size:
+                worst = max(worst, float(np.max(np.abs(x.astype(float) - y.astype(float)))))
+        elif isinstance(x, float):
+            worst = max(worst, abs(x - y)) if not (math.isnan(x) and math.isnan(y)) else worst
+        else:
+            assert x == y, f"{path_a}: {x!r} != {y!r}"
+    return worst
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> dict[str, Any]:
+    folder = tmp_path_factory.mktemp("via")
+    data = yaml.safe_load((config_dir() / "executor.yaml").read_text())
+    data["settle_steps"] = 5
+    executor_yaml = folder / "executor.yaml"
+    executor_yaml.write_text(yaml.safe_dump(data))
+    executor_config = load_executor_config(executor_yaml)
+    config = load_datagen_config()
+    inprocess = generate(TASK, 1, SEED, folder / "inprocess", lambda world, seed: _plan(TASK, seed,
+                                                                                        episode_id(TASK, seed)),
+                         config, lambda world: PlanExecutor(world, world.task, executor_config))
+    graph = generate_via_graph(TASK, 1, SEED, folder / "graph", config, "grasp the block", fixed_plan=_plan,
+                               executor_config=executor_yaml, episode_timeout_s=120.0)
+    out = {"figures": {"inprocess": inprocess, "graph": graph}}
+    for name, figures in out["figures"].items():
+        entry = json.loads(Path(figures["manifest"]).read_text())["episodes"][0]
+        out[name] = {"entry": entry, "messages": _messages(Path(figures["out"]) / entry["bag"])}
+    return out
+
+
+def test_same_topics_and_counts(bags):
+    a, b = bags["inprocess"]["messages"], bags["graph"]["messages"]
+    assert set(a) - set(b) == {EVENTS} and set(b) <= set(a)
+    commands = [t for t, _ in a[COMMANDS[0]]]
+    assert len(commands) > 50  # approach + grasp + settle: a real episode
+    for topic in COMMANDS:
+        assert [t for t, _ in b[topic]] == [t for t, _ in a[topic]] == commands, topic
+    observations = [t for t in a if t not in (*COMMANDS, *SEMANTIC, EVENTS)]
+    assert len(observations) == 12  # robot state x4, pads x3 x2, policy clouds x2
+    for topic in observations:
+        stamps_a, stamps_b = [t for t, _ in a[topic]], [t for t, _ in b[topic]]
+        assert stamps_a == commands, topic  # in-process: the observation paired with each command
+        assert stamps_b[:-1] == stamps_a and stamps_b[-1] == commands[-1] + 50_000_000, topic
+    for topic in SEMANTIC:
+        assert len(b[topic]) == len(a[topic]), topic
+
+
+def test_same_per_step_values(bags):
+    a, b = bags["inprocess"]["messages"], bags["graph"]["messages"]
+    worst: dict[str, float] = {}
+    for topic in a:
+        if topic in (EVENTS, "/vtdp/skill_status"):
+            continue
+        by_stamp = dict(b[topic])
+        worst[topic] = max(_largest_difference(msg, by_stamp[stamp]) if topic != "/vtdp/skill_plan"
+                           else _largest_difference(msg, b[topic][0][1]) for stamp, msg in a[topic])
+    assert max(worst.values()) <= TOLERANCE, worst
+    statuses = [[json.loads(m.data) for _, m in bags[k]["messages"]["/vtdp/skill_status"]]
+                for k in ("inprocess", "graph")]
+    assert statuses[0] == statuses[1]
+
+
+def test_same_manifest_figures(bags):
+    a, b = bags["inprocess"]["entry"], bags["graph"]["entry"]
+    for key in ("episode_id", "kept", "reject_reason", "task_success", "path_length_steps", "recorded_steps",
+                "mean_contact_force_n", "peak_contact_force_n", "mean_hand_force_n", "peak_hand_force_n",
+                "protective_stop", "plan_skills"):
+        assert a[key] == b[key], key
+    assert bags["figures"]["graph"]["via"] == "graph"

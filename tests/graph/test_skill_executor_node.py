@@ -1,0 +1,96 @@
+"""skill_executor_node's parts: the SIM ONLY privileged state, the twin world the skills run on, the node's
+parameters. The node over DDS, end to end, is tests/datagen/test_via_graph.py (its bag equals the in-process one).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from msgs_py.semantic import SkillPlan, SkillStep
+from sim_bridge.world import SimWorld
+from vtdp_ros.graph.privileged import TwinWorld, decode, encode, privileged_state
+from vtdp_ros.skills.executor import ExecutionObserver, PlanExecutor
+
+REPO = Path(__file__).resolve().parents[2]
+PLAN = SkillPlan("p", "grasp the block", [SkillStep("grasp", {"target_object": "block"})], task="OS")
+
+
+class Trace(ExecutionObserver):
+    def __init__(self, world: SimWorld) -> None:
+        self.world, self.rows = world, []
+
+    def before_control_step(self, action: np.ndarray) -> None:
+        self.rows.append(np.concatenate([action, self.world.robot.tcp_matrix()[:3, 3]]))
+
+
+def test_the_twin_runs_the_executor_exactly_as_the_cell_would():
+    """The executor on a twin that steps a separate cell through a link (the node's set-up without DDS) gives
+    the same commands, TCP path and outcome as the executor on the cell itself; the cell is reset twice first
+    (as in the graph), which reuses body ids in another order."""
+    reference = SimWorld(seed=3)
+    reference.reset(task="OS", seed=3)
+    expected = Trace(reference)
+    direct = PlanExecutor(reference).execute(PLAN, observer=expected)
+    reference.close()
+    cell, twin = SimWorld(seed=0), TwinWorld(seed=3)
+    try:
+        cell.reset(task="OS", seed=3)
+        cell.reset(task="OS", seed=3)
+        twin.reset_like("OS", 3, decode(encode(privileged_state(cell))))
+
+        def link(action: np.ndarray) -> dict:
+            cell.step(action)
+            return decode(encode(privileged_state(cell)))  # through JSON, as on the topic
+
+        twin.link = link
+        seen = Trace(twin)
+        mirrored = PlanExecutor(twin).execute(PLAN, observer=seen)
+    finally:
+        cell.close()
+        twin.close()
+    assert len(seen.rows) == len(expected.rows) > 30
+    assert np.array_equal(np.array(seen.rows), np.array(expected.rows))
+    assert [(r.skill, r.outcome, r.steps) for r in mirrored.records] == [
+        (r.skill, r.outcome, r.steps) for r in direct.records]
+    assert (mirrored.task_success, mirrored.control_steps) == (direct.task_success, direct.control_steps)
+
+
+def test_the_twin_refuses_another_scene():
+    cell, twin = SimWorld(seed=0), TwinWorld(seed=0)
+    try:
+        cell.reset(task="CP", seed=1)
+        twin.reset("OS", 1)
+        with pytest.raises(ValueError, match="do not match the twin"):
+            twin.sync(privileged_state(cell))
+        with pytest.raises(RuntimeError, match="without a link"):
+            twin.reset_like("CP", 1, privileged_state(cell))
+            twin.step(np.zeros(7))
+    finally:
+        cell.close()
+        twin.close()
+
+
+@pytest.mark.parametrize(("text", "problem"), [
+    ("not json", "not JSON"), ("[1, 2]", "kind"), ('{"kind": "other"}', "kind"),
+    (json.dumps({"kind": "sim_privileged_state", "bodies": {}}), "missing 'sim_time_s'"),
+    ('{"kind": "sim_privileged_state", "sim_time_s": NaN}', "non-finite number NaN"),
+    ('{"kind": "sim_privileged_state", "sim_time_s": 1e999}', "non-finite number 1e999")])
+def test_a_bad_privileged_message_is_a_clear_error(text, problem):
+    with pytest.raises(ValueError, match=problem):
+        decode(text)
+
+
+@pytest.mark.parametrize(("param", "named"), [("step_timeout_s:=-1.0", "step_timeout_s"),
+                                               ("models_dir:=/nonexistent/models", "models_dir")])
+def test_a_bad_parameter_is_one_error_line_and_exit_2(param: str, named: str, ros_domain: int):
+    proc = subprocess.run([sys.executable, "-m", "vtdp_ros.nodes.skill_executor_node", "--ros-args", "-p", param],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and "pybullet build time" not in line]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and named in lines[0] and "Traceback" not in proc.stderr
