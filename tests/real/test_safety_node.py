@@ -107,6 +107,10 @@ def test_stale_sensors_stop_every_command(gate: tuple[Probe, Cell, subprocess.Po
     probe.spin_for(LIMITS.stale_sensor_ms / 1000.0 + 0.1)
     (linear, angular), = _send(probe, [0.05, 0, 0], [0, 0, 0.2])
     assert not linear.any() and not angular.any()
+    before = len(probe.messages[T.SAFE_GRIPPER_CMD.name])
+    _pub(probe, T.GRIPPER_CMD).publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.0]))
+    probe.spin_for(0.5)
+    assert len(probe.messages[T.SAFE_GRIPPER_CMD.name]) == before  # the gripper keeps its last target
     assert probe.spin_until(lambda: any("stale_sensor" in s.message and s.level == DiagnosticStatus.ERROR
                                         for d in probe.messages[T.DIAGNOSTICS.name] for s in d.status), 5)
 
@@ -152,12 +156,24 @@ def test_contact_over_the_limit_blocks_motion_into_it_and_closing(gate: tuple[Pr
     _pub(probe, T.GRIPPER_CMD).publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.01], effort=[80.0]))
     assert probe.spin_until(lambda: len(probe.messages[T.SAFE_GRIPPER_CMD.name]) > before, 10)
     held = probe.messages[T.SAFE_GRIPPER_CMD.name][-1]
-    assert held.position[0] == pytest.approx(cell.width_m)  # no further closing
+    assert held.position[0] == pytest.approx(cell.width_m)  # no target sent yet: no closing past the measured width
     assert held.effort[0] <= LIMITS.max_pad_normal_force_n + EPS
     cell.force_n["left"] = 0.0
     probe.spin_for(0.2)
     _pub(probe, T.GRIPPER_CMD).publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.01]))
     assert probe.spin_until(lambda: probe.messages[T.SAFE_GRIPPER_CMD.name][-1].position[0] == pytest.approx(0.01), 10)
+    # squeezing (target 0.01 below the measured 0.06) builds force past the limit: no further closing, the
+    # target stays at the last one sent (not opened up to the measured width, which would drop the object)
+    cell.force_n["right"] = LIMITS.max_pad_normal_force_n + 5.0
+    probe.spin_for(0.2)
+    before = len(probe.messages[T.SAFE_GRIPPER_CMD.name])
+    _pub(probe, T.GRIPPER_CMD).publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.0]))
+    assert probe.spin_until(lambda: len(probe.messages[T.SAFE_GRIPPER_CMD.name]) > before, 10)
+    assert probe.messages[T.SAFE_GRIPPER_CMD.name][-1].position[0] == pytest.approx(0.01)
+    _pub(probe, T.GRIPPER_CMD).publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [0.08]))  # opening: allowed
+    assert probe.spin_until(lambda: probe.messages[T.SAFE_GRIPPER_CMD.name][-1].position[0] == pytest.approx(0.08), 10)
+    cell.force_n["right"] = 0.0
+    probe.spin_for(0.2)
 
 
 def test_workspace_bound_removes_motion_out_of_the_box(gate: tuple[Probe, Cell, subprocess.Popen]) -> None:

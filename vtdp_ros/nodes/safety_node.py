@@ -10,7 +10,7 @@ the hardware drivers (ur_rtde_node, gripper_node) listen on; on the sim graph si
 - contact-force limit from the pad wrench topics: above ``max_pad_normal_force_n`` a pad's motion into its
   contact and further gripper closing are removed; a closing gripper is held at its measured width;
 - stale-sensor stop: TCP pose, gripper width, pad wrenches and pad poses older than ``stale_sensor_ms`` (or
-  never seen) -> every twist becomes zero and the gripper holds;
+  never seen) -> every twist becomes zero and no gripper target is forwarded (it keeps the last one);
 - stale-command stop: no twist for ``stale_command_ms`` after a moving one -> one zero twist is sent;
 - a malformed command (NaN, wrong frame, wrong joint name) is replaced by a zero twist / dropped.
 
@@ -44,7 +44,6 @@ from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, p
 # best-effort reader matches both reliable and best-effort writers
 SENSOR_QOS = T.QosSpec("best_effort", "volatile", 1)
 _DT_S = 0.05  # filter_action bounds per-step deltas; any dt gives the same bound on a velocity
-GRIPPER_HOLD_TOLERANCE_M = 0.001
 
 
 def _sensor_names() -> list[str]:
@@ -77,6 +76,7 @@ class CommandGate:
         self.width_m: float | None = None
         self.pad_force_n: dict[str, float] = {}
         self.pad_quat: dict[str, np.ndarray] = {}
+        self.last_target_m: float | None = None  # the last gripper width sent on
 
     # ---- sensors ------------------------------------------------------------------------------------
     def seen(self, name: str, now_s: float) -> None:
@@ -111,11 +111,14 @@ class CommandGate:
 
     def gripper(self, target_m: float, force_n: float | None, now_s: float) -> tuple[float | None, float | None,
                                                                                     list[str]]:
-        """(width to send or None = send nothing, force, flags) for a width target."""
+        """(width to send or None = send nothing, force, flags) for a width target.
+
+        Nothing is sent while sensors are stale (the gripper keeps its last target). Over the contact limit the
+        target may not close past the last one sent (the measured width when none was): no further closing, as
+        in the core's filter_action; opening stays allowed."""
         flags: list[str] = []
         if self.stale_sensors(now_s):
-            flags.append("stale_sensor")
-            return self.width_m, force_n, flags  # hold where it is (nothing when the width was never seen)
+            return None, force_n, ["stale_sensor"]
         clipped = float(np.clip(target_m, 0.0, self.width_max_m))
         if clipped != target_m:
             flags.append("gripper_range")
@@ -123,8 +126,9 @@ class CommandGate:
             force_n = self.limits.max_pad_normal_force_n
             flags.append("gripper_force")
         over = self.over_limit()
-        if over and self.width_m is not None and clipped < self.width_m:
-            clipped = self.width_m  # no further closing into a contact over the limit
+        floor = self.last_target_m if self.last_target_m is not None else self.width_m
+        if over and floor is not None and clipped < floor:
+            clipped = floor
             flags += [f"contact_limit_{side}" for side in over]
         return clipped, force_n, flags
 
@@ -147,11 +151,10 @@ class SafetyNode(Node):
         self.gate = CommandGate(load_safety(p["safety_config"]), load_workspace(p["safety_config"]),
                                 tcp_offset_m, width_max_m)
         self.counts = {"twists_in": 0, "twists_out": 0, "twists_modified": 0, "twists_zeroed": 0,
-                       "rejected": 0, "gripper_in": 0, "gripper_out": 0, "gripper_held": 0, "stale_stops": 0}
+                       "rejected": 0, "gripper_in": 0, "gripper_out": 0, "gripper_limited": 0, "stale_stops": 0}
         self.flags: set[str] = set()
         self._last_in_s: float | None = None
         self._moving = False
-        self._last_gripper_out: float | None = None
         self._twist_pub = publisher(self, T.SAFE_TWIST_CMD)
         self._gripper_pub = publisher(self, T.SAFE_GRIPPER_CMD)
         self._diag_pub = diagnostics_publisher(self)
@@ -192,13 +195,6 @@ class SafetyNode(Node):
             self.gate.pad_force_n[side] = contact[0]
 
         self._sensor(T.pad_topics(side).contact.name, lambda: geometry.wrench_msg_to_contact(msg), store)
-        # a gripper still closing onto a contact over the limit is held at its measured width
-        width = self.gate.width_m
-        if (side in self.gate.over_limit() and width is not None and self._last_gripper_out is not None
-                and self._last_gripper_out < width - GRIPPER_HOLD_TOLERANCE_M):
-            self._send_gripper(width, None, 0)
-            self.counts["gripper_held"] += 1
-            self._set_flags({f"contact_limit_{side}"})
 
     def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
         def store(pose) -> None:  # noqa: ANN001
@@ -261,6 +257,8 @@ class SafetyNode(Node):
         force = float(data.effort[0]) if data.effort.size else None
         width, force, flags = self.gate.gripper(float(data.position[0]), force, time.monotonic())
         self._set_flags(set(flags))
+        if flags:
+            self.counts["gripper_limited"] += 1
         if width is None:
             return
         self._send_gripper(width, force, data.stamp_ns)
@@ -270,7 +268,7 @@ class SafetyNode(Node):
         self._gripper_pub.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [width_m], effort=effort,
                                                               stamp_ns=stamp_ns))
         self.counts["gripper_out"] += 1
-        self._last_gripper_out = width_m
+        self.gate.last_target_m = width_m
 
     # ---- status ---------------------------------------------------------------------------------
     def _set_flags(self, flags: set[str]) -> None:
