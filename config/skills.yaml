@@ -91,6 +91,22 @@ skills:
     gripper_before: [empty]
     gripper_after: clamping
     required: [opening_m]
+  - name: Open lid
+    id: open_lid
+    learned: true            # SAC policy in models/skills/open_lid/ (Skills v2 item 6; training pending)
+    description: >-
+      With the knob of a hinged lid held between the pads, swing the lid open along its arc about the
+      hinge to a goal angle, turning the wrist with the lid; considers the normal force of the pinch and
+      the shear and torque that the lid's weight and hinge friction put on the pads, so the knob neither
+      slips out nor is squeezed harder than needed.
+    contact_forces: [normal, shear, torque]
+    parameters:
+      target_object: {type: string, description: "the lid's knob (e.g. lid_handle)"}
+      lid_angle_rad: {type: number, default: 1.35, minimum: 0.0, maximum: 2.0, description: "lid angle to open to (closed = 0)"}
+    preconditions: ["the knob of a hinged lid is held by both pads", "room for the lid to swing up"]
+    postconditions: ["the lid opened to lid_angle_rad", "knob still held"]
+    gripper_before: [holding]
+    gripper_after: holding
   - name: Open
     id: open
     learned: false           # a primitive: open the gripper and retreat upwards

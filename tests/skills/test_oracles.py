@@ -49,10 +49,10 @@ def test_a_skill_without_a_solver_cannot_be_seeded():
 
     from vtdp_ros.skills.train import seed_replay_buffer
 
-    env = make_skill_env("rotate")
+    env = make_skill_env("lateral_move")   # rotate, move and open_lid have solvers since Skills v2 item 6
     try:
         model = SAC("MlpPolicy", env, buffer_size=100, device="cpu")
         with pytest.raises(ValueError, match="no scripted solver"):
-            seed_replay_buffer(model, env, "rotate", episodes=1)
+            seed_replay_buffer(model, env, "lateral_move", episodes=1)
     finally:
         env.close()

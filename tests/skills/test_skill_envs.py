@@ -76,7 +76,7 @@ def test_unknown_skill_is_a_clear_error():
 
 def test_knowledge_base_has_every_skill_with_force_descriptions():
     library = load_skill_library()
-    assert set(library) == set(SKILLS) | {"open"}
+    assert set(library) == set(SKILLS) | {"open", "open_lid"}   # open_lid: Skills v2 item 6 (lid_open.py)
     assert "normal contact forces" in library["grasp"].description
     for entry in library.values():
         assert entry.preconditions and entry.postconditions and isinstance(entry.parameters, dict)
