@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -197,3 +198,36 @@ def test_installed_node_runs_with_its_config(workspace: Path, tmp_path: Path, ro
     finally:
         probe.close()
         log.close()
+
+
+def test_installed_real_graph_runs_from_the_install(workspace: Path, tmp_path: Path, ros_domain: int) -> None:
+    """`ros2 run vtdp_ros real_graph --drivers vendor`: the installed launcher reads the installed real.yaml and
+    starts the installed nodes (no driver processes in vendor mode), which find their configs and keep running."""
+    import signal
+
+    env = _sourced_env(workspace)
+    env["ROS_DOMAIN_ID"], env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = str(ros_domain), "LOCALHOST"
+    launcher = subprocess.Popen([str(_ros2_run_path(env, "real_graph")), "--drivers", "vendor",
+                                 "--startup-timeout-s", "3"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and launcher.stdout is not None:
+            line = launcher.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip())
+            if line.startswith("[graph] MISSING /joint_states"):
+                break
+        assert any(line.startswith("[graph] MISSING /joint_states") for line in lines), lines[-30:]
+        assert "[graph] DRIVERS vendor" in lines
+        assert {"twin_merger", "recorder", "safety"} <= {m.group(1) for line in lines
+                                                         if (m := re.match(r"\[graph\] STARTED (\S+) ", line))}
+        assert not any("DIED" in line or "not found" in line for line in lines), lines[-30:]
+        os.killpg(launcher.pid, signal.SIGINT)
+        assert launcher.wait(timeout=60) == 0
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            launcher.wait()
