@@ -3,7 +3,7 @@ executables (as `ros2 run vtdp_ros <node>` finds them: ament index prefix + lib/
 their config/models in share/vtdp_ros, not in the checkout. Plus the resolver's lookup order in-process.
 
 colcon lives in .venv/colcon (Makefile: pip install --target .venv/colcon -r requirements-dev.txt). The
-build test takes ~10-25 s here (colcon ~5 s, the installed sim_robot_node's startup the rest).
+file takes 16 s on a quiet machine (colcon build 1.6 s) and 4-5 min when the 2 cores are crowded (colcon 43 s).
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ from pathlib import Path
 import pytest
 
 from sim_bridge import resources
+
+# a colcon build and installed processes: 16 s on a quiet machine, 4 min 19 s at load average 19 (2 cores)
+pytestmark = pytest.mark.timeout(900)
 
 REPO = Path(__file__).resolve().parents[2]
 COLCON = Path(os.environ.get("VTDP_COLCON_PATH", REPO / ".venv" / "colcon"))
