@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,12 +41,24 @@ def probe(ros_domain: int) -> Iterator[Probe]:
     probe.close()
 
 
+@pytest.fixture(scope="module")
+def config(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped config with state at 25 Hz: node and probe share this process's GIL, and 375 state messages a
+    second through it starve the 125 Hz loop on a loaded machine (on the robot PC the node runs alone)."""
+    path = tmp_path_factory.mktemp("ur") / "real_cell.yaml"
+    text = (REPO / "config/real_cell.yaml").read_text()
+    assert "state_publish_hz: 125 " in text
+    path.write_text(text.replace("state_publish_hz: 125 ", "state_publish_hz: 25 "))
+    return path
+
+
 @pytest.fixture
-def robot(probe: Probe) -> Iterator[tuple[FakeUr, UrRtdeNode, object]]:
+def robot(probe: Probe, config: Path) -> Iterator[tuple[FakeUr, UrRtdeNode, object]]:
     ur = FakeUr()
     context = rclpy.Context()  # the node's own context: the probe is a separate DDS participant
     rclpy.init(context=context)
-    node = UrRtdeNode(connect=lambda ip: RtdeLink(FakeControl(ur), FakeReceive(ur)), context=context)
+    node = UrRtdeNode(connect=lambda ip: RtdeLink(FakeControl(ur), FakeReceive(ur)), context=context,
+                      config=str(config))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
@@ -102,7 +115,8 @@ def test_streams_speedl_at_the_control_rate_and_publishes_state(probe: Probe, ro
     calls = [t for t, _ in ur.speedl]
     window = [t for t in calls if t > calls[-1] - 1.0]
     print(f"speedL rate over the last second: {len(window)} Hz (configured {CFG.control_hz:g})")
-    assert len(window) > 0.5 * CFG.control_hz  # loose: the CI machine is shared; the loop is wall-clock paced
+    # loose: a shared 2-core machine starves the thread at times; a loop paced at 20 Hz (say) fails this
+    assert len(window) > 0.4 * CFG.control_hz
     assert all(np.allclose(xd, [0, 0, -0.05, 0, 0, 0]) for _, xd in ur.speedl)
     assert ur.tcp_pose[2] < start[2] - 0.02  # the fake arm went down
     assert ur.kicks > 0
@@ -144,10 +158,11 @@ def test_protective_stop_is_reported_and_not_resumed_by_an_old_command(probe: Pr
     assert probe.spin_until(lambda: any(s["safety_mode_name"] == "PROTECTIVE_STOP" for s in _statuses(probe)), 5)
     _stream(probe, twist, [0.02, 0, 0], seconds=0.3)  # commands during the stop: none is executed
     assert not [t for t, _ in ur.speedl if t > tripped + 0.05]
-    ur.safety_mode = 1  # the operator cleared it on the pendant
-    probe.spin_for(0.1)
+    _stream(probe, twist, [0.02, 0, 0], seconds=0.1)  # still commanding while the operator clears the stop
     cleared = time.monotonic()
-    assert not [t for t, _ in ur.speedl if t > cleared]  # the last command came before: not resumed
+    ur.safety_mode = 1  # the operator cleared it on the pendant
+    probe.spin_for(0.2)
+    assert not [t for t, _ in ur.speedl if t > cleared]  # the commands came before the clearance: not resumed
     _stream(probe, twist, [0.02, 0, 0], seconds=0.3)  # a new command moves again, the script re-uploaded
     assert [t for t, _ in ur.speedl if t > cleared] and ur.reuploads == 1
     trip(ur, 7)  # ROBOT_EMERGENCY_STOP

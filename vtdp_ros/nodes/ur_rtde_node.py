@@ -166,11 +166,11 @@ def tcp_force_to_tool0_wrench(tcp_force: np.ndarray, tcp_rotvec: np.ndarray,
 
 
 class UrRtdeNode(Node):
-    def __init__(self, connect: Connect | None = None, context=None) -> None:  # noqa: ANN001 - rclpy Context
+    def __init__(self, connect: Connect | None = None, context=None, config: str = DEFAULT_PATH) -> None:  # noqa: ANN001
         """``connect``: robot IP -> RtdeLink (default: the real ur-rtde classes); ``context``: an rclpy context
-        (default: the global one)."""
+        (default: the global one); ``config``: the default of the ``config`` parameter."""
         super().__init__("ur_rtde", context=context)
-        p = declare(self, {"config": DEFAULT_PATH, "safety_config": "config/safety.yaml"})
+        p = declare(self, {"config": config, "safety_config": "config/safety.yaml"})
         self.cfg: UrRtdeConfig = load_ur_rtde(p["config"])
         self.limits = load_safety(p["safety_config"])
         self.link = (connect or connect_rtde)(self.cfg.robot_ip)
@@ -278,6 +278,8 @@ class UrRtdeNode(Node):
         old = SAFETY_MODES.get(self.safety_mode, str(self.safety_mode))
         self.safety_mode = mode
         if mode in MOVING_MODES:
+            if self._blocked_since_s is not None:
+                self._blocked_since_s = now_s  # commands sent during the stop do not resume: only newer ones
             self.reason = f"safety mode {name} (was {old}): send a new command to move"
             self.get_logger().warning(self.reason)
         else:
