@@ -28,9 +28,10 @@ IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
 
 def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
                    threads: int = 1, graph: str = GRAPH, step_timeout_s: float = 60.0,
-                   trace: bool = False) -> dict[str, Any]:
+                   trace: bool = False, episode_end: Any = None) -> dict[str, Any]:
     """The eval JSON of ``vtdp policy eval --via graph`` (plus ``via``, ``steps_per_s``; ``trace``: per-step
-    actions and TCP positions under ``episodes_trace``)."""
+    actions and TCP positions under ``episodes_trace``; ``episode_end(world, result)``: called after each
+    episode with the world still in its end state, e.g. to render it)."""
     from vtdp_ros.graph.config import load_graph, ros_params_yaml
     from vtdp_ros.graph.ros_env import configure_ros_env
     from vtdp_ros.graph.supervisor import Supervisor
@@ -64,7 +65,8 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
             for process in config.processes:
                 if process.name not in IN_PROCESS:
                     supervisor.start(process, params_file)
-            return _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace)
+            return _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
+                        episode_end)
         finally:
             supervisor.shutdown(config.shutdown_grace_s)
             if lease is not None:
@@ -73,7 +75,7 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
 
 
 def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None, params_file: Path,
-         supervisor: Any, step_timeout_s: float, trace: bool) -> dict[str, Any]:
+         supervisor: Any, step_timeout_s: float, trace: bool, episode_end: Any = None) -> dict[str, Any]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -98,6 +100,8 @@ def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None
                 _spin_episode(robot, supervisor, executor, step_timeout_s)
                 results.append(robot.result(seed + i))
                 steps += results[-1]["steps"]
+                if episode_end is not None:
+                    episode_end(world, results[-1])
             wall_s = time.perf_counter() - started
             hz = _policy_inference_hz(diag, executor)
     finally:
