@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 import threading
 import time
@@ -132,15 +133,21 @@ def connect_rtde(robot_ip: str) -> RtdeLink:
         import rtde_receive
     except ImportError as error:
         raise RobotConnectionError(f"ur-rtde is not installed ({error}); pip install -r requirements.txt") from None
+    receive = None
     with _native_output_captured() as native:
         try:
             receive = rtde_receive.RTDEReceiveInterface(robot_ip)
             control = rtde_control.RTDEControlInterface(robot_ip)
         except RuntimeError as error:
             failure = str(error)
+            if receive is not None:
+                receive.disconnect()  # the control interface failed after the receive one connected
         else:
             failure = ""
-    if failure:
+    if not failure:
+        for line in native:  # ur-rtde's own messages on a successful connect are not lost
+            print(f"ur-rtde: {line}", file=sys.stderr, flush=True)
+    else:
         detail = "; ".join(dict.fromkeys([*native, failure]))
         raise RobotConnectionError(f"cannot connect to the UR at {robot_ip} over RTDE (ports 30004/30002): {detail}; "
                                    "check the cable, the IP (config/real_cell.yaml ur_rtde.robot_ip) and that the "
