@@ -47,6 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--policy-rgb-px", type=arguments.nonnegative_int, default=None,
                         help="record the D415 colour frame at N x N on /vtdp/policy/rgb every step, for the RGB "
                              "policy variants (default: config recording.policy_rgb_size_px; 0 = off)")
+    parser.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
+                        help="inprocess (default, fast): the skills run in this process; graph: through the lockstep "
+                             "sim graph (config/graphs/sim_datagen.yaml: vlm_planner_node plans, skill_executor_node "
+                             "executes, recorder_node records)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=_datagen)
 
@@ -75,6 +79,8 @@ def _datagen(args: argparse.Namespace) -> int:
         raise arguments.usage_error(f"--seed {args.seed} + --episodes {args.episodes} runs past the largest seed "
                          f"{arguments.MAX_SEED}")
     instruction = task_instruction(args.task, args.instruction)
+    if getattr(args, "via", "inprocess") == "graph":
+        return _datagen_via_graph(args, config, out, instruction)
     library = load_skill_library()
     with planner_backend(args, load_vask_config(), library) as backend:
         vask, client = backend.config, backend.client
@@ -108,6 +114,33 @@ def _datagen(args: argparse.Namespace) -> int:
             print(endpoint_error_message("datagen", vask, error.__cause__), file=sys.stderr)
             return 2
     figures["planner"] = backend.info()
+    print(json.dumps(figures) if args.json else _text(figures))
+    return _infrastructure_exit(figures, out)
+
+
+def _datagen_via_graph(args: argparse.Namespace, config: Any, out: Path, instruction: str) -> int:
+    """``--via graph``: the episodes through the lockstep sim graph (vtdp_ros.datagen.graph), one at a time."""
+    from tqdm import tqdm
+
+    from vtdp_ros.commands.vask import planner_name
+    from vtdp_ros.datagen.graph import generate_via_graph
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+
+    if getattr(args, "workers", 1) != 1:
+        raise arguments.usage_error("--via graph runs one graph: --workers must be 1")
+    if getattr(args, "resume", False):
+        raise arguments.usage_error("--via graph does not resume a run (record into a new --out)")
+    name = planner_name(args, load_vask_config())
+    planner = {"planner": name, "base_url": args.base_url or "", "model": args.model or "",
+               "api_key_env": args.api_key_env, "timeout_s": args.timeout_s}
+    try:
+        figures = generate_via_graph(args.task, args.episodes, args.seed, out, config, instruction, planner,
+                                     args.models_dir, progress=lambda items: tqdm(
+                                         items, desc=f"datagen {args.task} (graph)", unit="ep", file=sys.stderr))
+    except FileExistsError as error:
+        print(f"vtdp datagen: error: {error}", file=sys.stderr)
+        return 2
+    figures["planner"] = {"planner": name, "in": "vlm_planner_node"}
     print(json.dumps(figures) if args.json else _text(figures))
     return _infrastructure_exit(figures, out)
 
