@@ -31,6 +31,7 @@ NODES = [
     "recorder_node",
     "vlm_planner_node",
     "policy_node",
+    "skill_executor_node",
     "viewer_node",
     # the real cell's drivers and command path (config/real_cell.yaml)
     "safety_node",
