@@ -1,0 +1,104 @@
+"""Skills v2 item 6: Rotate over both signs up to a pour and with the cup (+ ball); Move carrying the cup with
+its ball (success needs the ball in the cup). Opt-in keys; the scripted solvers solve them gently."""
+
+import numpy as np
+import pytest
+
+from sim_bridge.skill_envs import families
+from sim_bridge.skill_envs.base import load_skill_config
+from sim_bridge.skill_envs.holding import MoveEnv, RotateEnv, uniform_union
+from sim_bridge.skill_envs.oracles import ORACLES
+
+BOTH_SIGNS = [[-1.8, -0.6], [0.6, 1.8]]
+
+
+def rotate_env(*names: str) -> RotateEnv:
+    config = load_skill_config("rotate")
+    config.extra.update({f"family_weight_{name}": 1.0 for name in names})
+    config.extra["lift_before_start_m"] = 0.12   # a pour angle needs the wrist clear of the table
+    config.randomization["goal_angle_ranges_rad"] = BOTH_SIGNS
+    return RotateEnv(config=config)
+
+
+def move_env(*names: str) -> MoveEnv:
+    config = load_skill_config("move")
+    config.extra.update({f"family_weight_{name}": 1.0 for name in names})
+    return MoveEnv(config=config)
+
+
+def run(env, seed: int, options: dict) -> dict:
+    env.reset(seed=seed, options=options)
+    oracle = ORACLES[env.skill_name](env)
+    oracle.reset()
+    info: dict = {}
+    for _ in range(env.config.max_steps):
+        _, _, terminated, truncated, info = env.step(oracle.act())
+        if terminated or truncated:
+            break
+    return info
+
+
+def test_both_sign_goal_angles_cover_the_union_only():
+    rng = np.random.default_rng(0)
+    angles = np.array([uniform_union(rng, BOTH_SIGNS) for _ in range(400)])
+    assert np.all((np.abs(angles) >= 0.6) & (np.abs(angles) <= 1.8))
+    assert 0.4 < np.mean(angles < 0) < 0.6
+
+
+def test_default_rotate_and_move_are_block_only_with_positive_angles():
+    rotate, move = RotateEnv(), MoveEnv()
+    try:
+        assert rotate.family_weights() is None and move.family_weights() is None
+        for seed in range(5):
+            rotate.reset(seed=seed)
+            low, high = rotate.config.randomization["goal_angle_rad"]
+            assert low <= rotate.goal["angle_rad"] <= high and rotate.object_family == "block"
+        families_env = rotate_env("block", "cup")
+        assert families_env.observation_space.shape[0] == rotate.observation_space.shape[0] + len(families.FAMILIES)
+        families_env.close()
+    finally:
+        rotate.close()
+        move.close()
+
+
+@pytest.mark.parametrize("family,angle_rad", [("block", -1.7), ("block", 1.75), ("cup", -1.7), ("cup", 1.7),
+                                              ("cup", -0.7)])
+def test_the_rotate_oracle_turns_block_and_cup_both_ways_gently(family, angle_rad):
+    env = rotate_env("block", "cup")
+    try:
+        info = run(env, 3, {"object_family": family, "angle_rad": angle_rad})
+        assert env.object_family == family and env.goal["angle_rad"] == angle_rad
+        assert info["is_success"], f"{family} {angle_rad}: angle {env.object_angle_rad():.2f} after {env.steps} steps"
+        assert abs(env.object_angle_rad() - angle_rad) < env.config.extra["success_tolerance_rad"]
+        assert not env.protective_stopped and env.episode_force_stats.max_hand_force_n < 30.0
+    finally:
+        env.close()
+
+
+def test_the_move_oracle_carries_the_cup_with_its_ball_gently():
+    env = move_env("cup")
+    try:
+        for seed in range(3):
+            info = run(env, seed, {})
+            assert env.object_family == "cup" and isinstance(env.block, families.CupTarget)
+            assert info["is_success"], f"seed {seed}: no success after {env.steps} steps"
+            assert env.block.ball_in_cup(env.world)
+            assert not env.protective_stopped and env.episode_force_stats.max_hand_force_n < 30.0
+    finally:
+        env.close()
+
+
+def test_a_spilled_ball_ends_move_as_a_failure():
+    import pybullet as p
+
+    env = move_env("cup")
+    try:
+        env.reset(seed=0)
+        assert env.block.ball_in_cup(env.world)
+        ball = env.block.cup.ball_id
+        position = env.block.position(env.world) + np.array([0.2, 0.0, 0.0])
+        p.resetBasePositionAndOrientation(ball, position.tolist(), [0, 0, 0, 1], physicsClientId=env.world.client)
+        _, _, terminated, _, info = env.step(np.zeros(len(env.axis_index)))
+        assert terminated and info["failed"] and not info["is_success"]
+    finally:
+        env.close()
