@@ -37,7 +37,7 @@ from vtdp_ros.nodes.common import (
     steady_timer,
     subscription,
 )
-from vtdp_ros.nodes.real_cell_config import DEFAULT_PATH, GripperConfig, load_gripper
+from vtdp_ros.nodes.real_cell_config import DEFAULT_PATH, GripperConfig, load_gripper, positive_parameter
 
 ACTIVATED = 3  # GET STA
 OBJECT_STATES = {0: "moving", 1: "object while opening", 2: "object while closing", 3: "at target"}
@@ -138,7 +138,8 @@ class GripperNode(Node):
         self._diag_pub = diagnostics_publisher(self)
         subscription(self, T.SAFE_GRIPPER_CMD, self._on_command)
         steady_timer(self, 1.0 / self.cfg.poll_hz, self._poll)
-        steady_timer(self, float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        diagnostics_period_s = positive_parameter("diagnostics_period_s", p["diagnostics_period_s"])
+        steady_timer(self, diagnostics_period_s, self._publish_diagnostics)
         self.get_logger().info(f"gripper up: Robotiq at {self.link.where}, commands from {T.SAFE_GRIPPER_CMD.name}")
 
     def _activate(self) -> None:

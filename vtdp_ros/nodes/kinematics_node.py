@@ -30,6 +30,7 @@ from vtdp_ros.nodes.common import (
     steady_timer,
     subscription,
 )
+from vtdp_ros.nodes.real_cell_config import positive_parameter
 
 SENSOR_QOS = T.QosSpec("best_effort", "volatile", 5)  # accepts reliable and best-effort joint-state publishers
 
@@ -66,7 +67,8 @@ class KinematicsNode(Node):
         self._diag_pub = diagnostics_publisher(self)
         subscription(self, T.JOINT_STATES, self._on_joints, qos=SENSOR_QOS)
         subscription(self, T.GRIPPER_STATE, self._on_width, qos=SENSOR_QOS)
-        steady_timer(self, float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        diagnostics_period_s = positive_parameter("diagnostics_period_s", p["diagnostics_period_s"])
+        steady_timer(self, diagnostics_period_s, self._publish_diagnostics)
 
     def _on_width(self, msg) -> None:  # noqa: ANN001
         try:

@@ -34,6 +34,11 @@ def _host(value: Any, where: str) -> str:
     return text
 
 
+def positive_parameter(name: str, value: Any) -> float:
+    """A ROS parameter that must be a finite number > 0 (periods, rates): ValueError naming it otherwise."""
+    return v.number(value, f"parameter {name}", gt=0)
+
+
 @dataclass(frozen=True)
 class UrRtdeConfig:
     robot_ip: str

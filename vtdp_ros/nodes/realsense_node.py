@@ -30,7 +30,7 @@ from rclpy.node import Node
 from msgs_py import images, pointcloud2
 from msgs_py import topics as T
 from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, now_ns, publisher, steady_timer
-from vtdp_ros.nodes.real_cell_config import DEFAULT_PATH, RealsenseConfig, load_realsense
+from vtdp_ros.nodes.real_cell_config import DEFAULT_PATH, RealsenseConfig, load_realsense, positive_parameter
 
 
 class NoDeviceError(OSError):
@@ -162,7 +162,8 @@ class RealsenseNode(Node):
         self.reason = "streaming"
         self._last_frame_s = time.monotonic()
         self._stop = threading.Event()
-        steady_timer(self, float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        diagnostics_period_s = positive_parameter("diagnostics_period_s", p["diagnostics_period_s"])
+        steady_timer(self, diagnostics_period_s, self._publish_diagnostics)
         self._thread = threading.Thread(target=self._loop, name="realsense-frames", daemon=True)
         self._thread.start()
         self.get_logger().info(f"realsense up: depth {self.cfg.depth}, color {self.cfg.color}")

@@ -39,6 +39,7 @@ from vtdp_ros.graph.safety import (
     twist_to_action,
 )
 from vtdp_ros.nodes.common import declare, diagnostics, diagnostics_publisher, publisher, steady_timer, subscription
+from vtdp_ros.nodes.real_cell_config import positive_parameter
 
 # sensors may come from best-effort drivers (realsense-ros / GelSight nodes with SENSOR_DATA QoS): a
 # best-effort reader matches both reliable and best-effort writers
@@ -145,9 +146,7 @@ class SafetyNode(Node):
         super().__init__("safety")
         tcp_offset_m, width_max_m = _robot_defaults()
         p = declare(self, {"safety_config": "config/safety.yaml", "diagnostics_period_s": 0.5})
-        period_s = float(p["diagnostics_period_s"])
-        if not np.isfinite(period_s) or period_s <= 0:
-            raise ValueError(f"parameter diagnostics_period_s: expected a finite number > 0, got {period_s!r}")
+        period_s = positive_parameter("diagnostics_period_s", p["diagnostics_period_s"])
         self.gate = CommandGate(load_safety(p["safety_config"]), load_workspace(p["safety_config"]),
                                 tcp_offset_m, width_max_m)
         self.counts = {"twists_in": 0, "twists_out": 0, "twists_modified": 0, "twists_zeroed": 0,
