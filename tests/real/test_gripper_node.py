@@ -123,3 +123,20 @@ def test_a_gripper_that_never_answers_is_one_error_line_and_exit_2(tmp_path: Pat
     lines = [line for line in (proc.stdout + proc.stderr).splitlines()
              if line.strip() and not line.startswith("pybullet build")]
     assert len(lines) == 1 and "no answer to 'GET STA'" in lines[0], lines
+
+
+@pytest.mark.parametrize(("old", "new", "named"), [
+    ("port: 63352", "port: 70000", "gripper.port"),
+    ("position_closed: 255", "position_closed: 0", "gripper.position_closed"),
+    ("force_max_n: 235.0", "force_max_n: 10.0", "gripper.force_max_n"),
+    ("  host: 192.168.1.10", "  host: 'my robot'", "gripper.host"),
+])
+def test_bad_gripper_settings_name_the_key(tmp_path: Path, old: str, new: str, named: str) -> None:
+    from sim_bridge.validation import ConfigError
+
+    text = (REPO / "config/real_cell.yaml").read_text()
+    assert old in text
+    bad = tmp_path / "real_cell.yaml"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
+        load_gripper(bad)

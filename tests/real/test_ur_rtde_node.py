@@ -190,3 +190,23 @@ def test_unreachable_robot_is_one_error_line_and_exit_2(tmp_path, ros_domain: in
     lines = [line for line in (proc.stdout + proc.stderr).splitlines()
              if line.strip() and not line.startswith("pybullet build")]
     assert len(lines) == 1 and "cannot connect to the UR at 127.0.0.1" in lines[0], lines
+
+
+@pytest.mark.parametrize(("old", "new", "named"), [
+    ("robot_ip: 192.168.1.10", "robot_ip: ''", "ur_rtde.robot_ip"),
+    ("tcp_offset: [0.0, 0.0, 0.150, 0.0, 0.0, 0.0]", "tcp_offset: [0.0, 0.0, .nan, 0.0, 0.0, 0.0]", "tcp_offset"),
+    ("tcp_offset: [0.0, 0.0, 0.150, 0.0, 0.0, 0.0]", "tcp_offset: [0.01, 0.0, 0.150, 0.0, 0.0, 0.0]",
+     "ur_rtde.tcp_offset: only a z offset"),
+    ("control_hz: 125 ", "control_hz: 0 ", "ur_rtde.control_hz"),
+    ("watchdog_min_hz: 10 ", "watchdog_min_hz: fast ", "ur_rtde.watchdog_min_hz"),
+])
+def test_bad_ur_settings_name_the_key(tmp_path: Path, old: str, new: str, named: str) -> None:
+    from sim_bridge.validation import ConfigError
+
+    text = (REPO / "config/real_cell.yaml").read_text()
+    assert old in text
+    bad = tmp_path / "real_cell.yaml"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.")) as error:
+        load_ur_rtde(bad)
+    assert str(error.value).startswith("real_cell.yaml")
