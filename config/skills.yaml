@@ -101,7 +101,7 @@ skills:
       slips out nor is squeezed harder than needed.
     contact_forces: [normal, shear, torque]
     parameters:
-      target_object: {type: string, description: "the lid's knob (e.g. lid_handle)"}
+      target_object: {type: string, description: "the knob of the lid to open (the one being held)"}
       lid_angle_rad: {type: number, default: 1.35, minimum: 0.0, maximum: 2.0, description: "lid angle to open to (closed = 0)"}
     preconditions: ["the knob of a hinged lid is held by both pads", "room for the lid to swing up"]
     postconditions: ["the lid opened to lid_angle_rad", "knob still held"]
