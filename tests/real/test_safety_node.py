@@ -217,3 +217,31 @@ def test_both_graphs_put_safety_node_before_the_driver() -> None:
     remaps = {a for a in sim_cell.args if ":=" in a}
     assert remaps == {f"{T.TWIST_CMD.name}:={T.SAFE_TWIST_CMD.name}",
                       f"{T.GRIPPER_CMD.name}:={T.SAFE_GRIPPER_CMD.name}"}
+
+
+def test_gate_workspace_bound_with_the_tool_pointing_down() -> None:
+    """The box is in base: with the tool pointing down, tool0 +z is base -z (ROS-free CommandGate)."""
+    from vtdp_ros.nodes.safety_node import CommandGate
+
+    gate = CommandGate(LIMITS, BOX, tcp_offset_m=0.15, width_max_m=0.085)
+    down = Rotation.from_rotvec([np.pi, 0, 0]).as_quat()
+    gate.tcp = (np.array([0.45, 0.0, BOX.tcp_min_m[2] + 0.001]), down)
+    gate.width_m = 0.05
+    for side in T.PAD_SIDES:
+        gate.pad_force_n[side] = 0.0
+        gate.pad_quat[side] = down
+    for name in gate.sensors:
+        gate.seen(name, 100.0)
+    verdict = gate.twist(np.array([0.0, 0.0, 0.05]), np.zeros(3), 100.0)  # tool0 +z: down, out of the box
+    np.testing.assert_allclose(verdict.linear_mps, 0.0, atol=1e-12)
+    assert verdict.flags == ["workspace_z"]
+    verdict = gate.twist(np.array([0.0, 0.0, -0.05]), np.zeros(3), 100.0)  # up: allowed
+    np.testing.assert_allclose(verdict.linear_mps, [0, 0, -0.05])
+    assert not verdict.flags
+    # a rotation that swings the TCP (150 mm below tool0) downward is stopped at the TCP, the rotation kept
+    angular = np.array([0.0, 0.5, 0.0])
+    v_tcp_before = Rotation.from_quat(down).as_matrix() @ np.cross(angular, [0, 0, 0.15])
+    assert v_tcp_before[2] == pytest.approx(0.0)  # about tool0 y with the tool down the TCP moves along base x
+    verdict = gate.twist(np.zeros(3), angular, 100.0)
+    np.testing.assert_allclose(verdict.angular_radps, angular)
+    assert gate.stale_sensors(100.0 + LIMITS.stale_sensor_ms / 1000.0 + 0.01) == gate.sensors
