@@ -86,3 +86,49 @@ vlm:
   retry_backoff_s: 1.0                      # first wait, doubled per retry; a Retry-After header wins
   retry_budget_s: 60                        # at most this much waiting over one request's retries
   response_format: auto                     # json_schema, falling back to json_object / none on HTTP 400
+
+# `vtdp vask run --mode waypoints` (the paper's "VLM Planning" baseline, vtdp_ros/planner/waypoints.py): the
+# planner writes end-effector waypoints + binary gripper commands, run by a Cartesian P-controller through
+# SimWorld.step (its per-step bounds). Offline, the object positions come from the D415 cloud, never from the
+# simulator's state: points above the table top are clustered on a top-down grid, and clusters are matched to
+# the task's objects by these size / position priors (base frame; from config/tasks/<task>.yaml).
+waypoints:
+  max_waypoints: 40
+  perception:
+    table_z_m: 0.0
+    min_height_m: 0.012             # above the table top: ~10x the D415 depth noise at 0.5 m
+    max_height_m: 0.20              # the arm at its start pose is above this (its TCP is at 0.25 m)
+    cell_m: 0.01                    # top-down grid for the connected components
+    min_points: 40
+  objects:                          # per task: size_m [x, y, z] (x/y compared sorted: yaw free), centre_m [x, y]
+    OS:
+      block: {size_m: [0.05, 0.05, 0.05], centre_m: [0.45, -0.14]}
+      platform: {size_m: [0.12, 0.12, 0.04], centre_m: [0.46, 0.13]}
+    OP:
+      box: {size_m: [0.16, 0.18, 0.125], centre_m: [0.45, -0.18]}   # box + closed lid + knob
+      object: {size_m: [0.04, 0.04, 0.05], centre_m: [0.45, 0.15]}
+    CP:
+      cabinet: {size_m: [0.24, 0.28, 0.13], centre_m: [0.63, 0.13]}
+      object: {size_m: [0.04, 0.04, 0.05], centre_m: [0.41, -0.18]}
+    PB:
+      cup: {size_m: [0.06, 0.06, 0.08], centre_m: [0.45, -0.13]}
+      bowl: {size_m: [0.15, 0.15, 0.05], centre_m: [0.47, 0.12]}
+  parts:                            # scene objects seen as a part of another one's cluster
+    OP: {lid_handle: {of: box, rule: highest}, lid: {of: box, rule: whole}}
+    CP: {drawer_handle: {of: cabinet, rule: front}, drawer: {of: cabinet, rule: front}}
+    PB: {ball: {of: cup, rule: whole}}
+  controller:
+    gain: 0.5                       # fraction of the remaining error commanded per step (then bounded)
+    tolerance_m: 0.004
+    tolerance_rad: 0.03
+    max_steps_per_waypoint: 80      # a waypoint not reached by then is left (contact may block it)
+    max_step_m: 0.005               # TCP travel per control step (0.1 m/s; robot.yaml allows 0.01)
+    safe_height_m: 0.20             # travel height between objects
+    grasp_depth_m: 0.03             # TCP this far below an object's top when grasping (at most to its middle)
+    lift_m: 0.08
+    place_clearance_m: 0.01
+    gripper_stall_m: 0.0003         # a close ends when the measured width changes less than this per step
+    max_gripper_steps: 60
+    close_step_m: 0.002             # closing speed per control step (40 mm/s at 20 Hz)
+    close_squeeze_m: 0.012          # "close" ends with the target this far inside the stalled width: one fixed
+                                    # grip setting (~3-4 N per pad on a block), no force feedback

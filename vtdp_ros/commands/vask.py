@@ -49,6 +49,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="executor binding config (default: config/executor.yaml); for ablations")
     run.add_argument("--episodes-out", type=arguments.output_file, default=None,
                      help="write every episode's step records (JSON)")
+    run.add_argument("--mode", choices=("skills", "waypoints"), default="skills",
+                     help="skills: the planned atomic skills (VASK); waypoints: the paper's 'VLM Planning' baseline, "
+                          "end-effector waypoints + binary gripper commands run by a Cartesian controller "
+                          "(vtdp_ros/planner/waypoints.py)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_run)
 
@@ -213,6 +217,8 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if getattr(args, "mode", "skills") == "waypoints":
+        return _run_waypoints(args)
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
     executor_config = load_executor_config(args.executor_config)
@@ -259,6 +265,86 @@ def _run(args: argparse.Namespace) -> int:
             [{"seed": e["seed"], "planned": e["planned"], "failure": e["failure"], "plan": e.get("plan"),
               "plan_error": e.get("plan_error"), **({"execution": e["result"].to_dict()} if e["result"] else {})}
              for e in episodes], indent=1))
+    print(json.dumps(figures) if args.json else _run_text(figures))
+    return 0
+
+
+def _run_waypoints(args: argparse.Namespace) -> int:
+    """`vask run --mode waypoints`: per episode reset, estimate the objects from the D415 cloud, get waypoints
+    (an endpoint VLM writes them; an offline backend's skill plan is placed at the estimated positions), run them
+    with the Cartesian controller; the same figures as the skills mode."""
+    from tqdm import tqdm
+
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.service import task_instruction
+    from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
+    from vtdp_ros.planner.vlm_client import VLMConnectionError, VLMError
+    from vtdp_ros.planner.waypoints import (
+        CartesianController,
+        PerceptionError,
+        WaypointPlanError,
+        estimate_objects,
+        load_waypoint_config,
+        place_waypoints,
+        vlm_waypoints,
+    )
+    from vtdp_ros.skills.executor import load_executor_config, summarize
+    from vtdp_ros.skills.library import load_skill_library
+
+    instruction = task_instruction(args.task, args.instruction)
+    library = load_skill_library()
+    settle = load_executor_config(args.executor_config).settle_steps
+    waypoint_config = load_waypoint_config()
+    episodes: list[dict[str, Any]] = []
+    skill_plans: dict[str, Any] = {}  # an offline backend reads no image: one skill plan per instruction
+    with planner_backend(args, load_vask_config(), library) as backend:
+        config = backend.config
+        with SimWorld(seed=args.seed) as world:
+            for episode in tqdm(range(args.episodes), desc=f"vask run {args.task} waypoints", unit="ep",
+                                file=sys.stderr):
+                seed = args.seed + episode
+                world.reset(task=args.task, seed=seed)
+                rgb = world_rgb(world)
+                start_tcp = world.robot.tcp_matrix()[:3, 3]
+                try:
+                    estimates = estimate_objects(world.capture_camera(), args.task, waypoint_config)
+                    if backend.is_vlm:
+                        plan, _ = vlm_waypoints(backend.client, config, instruction, rgb, args.task, estimates,
+                                                start_tcp, waypoint_config, source=backend.model)
+                    else:
+                        if instruction not in skill_plans:
+                            skill_plans[instruction] = plan_task(instruction, rgb, backend.client, library, config,
+                                                                 task=args.task).plan
+                        plan = place_waypoints(skill_plans[instruction], estimates, waypoint_config, config.limits,
+                                               start_tcp, source=f"placed from the {backend.name} skill plan")
+                except UnplannableInstructionError as error:
+                    print(unplannable_message("vask run", args.task, error), file=sys.stderr)
+                    return 2
+                except VLMConnectionError as error:
+                    print(endpoint_error_message("vask run", config, error), file=sys.stderr)
+                    return 2
+                except (PerceptionError, WaypointPlanError, PlanningFailedError, VLMError) as error:
+                    failure = ("perception_failed" if isinstance(error, PerceptionError)
+                               else "vlm_error" if isinstance(error, VLMError) else "plan_failed")
+                    episodes.append({"seed": seed, "planned": False, "result": None, "failure": failure,
+                                     "plan_error": str(error)})
+                    continue
+                outcome = CartesianController(world, world.task, waypoint_config, settle).execute(plan)
+                episodes.append({"seed": seed, "planned": True, "result": outcome, "failure": outcome.failure,
+                                 "plan": plan.to_dict()["waypoints"],
+                                 "estimates": {k: v.to_dict() for k, v in estimates.items()}})
+    figures = summarize(args.task, episodes)
+    figures["mode"] = "waypoints"
+    figures["planner"] = {**backend.info(), "waypoints_by": "VLM" if backend.is_vlm else
+                          f"placed from the {backend.name} skill plan at cloud-estimated positions"}
+    figures["seeds"] = [args.seed, args.seed + args.episodes - 1]
+    if args.episodes_out is not None:
+        args.episodes_out.parent.mkdir(parents=True, exist_ok=True)
+        args.episodes_out.write_text(json.dumps(
+            [{"seed": e["seed"], "planned": e["planned"], "failure": e["failure"], "waypoints": e.get("plan"),
+              "estimates": e.get("estimates"), "plan_error": e.get("plan_error"),
+              **({"execution": e["result"].to_dict()} if e["result"] else {})} for e in episodes], indent=1))
     print(json.dumps(figures) if args.json else _run_text(figures))
     return 0
 

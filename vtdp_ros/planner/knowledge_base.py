@@ -98,7 +98,7 @@ def load_vask_config(path: Path | None = None) -> VASKConfig:
     data = load_yaml(path)
     where = path.name
     _check_keys(data, {"version", "operational_context", "system_prompt", "scene_objects", "vlm", "planner",
-                       "limits"}, where)
+                       "limits", "waypoints"}, where)  # waypoints: vtdp_ros/planner/waypoints.py loads it
     if data.get("version") != 1:
         raise ConfigError(f"{where}: version: expected 1, got {data.get('version')!r}")
     prompt = _mapping(data, "system_prompt", where)
