@@ -238,10 +238,10 @@ def test_gate_workspace_bound_with_the_tool_pointing_down() -> None:
     verdict = gate.twist(np.array([0.0, 0.0, -0.05]), np.zeros(3), 100.0)  # up: allowed
     np.testing.assert_allclose(verdict.linear_mps, [0, 0, -0.05])
     assert not verdict.flags
-    # a rotation that swings the TCP (150 mm below tool0) downward is stopped at the TCP, the rotation kept
+    # a rotation about tool0 y swings the TCP (150 mm below tool0) along base x, inside the box: untouched
     angular = np.array([0.0, 0.5, 0.0])
-    v_tcp_before = Rotation.from_quat(down).as_matrix() @ np.cross(angular, [0, 0, 0.15])
-    assert v_tcp_before[2] == pytest.approx(0.0)  # about tool0 y with the tool down the TCP moves along base x
     verdict = gate.twist(np.zeros(3), angular, 100.0)
     np.testing.assert_allclose(verdict.angular_radps, angular)
+    np.testing.assert_allclose(verdict.linear_mps, 0.0, atol=1e-12)
+    assert not verdict.flags
     assert gate.stale_sensors(100.0 + LIMITS.stale_sensor_ms / 1000.0 + 0.01) == gate.sensors
