@@ -46,7 +46,8 @@ skills:
              failure: 25.0, protective_stop: 10.0}
     # SAC from demonstrations: the replay buffer starts with this many episodes of the scripted privileged
     # solver (sim_bridge/skill_envs/oracles.py, 30 of 30 successful); without them 0 successes in ~60k steps.
-    demo_episodes: 30
+    demo_episodes: 50
+    demo_batch_fraction: 0.5          # half of every SAC batch from the demos (as RLPD); 0 = one shared buffer
     start_clearance_m: 0.02           # start poses with the hand within 2 cm of the block are drawn again
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
@@ -93,7 +94,8 @@ skills:
     # faster than ~3 mm/step and the rigid finger then meets the cap (> 40 N): the scripted solver needs
     # 118-172 steps (8 seeds) at 0.5-1.4 mm/step, so 70 steps could not be solved gently.
     max_steps: 200
-    demo_episodes: 30                 # SAC from demonstrations, as grasp
+    demo_episodes: 50                 # SAC from demonstrations, as grasp
+    demo_batch_fraction: 0.5
     start_clearance_m: 0.02
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015

@@ -56,3 +56,26 @@ def test_a_skill_without_a_solver_cannot_be_seeded():
             seed_replay_buffer(model, env, "lateral_move", episodes=1)
     finally:
         env.close()
+
+
+def test_demo_mixing_buffer_draws_its_share_from_the_demos_and_survives_resume(tmp_path):
+    import pickle
+
+    from vtdp_ros.skills.train import train_skill
+
+    train_skill("grasp", steps=150, models_dir=tmp_path, progress_bar=False, demo_episodes=1,
+                sac_overrides={"learning_starts": 100, "batch_size": 32})
+    path = tmp_path / "grasp" / "force_penalty" / "replay_buffer.pkl"
+    buffer = pickle.loads(path.read_bytes())
+    assert type(buffer).__name__ == "DemoMixReplayBuffer" and buffer.size() == 150 and buffer.demo.size() > 0
+    batch = buffer.sample(32)
+    assert batch.observations.shape[0] == 32
+    # the demo half: every row of it is a demo row
+    demo_rows = buffer.demo.observations[:buffer.demo.size(), 0]
+    tail = batch.observations[16:].numpy()
+    assert all(any(np.allclose(row, demo) for demo in demo_rows) for row in tail)
+    # resume keeps the demos and does not seed again
+    train_skill("grasp", steps=180, models_dir=tmp_path, progress_bar=False,
+                sac_overrides={"learning_starts": 100, "batch_size": 32})
+    resumed = pickle.loads(path.read_bytes())
+    assert resumed.demo.size() == buffer.demo.size() and resumed.size() == 180

@@ -97,6 +97,7 @@ def seed_replay_buffer(model, env, skill: str, episodes: int, seed: int = 0) -> 
         raise ValueError(f"demo_episodes is set for {skill!r}, which has no scripted solver; "
                          f"solvers exist for {sorted(ORACLES)}")
     oracle = ORACLES[skill](env)
+    buffer = getattr(model.replay_buffer, "demo", model.replay_buffer)   # the demo side of a mixing buffer
     successes = transitions = stops = 0
     for episode in range(episodes):
         observation, _ = env.reset(seed=DEMO_SEED_OFFSET + seed * 10_000 + episode)
@@ -104,7 +105,7 @@ def seed_replay_buffer(model, env, skill: str, episodes: int, seed: int = 0) -> 
         while True:
             action = np.asarray(oracle.act(), dtype=np.float32)
             next_observation, reward, terminated, truncated, info = env.step(action)
-            model.replay_buffer.add(observation[None], next_observation[None], action[None], np.array([reward]),
+            buffer.add(observation[None], next_observation[None], action[None], np.array([reward]),
                                     np.array([terminated or truncated]),
                                     [{**info, "TimeLimit.truncated": bool(truncated and not terminated)}])
             transitions += 1
@@ -143,12 +144,20 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
             model.load_replay_buffer(str(buffer_path))
         print(f"resuming {skill} ({out.name}) from {model.num_timesteps} steps")
     else:
+        n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
+        demo_fraction = float(config.extra.get("demo_batch_fraction", 0.0))
+        if n_demos > 0 and demo_fraction > 0:
+            from vtdp_ros.skills.demo_buffer import DemoMixReplayBuffer
+
+            sac["replay_buffer_class"] = DemoMixReplayBuffer
+            sac["replay_buffer_kwargs"] = {"demo_fraction": demo_fraction}
         model = SAC("MlpPolicy", monitored, policy_kwargs={"net_arch": net_arch}, seed=seed, device="cpu",
                     verbose=0, **sac)
     remaining = max(0, total_steps - model.num_timesteps)
     demos = {"demo_episodes": 0}
     n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
-    if n_demos > 0 and model.num_timesteps == 0 and model.replay_buffer.size() == 0:
+    if n_demos > 0 and model.num_timesteps == 0 and model.replay_buffer.size() == 0 \
+            and getattr(model.replay_buffer, "demo", model.replay_buffer).size() == 0:
         demos = seed_replay_buffer(model, env, skill, n_demos, seed)
         print(f"{skill}: replay buffer seeded with {demos['demo_transitions']} transitions of {n_demos} scripted "
               f"oracle episodes ({demos['demo_successes']} successful, {demos['demo_protective_stops']} stopped)")
