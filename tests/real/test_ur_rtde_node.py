@@ -210,3 +210,31 @@ def test_bad_ur_settings_name_the_key(tmp_path: Path, old: str, new: str, named:
     with pytest.raises(ConfigError, match=named.replace(".", r"\.")) as error:
         load_ur_rtde(bad)
     assert str(error.value).startswith("real_cell.yaml")
+
+
+def test_the_fake_speaks_the_real_ur_rtde_api() -> None:
+    """Every method the node calls exists on the real classes with the fake's parameter names."""
+    import inspect
+    import re
+
+    import rtde_control
+    import rtde_receive
+
+    from vtdp_ros.nodes.ur_rtde_node import RtdeControl, RtdeReceive
+
+    pairs = ((RtdeControl, rtde_control.RTDEControlInterface, FakeControl),
+             (RtdeReceive, rtde_receive.RTDEReceiveInterface, FakeReceive))
+    for protocol, real, fake in pairs:
+        used = [n for n in vars(protocol) if not n.startswith("_")]
+        assert used
+        for name in used:
+            # pybind11 signature line: "name(self: ..., xd: list[float], acceleration: float = 0.25) -> bool"
+            doc = getattr(real, name).__doc__.strip().splitlines()[0]
+            args = re.match(rf"{name}\((.*)\) ->", doc).group(1).split(",")
+            real_params = [p.split(":")[0].strip() for p in args][1:]
+            fake_params = list(inspect.signature(getattr(fake, name)).parameters)[1:]
+            real_params = [p for p in real_params if p]
+            if real_params and real_params[0].startswith("arg"):  # unnamed in the binding: count only
+                assert len(fake_params) == len(real_params), (name, fake_params, real_params)
+            else:
+                assert fake_params == real_params, (name, fake_params, real_params)
