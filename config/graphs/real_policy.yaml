@@ -15,6 +15,21 @@ processes:
   - {name: twin_merger, node: twin_merger_node, required: true}
   - {name: safety, node: safety_node, required: true}
   - {name: policy, node: policy_node, required: true}
+# Drivers as in real.yaml (`--drivers ours|vendor`; vendor: started outside, as the replayed bag of
+# tests/real/test_deploy.py). The GelSight pads run one gelsight_node each, named by a remap so that each reads its
+# own parameters; add them to `ours.processes` once both lookup tables exist (`vtdp gelsight calibrate`):
+#   - {name: gelsight_left, node: gelsight_node, required: true, args: [--ros-args, -r, "__node:=gelsight_left"]}
+#   - {name: gelsight_right, node: gelsight_node, required: true, args: [--ros-args, -r, "__node:=gelsight_right"]}
+# with parameters gelsight_left: {side: left, device: /dev/v4l/by-id/..., lut: config/calibration/gelsight_left_lut.npz}
+drivers:
+  default: ours
+  ours:
+    processes:
+      - {name: ur_rtde, node: ur_rtde_node, required: true}
+      - {name: realsense, node: realsense_node, required: true}
+  vendor:
+    processes: []
+    remap: {}
 driver_groups: [ur_driver, gripper, realsense, gelsight, pad_poses]
 expect_groups: []
 parameters:
