@@ -22,6 +22,8 @@ REPO = Path(__file__).resolve().parents[2]
 DATA = Path(__file__).resolve().parent / "fixtures"
 # recorded with `vtdp vask run --task OS --episodes 1 --seed 1000 --loopback --json` (skills mode, before --mode)
 VASK_RUN = DATA / "vask_run_OS_seed1000_loopback.json"
+# recorded with `vtdp vask run --task OS --mode waypoints --episodes 1 --seed 1000 --json` (offline grounded planner)
+WAYPOINTS = DATA / "vask_waypoints_OS_seed1000.json"
 
 
 def _checkpoint(folder: Path, method: str) -> Path:
@@ -45,7 +47,7 @@ def results(tmp_path_factory):
                      str(checkpoint or _checkpoint(folder, method)), "--episodes", "1", "--seed", "700",
                      "--max-steps", "3", "--threads", "1", "--save", "--results-dir", str(results), "--json", *extra])
         assert code == 0
-    shutil.copy(VASK_RUN, results / "OS" / "vlm_planning.json")
+    shutil.copy(WAYPOINTS, results / "OS" / "vlm_planning.json")
     return results
 
 
@@ -68,15 +70,14 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     saved = json.loads((results / "OS" / "vtdp.json").read_text())
     assert saved["protective_stops"] == 1 and saved["episode_hand_forces_n"][0]  # real whole-hand samples
     assert rows["| RGB | ours"].count("not run") == 7  # 4 tasks, freq, avg, var
-    # Table 4: the VLM Planning row from the vask run JSON (1 successful episode, 212 steps, 4.8988 N)
+    # Table 4: the VLM Planning row from the waypoints JSON (1 successful episode, 232 steps, 3.4186 N)
     assert "| VLM Planning (vask run --mode waypoints) | ours | 1.00 (n=1) | not run | not run | not run |" in text
-    assert "| 212 (n=1) |" in text and "| 4.899 (n=1) |" in text
+    assert "| 232 (n=1) |" in text and "| 3.419 (n=1) |" in text and "(mode 'waypoints')" in text
     assert "| VLM Planning | paper | 170 | 306 | / | 345 |" in text
     assert "| oracle_demos + VT-DP (privileged scripted demos, stand-in for human data) | ours | not run |" in text
     assert "| Human data+VT-DP | paper | 0.809 | 0.493 | 0.932 | 0.196 |" in text
     assert "| VASK+VT-DP | ours | no contact (n=1) | no contact (n=1) |" in text  # no pad force: not a zero
     assert "| VASK+VT-DP | 1 of 1 | 0 of 1 | not run | not run |" in text  # protective stops
-    assert "does not state its mode" in text  # the recorded vask run JSON predates --mode
     # robustness: nominal -> perturbed, with how many episodes left the training ranges
     assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
     for name in ("success.png", "contact_forces.png"):
@@ -87,9 +88,10 @@ def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
     """models/policy/vtdp_OS/eval.json was captured from stdout (PyBullet banner lines first)."""
     (tmp_path / "OS").mkdir()
     shutil.copy(REPO / "models/policy/vtdp_OS/eval.json", tmp_path / "OS" / "vtdp.json")
-    summary = write_report(tmp_path)
+    summary = write_report(tmp_path, vlm_planning=[VASK_RUN])
     text = (tmp_path / "report.md").read_text()
-    assert summary["results"]["nominal"] == {"vtdp": ["OS"]}
+    assert summary["results"]["nominal"] == {"vtdp": ["OS"], "vlm_planning": ["OS"]}
+    assert "does not state its mode" in text  # a skills-mode `vask run` JSON carries no "mode": flagged
     assert "| VT-DP | ours | 0.00 (n=30) | not run |" in text and "| 3.087 (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
 
