@@ -375,3 +375,22 @@ class LidOpenOracle:
 
 ORACLES = {"grasp": FamilyGraspOracle, "horizontal_pull": HorizontalPullOracle, "rotate": RotateOracle,
            "move": MoveOracle, "open_lid": LidOpenOracle}
+
+
+def solver_figures(env, episodes: int, seed: int = 0) -> dict:
+    """The registered solver of ``env``'s skill over seeds seed .. seed+episodes-1: success (pooled and per
+    object family), protective stops, the largest whole-hand force of any substep, episode lengths."""
+    oracle = ORACLES[env.skill_name](env)
+    by_family: dict[str, list[bool]] = {}
+    stops, max_hand_n, steps = 0, 0.0, []
+    for episode in range(episodes):
+        result = run_episode(env, oracle, seed + episode)
+        by_family.setdefault(env.object_family, []).append(bool(result["is_success"]))
+        stops += int(env.protective_stopped)
+        max_hand_n = max(max_hand_n, env.episode_force_stats.max_hand_force_n)
+        steps.append(result["steps"])
+    pooled = [s for v in by_family.values() for s in v]
+    return {"skill": env.skill_name, "episodes": episodes, "success_rate": round(float(np.mean(pooled)), 4),
+            "success_by_family": {f: f"{sum(v)}/{len(v)}" for f, v in sorted(by_family.items())},
+            "protective_stops": stops, "max_hand_force_n": round(max_hand_n, 2),
+            "steps_min_max": [int(min(steps)), int(max(steps))]}
