@@ -64,13 +64,13 @@ def test_the_twin_runs_the_executor_exactly_as_the_cell_would():
 def test_the_twin_refuses_another_scene():
     cell, twin = SimWorld(seed=0), TwinWorld(seed=0)
     try:
-        cell.reset(task="CP", seed=1)
-        twin.reset("OS", 1)
+        cell.reset(task="OS", seed=1)
+        twin.reset_like("OS", 1, privileged_state(cell))
+        with pytest.raises(RuntimeError, match="without a link"):
+            twin.step(np.zeros(7))
+        cell.reset(task="CP", seed=1)  # the cell moved on to another scene: the twin does not take its state
         with pytest.raises(ValueError, match="do not match the twin"):
             twin.sync(privileged_state(cell))
-        with pytest.raises(RuntimeError, match="without a link"):
-            twin.reset_like("CP", 1, privileged_state(cell))
-            twin.step(np.zeros(7))
     finally:
         cell.close()
         twin.close()

@@ -107,6 +107,10 @@ class TwinWorld(SimWorld):
 
     def sync(self, state: dict[str, Any]) -> None:
         client = self.client
+        own_task = getattr(getattr(self, "task", None), "name", "")
+        if state.get("task", "") != own_task:
+            raise ValueError(f"privileged state: the cell is at task {state.get('task')!r}, the twin at {own_task!r} "
+                             "(bodies do not match the twin's)")
         cell_tasks, own_tasks = [int(b) for b in state.get("task_bodies", [])], [int(b) for b in self.task_bodies]
         known = {p.getBodyUniqueId(i, physicsClientId=client) for i in range(p.getNumBodies(physicsClientId=client))}
         fixed = known - set(own_tasks)  # table, robot: created once with the world, the same ids in both
@@ -116,6 +120,9 @@ class TwinWorld(SimWorld):
                              f"match the twin's {sorted(known)} (task bodies {own_tasks}): a different task or seed?")
         for key, body in state["bodies"].items():
             uid = mapping[int(key)]
+            if len(body["q"]) != p.getNumJoints(uid, physicsClientId=client):
+                raise ValueError(f"privileged state: body {key} has {len(body['q'])} joints, the twin's body {uid} "
+                                 f"{p.getNumJoints(uid, physicsClientId=client)} (bodies do not match the twin's)")
             p.resetBasePositionAndOrientation(uid, body["pos"], body["orn"], physicsClientId=client)
             p.resetBaseVelocity(uid, body["lin"], body["ang"], physicsClientId=client)
             for joint, (q, qd) in enumerate(zip(body["q"], body["qd"], strict=True)):
