@@ -15,6 +15,7 @@ defaults:
     force_weight_per_n: 0.1
     force_limit_n: 6.0
     force_over_limit_weight_per_n: 0.3
+    force_penalty_max_per_step: 10.0  # F_p per step is bounded: impacts are the protective stop's job (base.py)
     # F_p is charged on the whole-hand force (rewards.whole_hand_force_n): per-pad mean pad force, plus the
     # unsensed hand-object force (fingers, gripper body, wrist) and the force against the table / fixed bodies,
     # each weighted per newton. unsensed >= 1: a newton through a finger costs at least as much as one
@@ -48,6 +49,9 @@ skills:
     # solver (sim_bridge/skill_envs/oracles.py, 30 of 30 successful); without them 0 successes in ~60k steps.
     demo_episodes: 50
     demo_batch_fraction: 0.5          # half of every SAC batch from the demos (as RLPD); 0 = one shared buffer
+    # Before SAC: the actor clones the demos (alone: 8 of 10 eval episodes), the critics evaluate it on them.
+    bc_pretrain_steps: 3000
+    critic_pretrain_steps: 3000
     start_clearance_m: 0.02           # start poses with the hand within 2 cm of the block are drawn again
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
@@ -96,6 +100,8 @@ skills:
     max_steps: 200
     demo_episodes: 50                 # SAC from demonstrations, as grasp
     demo_batch_fraction: 0.5
+    bc_pretrain_steps: 3000
+    critic_pretrain_steps: 3000
     start_clearance_m: 0.02
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015

@@ -271,8 +271,14 @@ class SkillEnv(gym.Env):
         force_n = rewards.whole_hand_force_n(contacts.mean_pad_force_n, len(self.world.robot.pad_names),
                                              contacts.mean_unsensed_force_n, contacts.mean_environment_force_n,
                                              w["unsensed_force_weight"], w["environment_force_weight"])
-        return rewards.excess_force_penalty(force_n, w["force_free_n"], w["force_weight_per_n"], w["force_limit_n"],
-                                            w["force_over_limit_weight_per_n"], self.config.force_penalty)
+        penalty = rewards.excess_force_penalty(force_n, w["force_free_n"], w["force_weight_per_n"], w["force_limit_n"],
+                                               w["force_over_limit_weight_per_n"], self.config.force_penalty)
+        # Bounded per step (reward key force_penalty_max_per_step): a rigid-link impact reads 150-1300 N in a
+        # substep, and an unbounded F_p of -60..-400 for that one step taught SAC to touch nothing at all
+        # (runs/skills_v6: hand force 0.0 in every episode). Impacts are the protective stop's job; F_p shapes
+        # sustained contact, where the cap (10 ~ 20 N whole-hand for grasp) is not reached by a gentle grip.
+        cap = w.get("force_penalty_max_per_step")
+        return max(penalty, -abs(float(cap))) if cap is not None else penalty
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         result = self.world.step(self.command(np.asarray(action, dtype=float)))

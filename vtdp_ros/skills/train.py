@@ -118,6 +118,50 @@ def seed_replay_buffer(model, env, skill: str, episodes: int, seed: int = 0) -> 
             "demo_transitions": transitions}
 
 
+def pretrain_from_demos(model, actor_steps: int, critic_steps: int, batch_size: int = 256) -> dict:
+    """Initialise SAC from the demo buffer before any interaction (then SAC trains as usual).
+
+    Actor: behaviour cloning of the demo actions (MSE of the squashed mean, plus a pull of log-std towards
+    -1.5, so the first online actions are the demos' with moderate exploration noise). Critics: TD policy
+    evaluation of that actor on the demo transitions, so the first SAC actor updates climb a Q-function that
+    already knows the demos' returns instead of a random one (which undoes a cloned actor within ~1k steps).
+    """
+    import torch
+    import torch.nn.functional as F
+
+    demo = getattr(model.replay_buffer, "demo", model.replay_buffer)
+    if demo.size() == 0:
+        raise ValueError("pretraining needs demo transitions in the replay buffer (demo_episodes > 0)")
+    actor, critic, critic_target = model.actor, model.critic, model.critic_target
+    bc_losses, td_losses = [], []
+    for _ in range(actor_steps):
+        batch = demo.sample(batch_size)
+        mean, log_std, _ = actor.get_action_dist_params(batch.observations)
+        loss = F.mse_loss(torch.tanh(mean), batch.actions) + 0.01 * ((log_std + 1.5) ** 2).mean()
+        actor.optimizer.zero_grad()
+        loss.backward()
+        actor.optimizer.step()
+        bc_losses.append(float(loss.detach()))
+    for _ in range(critic_steps):
+        batch = demo.sample(batch_size)
+        with torch.no_grad():
+            next_actions, _ = actor.action_log_prob(batch.next_observations)
+            next_q = torch.min(torch.cat(critic_target(batch.next_observations, next_actions), dim=1), dim=1,
+                               keepdim=True)[0]
+            target = batch.rewards + (1 - batch.dones) * model.gamma * next_q
+        loss = 0.5 * sum(F.mse_loss(q, target) for q in critic(batch.observations, batch.actions))
+        critic.optimizer.zero_grad()
+        loss.backward()
+        critic.optimizer.step()
+        with torch.no_grad():
+            for param, target_param in zip(critic.parameters(), critic_target.parameters(), strict=True):
+                target_param.mul_(1 - model.tau).add_(model.tau * param)
+        td_losses.append(float(loss.detach()))
+    return {"bc_steps": actor_steps, "critic_steps": critic_steps,
+            "final_bc_loss": round(float(np.mean(bc_losses[-50:])), 5) if bc_losses else None,
+            "final_td_loss": round(float(np.mean(td_losses[-50:])), 5) if td_losses else None}
+
+
 def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
                 models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
                 sac_overrides: dict | None = None, demo_episodes: int | None = None) -> Path:
@@ -151,6 +195,10 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
 
             sac["replay_buffer_class"] = DemoMixReplayBuffer
             sac["replay_buffer_kwargs"] = {"demo_fraction": demo_fraction}
+        if n_demos > 0 and int(config.extra.get("bc_pretrain_steps", 0)) > 0 and sac.get("ent_coef") == "auto":
+            # a cloned actor starts with a small std; SB3's default initial temperature (1.0) would blow it up
+            # in the first updates, so the automatic temperature starts low and adapts from there
+            sac["ent_coef"] = "auto_0.02"
         model = SAC("MlpPolicy", monitored, policy_kwargs={"net_arch": net_arch}, seed=seed, device="cpu",
                     verbose=0, **sac)
     remaining = max(0, total_steps - model.num_timesteps)
@@ -161,6 +209,12 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         demos = seed_replay_buffer(model, env, skill, n_demos, seed)
         print(f"{skill}: replay buffer seeded with {demos['demo_transitions']} transitions of {n_demos} scripted "
               f"oracle episodes ({demos['demo_successes']} successful, {demos['demo_protective_stops']} stopped)")
+        actor_steps = int(config.extra.get("bc_pretrain_steps", 0))
+        critic_steps = int(config.extra.get("critic_pretrain_steps", 0))
+        if actor_steps or critic_steps:
+            demos["pretraining"] = pretrain_from_demos(model, actor_steps, critic_steps)
+            model.learning_starts = 0   # the cloned actor acts from the first step (no uniform-random warm-up)
+            print(f"{skill}: pretrained from the demos: {demos['pretraining']}")
     elif resume and (out / "config.json").exists():
         demos = json.loads((out / "config.json").read_text()).get("demos", demos)
     (out / "config.json").write_text(json.dumps({
