@@ -116,7 +116,12 @@ def _loaders() -> dict[str, Callable[[Path], Any]]:
     from vtdp_ros.skills.library import load_skill_library
 
     def skill_training(d: Path) -> Any:
-        return [load_skill_config(s) for s in ("grasp", "move", "rotate", "lateral_move", "horizontal_pull")]
+        # every skill the file defines (a new skill's keys must be checked too), read with the plain YAML loader
+        import yaml
+
+        skills = (yaml.safe_load((d / "skill_training.yaml").read_text()) or {}).get("skills") or {}
+        names = list(skills) if isinstance(skills, dict) else []
+        return [load_skill_config(s) for s in names or ("grasp", "move", "rotate", "lateral_move", "horizontal_pull")]
 
     return {
         "safety.yaml": lambda d: load_safety(d / "safety.yaml"),
