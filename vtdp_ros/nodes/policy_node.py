@@ -202,14 +202,24 @@ class PolicyNode(Node):
             self.latest = (stamp, self._aligned(observation_from_parts({k: v for k, (_, v) in
                                                                         self.newest_parts.items()})))
         if stale or self.latest is None:
-            self.runner.queue = []  # re-plan from a fresh observation once it is back
-            self._set_stale(stale or ["observation"])
-            self._gripper.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [self.gripper.target_m],
-                                                              stamp_ns=now_ns(self)))
-            self._twist.publish(geometry.twist_to_msg([0.0] * 3, [0.0] * 3, T.TOOL0_FRAME, now_ns(self)))
+            self._hold(stale or ["observation"])
             return
+        action = self.runner.act(self.latest[1])
+        if self.pair_newest:  # hardware: an inference that outlasted the observation's freshness must not move
+            late = stale_parts(self.assembler.newest, now_ns(self), self.stale_ms)
+            if late:
+                self._hold([f"{part} (after inference)" for part in late])
+                return
         self._set_stale([])
-        self._execute(self.runner.act(self.latest[1]), now_ns(self))
+        self._execute(action, now_ns(self))
+
+    def _hold(self, parts: list[str]) -> None:
+        """Zero twist, gripper held at its target, STALE; the action queue is dropped."""
+        self.runner.queue = []  # re-plan from a fresh observation once it is back
+        self._set_stale(parts)
+        self._gripper.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [self.gripper.target_m],
+                                                          stamp_ns=now_ns(self)))
+        self._twist.publish(geometry.twist_to_msg([0.0] * 3, [0.0] * 3, T.TOOL0_FRAME, now_ns(self)))
 
     def _check_lockstep_stale(self) -> None:
         if self.lockstep:
