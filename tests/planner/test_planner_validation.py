@@ -65,7 +65,8 @@ def test_answers_that_are_not_plans(library, text, expected):
 
 def test_unknown_skill_lists_the_known_ids(library):
     message = rejection(answer([{"skill": "push", "params": {}}] + STACK), library)
-    assert "step 0.skill: unknown skill 'push' (known: grasp, rotate, move, lateral_move, horizontal_pull, open)" \
+    assert "step 0.skill: unknown skill 'push' (known: grasp, rotate, move, lateral_move, horizontal_pull, open_lid, " \
+           "open)" \
         in message
 
 
