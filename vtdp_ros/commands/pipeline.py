@@ -130,9 +130,11 @@ def run_pipeline(args: argparse.Namespace) -> dict[str, Any]:
         if _complete(stage, paths[stage], args) and not redo:
             stages[stage] = {"status": "skipped", "output": str(paths[stage]), "reason": "output exists"}
             continue
-        redo = True  # a stage that runs makes every later output stale
-        # an interrupted datagen (manifest with fewer episodes) and a partial train run are resumed, not redone
-        resumable = stage == "train" or (stage == "datagen" and args.demos == "vask" and paths[stage].exists())
+        upstream_ran, redo = redo, True  # a stage that runs makes every later output stale
+        # an interrupted datagen (manifest with fewer episodes) and a partial train run are resumed, not redone;
+        # never after an earlier stage ran again (the partial run would continue on the old data)
+        resumable = not upstream_ran and (stage == "train" or (stage == "datagen" and args.demos == "vask"
+                                                               and paths[stage].exists()))
         if folders[stage].exists() and (args.force or not resumable):
             _remove(folders[stage])
         started = time.perf_counter()
