@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from msgs_py.semantic import SkillPlan, SkillStep
@@ -45,22 +46,36 @@ def _cli(out: Path, *extra: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """One process (--workers 1), the loopback keyword planner's plan."""
+    """One process (workers 1, in-process), the plans of the loopback keyword planner (what --loopback uses)."""
+    from vtdp_ros.planner.backends import open_planner
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.planner.service import task_instruction
+    from vtdp_ros.planner.vask import plan_task
+    from vtdp_ros.skills.library import load_skill_library
+
     out = tmp_path_factory.mktemp("k1")
-    proc = subprocess.run(_cli(out), cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return out, json.loads(proc.stdout.strip().splitlines()[-1])
+    library = load_skill_library()
+    with open_planner("keyword", load_vask_config(), library) as backend:
+        def planner(_world, _seed):  # the keyword fixture reads no image
+            return plan_task(task_instruction("OS"), np.zeros((24, 32, 3), np.uint8), backend.client, library,
+                             backend.config, task="OS").plan
+
+        figures = generate("OS", len(SEEDS), SEEDS[0], out, planner, load_datagen_config(), PlanExecutorFactory())
+    return out, figures
 
 
+@pytest.mark.timeout(1500)  # two CLI runs with two worker processes each: minutes on a loaded 2-core machine
 def test_two_workers_interrupted_then_resumed_equal_one_worker(reference, tmp_path):
     ref_out, ref_figures = reference
     out = tmp_path / "k2"
     run = subprocess.Popen(_cli(out, "--workers", "2"), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)
     try:
-        deadline = time.monotonic() + 150
+        deadline = time.monotonic() + 500  # two workers' start-up: seconds idle, minutes on a loaded machine
         while not ((out / ".partial").is_dir() and len(list((out / ".partial").iterdir())) >= 2):
-            assert run.poll() is None and time.monotonic() < deadline, run.communicate()[1][-2000:]
+            if run.poll() is not None or time.monotonic() > deadline:
+                run.kill()
+                pytest.fail(f"no two episodes started (exit {run.poll()}): {run.communicate()[1][-2000:]}")
             time.sleep(0.02)
         run.send_signal(signal.SIGTERM)  # to the parent only: it stops both workers
         _, err = run.communicate(timeout=60)

@@ -9,6 +9,7 @@ last frame, ``camera_view.png``). The task may fail with the current checkpoints
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.vask import PlanningFailedError, plan_task
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+    from vtdp_ros.skills.executor.transitions import transition_hooks
     from vtdp_ros.skills.library import load_skill_library
 
     out: Path = args.out
@@ -70,27 +72,33 @@ def run(args: argparse.Namespace) -> int:
         world.reset(task=TASK, seed=args.seed)
         start_rgb = world_rgb(world)
         steps.set_postfix_str(f"planning ({args.planner})")
-        try:
-            with open_planner(args.planner, load_vask_config(), library) as backend:
+        with contextlib.ExitStack() as stack:
+            try:
+                backend = stack.enter_context(open_planner(args.planner, load_vask_config(), library))
                 planned = plan_task(INSTRUCTION, start_rgb, backend.client, library, backend.config, task=TASK)
-        except (PlanningFailedError, ValueError) as error:
-            steps.close()
-            summary.update({"planned": False, "plan_error": f"{type(error).__name__}: {error}",
-                            "task_success": False, "seconds": round(time.perf_counter() - started, 1)})
-            _write(out, summary, start_rgb, None, None)
-            print(f"vtdp demo: planning failed: {error}; summary in {out / 'demo_summary.json'}", file=sys.stderr)
-            return 1
-        plan = planned.plan
-        summary.update({"planned": True, "plan": [{"skill": s.skill, "params": s.params} for s in plan.steps],
-                        "plan_attempts": planned.attempts})
-        steps.update()
-        steps.set_postfix_str("executing + recording")
-        executor = PlanExecutor(world, world.task, load_executor_config(), args.models_dir)
-        try:
-            recording = record_episode(world, executor, plan, bag_root, f"{TASK}_seed{args.seed:05d}", TASK,
-                                       args.seed, config)
-        except EpisodeInterrupted as stop:  # Ctrl-C: the bag is closed (rejected/); stop as asked
-            raise stop.interrupt from None
+            except (PlanningFailedError, ValueError) as error:
+                steps.close()
+                summary.update({"planned": False, "plan_error": f"{type(error).__name__}: {error}",
+                                "task_success": False, "seconds": round(time.perf_counter() - started, 1)})
+                _write(out, summary, start_rgb, None, None)
+                print(f"vtdp demo: planning failed: {error}; summary in {out / 'demo_summary.json'}",
+                      file=sys.stderr)
+                return 1
+            plan = planned.plan
+            summary.update({"planned": True, "plan": [{"skill": s.skill, "params": s.params} for s in plan.steps],
+                            "plan_attempts": planned.attempts})
+            steps.update()
+            steps.set_postfix_str("executing + recording")
+            executor_config = load_executor_config()
+            executor = PlanExecutor(world, world.task, executor_config, args.models_dir)
+            # as `vtdp vask run`: after a failed step, bounded replanning through the same planner
+            executor.replanner, executor.judge = transition_hooks(backend, INSTRUCTION, library, TASK,
+                                                                  executor_config.transitions, world_rgb)
+            try:
+                recording = record_episode(world, executor, plan, bag_root, f"{TASK}_seed{args.seed:05d}", TASK,
+                                           args.seed, config)
+            except EpisodeInterrupted as stop:  # Ctrl-C: the bag is closed (rejected/); stop as asked
+                raise stop.interrupt from None
         steps.update()
         end_rgb = world_rgb(world)
         frame = world.capture_camera()
@@ -111,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         "step_outcomes": [{"skill": r.skill, "kind": r.kind, "outcome": r.outcome, "steps": r.steps}
                           for r in (result.records if result is not None else [])],
         "path_length_steps": result.control_steps if result is not None else None,
+        "replans": result.replans if result is not None else 0,
         "recorded_steps": recording.steps,
         "mean_contact_force_n": _round(recording.mean_contact_force_n),
         "peak_contact_force_n": _round(recording.peak_contact_force_n),

@@ -217,6 +217,7 @@ def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: P
     entries: list[ManifestEntry] = []
     pending = collections.deque(seeds)
     in_flight: dict[Any, int] = {}
+    stopping = False
 
     def take(outcome: Any) -> None:
         with interrupts.deferred():
@@ -245,6 +246,7 @@ def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: P
                         raise Interrupted(outcome.interrupted_by)
                     next(bar, None)
         except Interrupted:
+            stopping = True
             pool.interrupt()
             for future in list(in_flight):
                 try:
@@ -254,7 +256,9 @@ def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: P
             raise
     finally:
         if own_pool:
-            pool.shutdown(cancel=True)
+            # stopping: every answer is in; the workers' exit (seconds on a loaded machine) is not waited for,
+            # they end with this process (PR_SET_PDEATHSIG)
+            pool.shutdown(cancel=True, wait=not stopping)
     return entries
 
 

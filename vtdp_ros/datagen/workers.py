@@ -77,8 +77,8 @@ class EpisodeExecutor(abc.ABC):
         """Ask every running episode to stop (its bag is closed into rejected/, its entry says interrupted)."""
 
     @abc.abstractmethod
-    def shutdown(self, cancel: bool = False) -> None:
-        """Release the workers; ``cancel`` drops jobs that have not started."""
+    def shutdown(self, cancel: bool = False, wait: bool = True) -> None:
+        """Release the workers; ``cancel`` drops jobs that have not started; ``wait`` for them to exit."""
 
     def __enter__(self) -> EpisodeExecutor:
         return self
@@ -165,17 +165,25 @@ class LocalProcessExecutor(EpisodeExecutor):
     def submit(self, job: EpisodeJob) -> concurrent.futures.Future:
         return self._pool.submit(run_job, job)
 
-    def interrupt(self) -> None:
-        # SIGTERM reaches only this process when sent by pid (a terminal's Ctrl-C reaches the whole group)
-        for process in list(getattr(self._pool, "_processes", {}).values()):
+    def _signal(self, signum: int) -> None:
+        for process in list((getattr(self._pool, "_processes", None) or {}).values()):
             if process.is_alive() and process.pid is not None:
                 try:
-                    os.kill(process.pid, signal.SIGTERM)
+                    os.kill(process.pid, signum)
                 except ProcessLookupError:
                     pass
 
-    def shutdown(self, cancel: bool = False) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=cancel)
+    def interrupt(self) -> None:
+        # SIGTERM reaches only this process when sent by pid (a terminal's Ctrl-C reaches the whole group)
+        self._signal(signal.SIGTERM)
+
+    def shutdown(self, cancel: bool = False, wait: bool = True) -> None:
+        """``wait=False`` after a stop: the answers are in, so the workers are ended (SIGKILL) rather than waited
+        for (freeing a worker's memory takes tens of seconds on a loaded machine, and the interpreter's exit would
+        wait for it); a worker that did not answer leaves its bag under .partial/ for the next run to repair."""
+        if not wait:
+            self._signal(signal.SIGKILL)
+        self._pool.shutdown(wait=wait, cancel_futures=cancel)
 
 
 def outcome_of(future: concurrent.futures.Future, timeout_s: float | None = None) -> EpisodeOutcome:
