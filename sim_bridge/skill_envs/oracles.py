@@ -119,7 +119,11 @@ class HorizontalPullOracle:
     """Above the handle's stem, descend slowly, pinch it with the pads, pull out along the drawer's axis,
     slower as the pinch creeps along the stem (a rigid finger on the cap spikes past the crush limit)."""
 
-    stem_inset_m = 0.003
+    # The pads pinch the middle of the stem: 7 mm of clearance to the panel / carcass and to the cap both ways
+    # (the task reference pinches 3 mm towards the panel, 4 mm from it). A cloned policy is a few mm off, and
+    # 4 mm was too little: SAC's pulls stopped on a finger against the carcass (runs/skills_v9). 10 of 10
+    # seeds at 0, 3 and -2 mm, 143 steps each on average.
+    stem_inset_m = 0.0
     regrasp_slip_m = 0.006
     pull_speed = (0.05, 0.14)   # fraction of the per-step bound: at regrasp slip, at no slip
 

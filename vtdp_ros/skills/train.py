@@ -162,6 +162,29 @@ def pretrain_from_demos(model, actor_steps: int, critic_steps: int, batch_size: 
             "final_td_loss": round(float(np.mean(td_losses[-50:])), 5) if td_losses else None}
 
 
+def add_bc_regularizer(model, weight: float, batch_size: int = 128) -> None:
+    """During SAC, every actor update also descends ``weight`` x the demos' behaviour-cloning MSE (as TD3+BC /
+    Nair et al. 2018): the gradient is added just before the actor optimizer steps, after SB3's own actor loss.
+
+    Horizontal pull needs it: its 140-step, mm-precise demos are cloned with MSE 0.0024, but within 10k SAC
+    steps the actor drifted to closing the gripper beside the handle (runs/skills_v7, every episode stopped).
+    """
+    import torch
+    import torch.nn.functional as F
+
+    demo = getattr(model.replay_buffer, "demo", model.replay_buffer)
+    optimizer = model.actor.optimizer
+    sac_step = optimizer.step
+
+    def step(*args, **kwargs):
+        batch = demo.sample(batch_size)
+        mean, _, _ = model.actor.get_action_dist_params(batch.observations)
+        (weight * F.mse_loss(torch.tanh(mean), batch.actions)).backward()
+        return sac_step(*args, **kwargs)
+
+    optimizer.step = step
+
+
 def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
                 models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
                 sac_overrides: dict | None = None, demo_episodes: int | None = None) -> Path:
@@ -217,6 +240,10 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
             print(f"{skill}: pretrained from the demos: {demos['pretraining']}")
     elif resume and (out / "config.json").exists():
         demos = json.loads((out / "config.json").read_text()).get("demos", demos)
+    bc_weight = float(config.extra.get("bc_weight", 0.0))
+    if bc_weight > 0:
+        add_bc_regularizer(model, bc_weight)
+        demos["bc_weight"] = bc_weight
     (out / "config.json").write_text(json.dumps({
         "demos": demos,
         "skill": skill, "force_penalty": force_penalty, "seed": seed, "total_steps": total_steps,
