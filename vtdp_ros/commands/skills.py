@@ -37,6 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
     report.add_argument("--out", type=arguments.output_dir, default="docs/skills")
     report.add_argument("--episodes", type=arguments.positive_int, default=100)
+    report.add_argument("--vask-episodes", type=arguments.existing_dir, default=None,
+                        help="folder of `vtdp vask run --episodes-out` files named <TASK>_force_penalty.json and "
+                             "<TASK>_no_force_penalty.json: adds the long-horizon force figure")
     report.set_defaults(func=_report)
 
 
@@ -66,6 +69,7 @@ def _eval(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from vtdp_ros.skills.report import write_report
 
-    for path in write_report(args.out, models_dir=args.models_dir, episodes=args.episodes):
+    for path in write_report(args.out, models_dir=args.models_dir, episodes=args.episodes,
+                             vask_episodes_dir=args.vask_episodes):
         print(f"wrote {path}")
     return 0

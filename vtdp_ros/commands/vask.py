@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import sys
 from collections.abc import Iterator
@@ -47,6 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="skill checkpoints (default: models/skills)")
     run.add_argument("--executor-config", type=arguments.existing_file, default=None,
                      help="executor binding config (default: config/executor.yaml); for ablations")
+    run.add_argument("--no-force-penalty", action="store_true",
+                     help="execute with the skills' no-F_p ablation checkpoints (default: the F_p skills)")
     run.add_argument("--episodes-out", type=arguments.output_file, default=None,
                      help="write every episode's step records (JSON)")
     run.add_argument("--mode", choices=("skills", "waypoints"), default="skills",
@@ -222,6 +225,9 @@ def _run(args: argparse.Namespace) -> int:
     instruction = task_instruction(args.task, args.instruction)
     library = load_skill_library()
     executor_config = load_executor_config(args.executor_config)
+    if getattr(args, "no_force_penalty", False):
+        # the skills' no-F_p ablation checkpoints (models/skills/<skill>/no_force_penalty), same plans and seeds
+        executor_config = dataclasses.replace(executor_config, force_penalty=False)
     episodes: list[dict[str, Any]] = []
     infrastructure: dict[str, int] = {}
     with planner_backend(args, load_vask_config(), library) as backend:

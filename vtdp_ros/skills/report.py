@@ -38,7 +38,77 @@ def _eval_figures(skill: str, force_penalty: bool, models_dir: Path | None, epis
     return figures
 
 
-def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 100) -> list[Path]:
+VARIANTS = ("force_penalty", "no_force_penalty")
+
+
+def load_vask_force_samples(episodes_dir: Path) -> dict[str, dict[str, dict[str, list[float]]]]:
+    """{task: {variant: {"pad": [...], "hand": [...]}}} from `vtdp vask run --episodes-out` files named
+    <TASK>_<variant>.json in ``episodes_dir`` (contact steps of every episode, planned or not, pooled)."""
+    samples: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for path in sorted(Path(episodes_dir).glob("*.json")):
+        task, _, variant = path.stem.partition("_")
+        if variant not in VARIANTS:
+            continue
+        try:
+            episodes = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: not a `vtdp vask run --episodes-out` file ({error})") from error
+        if not isinstance(episodes, list):
+            raise ValueError(f"{path}: expected a list of episodes (`vtdp vask run --episodes-out`)")
+        pads, hand = [], []
+        for episode in episodes:
+            execution = episode.get("execution") or {}
+            if "contact_force_samples_n" not in execution and execution:
+                raise ValueError(f"{path}: episode seed {episode.get('seed')} has no contact_force_samples_n; "
+                                 "re-run `vtdp vask run --episodes-out` with this version")
+            pads += execution.get("contact_force_samples_n", [])
+            hand += execution.get("hand_force_samples_n", [])
+        samples.setdefault(task, {})[variant] = {"pad": pads, "hand": hand}
+    if not samples:
+        raise ValueError(f"{episodes_dir}: no <TASK>_force_penalty.json / <TASK>_no_force_penalty.json files")
+    return samples
+
+
+def plot_vask_forces(samples: dict[str, dict[str, dict[str, list[float]]]], path: Path) -> Path:
+    """The paper's long-horizon force figure: pad and whole-hand force distributions (contact steps only) over
+    `vask run` episodes of each task, executed with the F_p skills vs the no-F_p skills."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted(samples)
+    fig, axes = plt.subplots(2, len(tasks), figsize=(3.2 * len(tasks), 6.0), constrained_layout=True, squeeze=False)
+    for column, task in enumerate(tasks):
+        for row, (kind, label) in enumerate((("pad", "pad force (N)"), ("hand", "whole-hand force (N)"))):
+            axis = axes[row, column]
+            data, labels, colours = [], [], []
+            for variant, name, colour in (("no_force_penalty", "w/o F_p", "tab:blue"),
+                                          ("force_penalty", "with F_p", "tab:red")):
+                values = samples[task].get(variant, {}).get(kind, [])
+                if values:
+                    data.append(values)
+                    labels.append(f"{name}\n(n={len(values)})")
+                    colours.append(colour)
+            if data:
+                boxes = axis.boxplot(data, tick_labels=labels, patch_artist=True, showfliers=False)
+                for patch, colour in zip(boxes["boxes"], colours, strict=True):
+                    patch.set_facecolor(colour)
+                    patch.set_alpha(0.6)
+            else:
+                axis.text(0.5, 0.5, "not run", ha="center", va="center", transform=axis.transAxes)
+            axis.set_ylabel(label)
+            if row == 0:
+                axis.set_title(task)
+    fig.suptitle("Long-horizon tasks: contact force with the F_p skills vs the no-F_p skills (contact steps only)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 100,
+                 vask_episodes_dir: Path | None = None) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,4 +192,7 @@ def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 
     curves_path = out_dir / "learning_curves.png"
     fig.savefig(curves_path, dpi=110)
     plt.close(fig)
-    return [table_path, box_path, curves_path]
+    paths = [table_path, box_path, curves_path]
+    if vask_episodes_dir is not None:
+        paths.append(plot_vask_forces(load_vask_force_samples(vask_episodes_dir), out_dir / "task_contact_forces.png"))
+    return paths

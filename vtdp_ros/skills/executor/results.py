@@ -113,6 +113,9 @@ class EpisodeResult:
                 "max_hand_force_n": round(self.hand_forces().max_hand_force_n, 4),
                 "protective_stop": self.protective_stop, "replans": self.replans, "plan_ids": self.plan_ids,
                 "replan_errors": self.replan_errors,
+                # per contact step, for the long-horizon force distributions (`vtdp skills report --vask-episodes`)
+                "contact_force_samples_n": [round(float(f), 3) for f in forces],
+                "hand_force_samples_n": [round(float(f), 3) for f in self.hand_forces().contact_step_means_n],
                 "steps": [r.to_dict() for r in self.records]}
 
 
