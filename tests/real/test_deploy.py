@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from msgs_py import geometry, pointcloud2
+from msgs_py import geometry, images, pointcloud2
 from msgs_py import topics as T
 from vtdp_ros.real.alignment import ProprioAlignment, load_proprio_alignment, load_tactile_alignment
 
@@ -97,8 +97,9 @@ def _record_stream(out_dir: Path, steps: int = 40) -> Path:
     from vtdp_ros.graph.bagging import EpisodeBag
     from vtdp_ros.graph.cell_messages import tactile_messages
 
-    topics = [T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE, T.CAMERA_POINTS,
-              *(getattr(T.pad_topics(s), k) for s in T.PAD_SIDES for k in ("points", "contact", "pose"))]
+    topics = [T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE, T.CAMERA_POINTS, T.CAMERA_DEPTH,
+              T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR, T.CAMERA_COLOR_INFO,
+              *(getattr(T.pad_topics(s), k) for s in T.PAD_SIDES for k in ("points", "depth", "contact", "pose"))]
     bag = EpisodeBag(out_dir, "real_stream", {s.name: s.msg_type for s in topics})
     rng = np.random.default_rng(0)
     with SimWorld(seed=1000) as world:
@@ -123,12 +124,13 @@ def _record_stream(out_dir: Path, steps: int = 40) -> Path:
             for k, reading in enumerate(world.read_tactile()):
                 stamp = t + 4_000_000 + 3_000_000 * k  # the second GelSight 3 ms after the first
                 pads = T.pad_topics(reading.pad_name)
-                sensor = tactile_messages(reading, stamp, depth_image=False)
+                sensor = tactile_messages(reading, stamp)
                 pose_stamp = t + 1_000_000  # kinematics at its own stamps
                 messages += [(pads.points, stamp, sensor["points"]), (pads.contact, stamp, sensor["contact"]),
+                             (pads.depth, stamp, sensor["depth"]),
                              (pads.pose, pose_stamp, geometry.pose_to_msg(*reading.pad_pose_base, T.BASE_FRAME,
                                                                           pose_stamp))]
-            if step % 2 == 0:  # the camera at 10 Hz, a third of the points (see test_twin: fragments over UDP)
+            if step % 4 == 0:  # the camera at 5 Hz, a third of the points (see test_twin: fragments over UDP)
                 frame = world.capture_camera()
                 valid = frame.depth_mm.reshape(-1) > 0
                 rgb = frame.rgb.reshape(-1, 3)[valid]
@@ -137,6 +139,16 @@ def _record_stream(out_dir: Path, steps: int = 40) -> Path:
                 messages.append((T.CAMERA_POINTS, stamp, pointcloud2.xyz_fields_to_msg(
                     frame.points_camera[keep], {"rgb": pointcloud2.pack_rgb(rgb[keep])}, T.CAMERA_DEPTH_FRAME,
                     stamp)))
+                k = frame.intrinsics
+                intrinsics = images.Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+                messages += [
+                    (T.CAMERA_DEPTH, stamp, images.image_to_msg(frame.depth_mm, "16UC1", T.CAMERA_DEPTH_FRAME, stamp)),
+                    (T.CAMERA_DEPTH_INFO, stamp,
+                     images.camera_info_from_intrinsics(intrinsics, T.CAMERA_DEPTH_FRAME, stamp)),
+                    (T.CAMERA_COLOR, stamp, images.image_to_msg(frame.rgb, "rgb8", T.CAMERA_COLOR_FRAME, stamp)),
+                    (T.CAMERA_COLOR_INFO, stamp,
+                     images.camera_info_from_intrinsics(intrinsics, T.CAMERA_COLOR_FRAME, stamp)),
+                ]
             for spec, stamp, msg in sorted(messages, key=lambda m: m[1]):
                 bag.write(spec.name, stamp, serialize_message(msg))
     return bag.finish()
@@ -156,8 +168,9 @@ class Player:
                 spec = T.topic_by_name(connection.topic)
                 self.messages.append((timestamp, spec, deserialize_message(bytes(raw), spec.msg_class)))
         best_effort = T.qos_profile(T.QosSpec("best_effort", "volatile", 5))  # realsense-ros SENSOR_DATA
+        camera = {s.name for s in T.GROUPS["realsense"]}
         self.pubs = {spec.name: probe.node.create_publisher(
-            spec.msg_class, spec.name, best_effort if spec == T.CAMERA_POINTS else T.qos_profile(spec.qos))
+            spec.msg_class, spec.name, best_effort if spec.name in camera else T.qos_profile(spec.qos))
             for _, spec, _ in self.messages}
 
     def play(self, loops: int) -> tuple[int, int]:
@@ -202,8 +215,15 @@ def test_policy_drives_the_real_graph_through_safety_node(tmp_path: Path, ros_pr
         player = Player(probe, bag)
         assert probe.spin_until(lambda: "policy up" in " ".join(launcher.lines) or
                                 all(p.get_subscription_count() > 0 for p in player.pubs.values()), 60.0)
-        assert probe.spin_until(lambda: len(arrivals["policy"]) > 0, 60.0), launcher.lines[-20:]  # stale zeros
+        # the policy's first (stale: no stream yet) zero twists: it is up (torch + checkpoint, slow on a loaded host)
+        assert probe.spin_until(lambda: len(arrivals["policy"]) > 0, 120.0), [
+            line for line in launcher.lines if "policy" in line or "DIED" in line][-10:]
         assert not any("DIED" in line for line in launcher.lines), launcher.lines[-20:]
+        for _ in range(5):  # the launcher sees every driver topic, the best-effort camera too
+            player.play(loops=1)
+            if launcher.wait_line(r"\[graph\] READY", 1.0):
+                break
+        assert launcher.wait_line(r"\[graph\] READY", 5.0), [line for line in launcher.lines if "MISSING" in line]
         arrivals["safe"].clear()
         arrivals["policy"].clear()
         started = time.monotonic()
