@@ -107,8 +107,13 @@ class HeldObjectSkillEnv(SkillEnv):
 
         lift_m = float(self.config.extra.get("cup_lift_before_start_m", self.lift_before_start_m))
         max_force_n = float(self.config.extra.get("cup_grip_max_n", 12.0))
+        robot_config = self.world.config.robot
         for _ in range(max_draws):
             self.world.remove_task_bodies()
+            # home and open first: a retry must not drop the new cup (which settles for a few substeps) onto
+            # the fingers of the last attempt
+            self.world.robot.reset(np.asarray(robot_config.ur5.home_joint_positions_rad),
+                                   robot_config.gripper.width_max_m)
             xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
             self.block = families.add_cup_scene(self.world, self.rng, xy_m)
             cup = self.block.cup
