@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet as p
+from scipy.spatial.transform import Rotation
 
 from sim_bridge.skill_envs import families, rewards
 from sim_bridge.skill_envs.base import SkillEnv, uniform
@@ -43,16 +44,26 @@ class LidOpenEnv(SkillEnv):
             self.read_forces()
             if self.grasped() and not self.world.protective_stop:
                 break
+        self.bind_lid(self.box, float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"]))))
+
+    def bind_lid(self, box, goal_rad: float) -> None:
+        """Bind to a lidded box in the world whose knob the pads hold (also a chained or executor start: a
+        Grasp on the knob ends in this state). The hinge pose is taken now, with the lid where it is."""
+        if not 0.0 <= goal_rad <= box.spec.lid_max_rad:
+            raise ValueError(f"lid_angle_rad {goal_rad} outside the hinge's range [0, {box.spec.lid_max_rad}]")
+        self.box = box
+        self.block = families.KnobTarget(box)
         self.no_contact_steps = 0
-        self.hinge_start = self.box.hinge_pose(self.world).copy()
-        joint_axis = np.asarray(p.getJointInfo(self.box.body_id, self.box.lid_joint,
-                                               physicsClientId=self.world.client)[13], dtype=float)
+        # The lid frame at angle 0: the arc is about this frame's joint axis (what the OP reference follows).
+        hinge = box.hinge_pose(self.world)
+        joint_axis = np.asarray(p.getJointInfo(box.body_id, box.lid_joint, physicsClientId=self.world.client)[13],
+                                dtype=float)
         self.hinge_axis_local = joint_axis / np.linalg.norm(joint_axis)
+        opened = np.eye(4)
+        opened[:3, :3] = Rotation.from_rotvec(self.hinge_axis_local * box.lid_angle_rad(self.world)).as_matrix()
+        self.hinge_start = hinge @ invert(opened)
         self.hinge_axis = self.hinge_start[:3, :3] @ self.hinge_axis_local   # base frame
-        goal = float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"])))
-        if not 0.0 <= goal <= self.box.spec.lid_max_rad:
-            raise ValueError(f"lid_angle_rad {goal} outside the hinge's range [0, {self.box.spec.lid_max_rad}]")
-        self.goal = {"lid_angle_rad": goal}
+        self.goal = {"lid_angle_rad": float(goal_rad)}
 
     def lid_angle_rad(self) -> float:
         return self.box.lid_angle_rad(self.world)

@@ -366,9 +366,11 @@ class LidOpenOracle:
     def act(self) -> np.ndarray:
         env = self.env
         robot = env.world.robot
-        if self.grip_in_hinge is None:
-            self.grip_in_hinge = invert(env.hinge_start) @ robot.target_tcp_matrix()
+        if self.grip_in_hinge is None:   # the grip in the lid's frame, wherever the lid starts
             self.angle_rad = env.lid_angle_rad()
+            opened = np.eye(4)
+            opened[:3, :3] = Rotation.from_rotvec(env.hinge_axis_local * self.angle_rad).as_matrix()
+            self.grip_in_hinge = invert(env.hinge_start @ opened) @ robot.target_tcp_matrix()
         if env.lid_angle_rad() < env.goal["lid_angle_rad"] - self.lead_rad:
             self.angle_rad += 0.02 if self.angle_rad < 0.8 else 0.01
         rotation = np.eye(4)

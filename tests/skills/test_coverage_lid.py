@@ -61,3 +61,36 @@ def test_letting_go_of_the_knob_is_a_failure_and_a_bad_goal_is_an_error():
             env.reset(seed=1, options={"lid_angle_rad": 2.5})
     finally:
         env.close()
+
+
+def test_a_grasp_on_the_knob_hands_over_to_open_lid_in_the_same_world():
+    """Chained as in an OP plan: the Grasp solver pinches the knob (knob family), then open_lid binds to that
+    box in the same world, with no set-up of its own, and its solver opens the lid gently."""
+    from sim_bridge.skill_envs.grasp import GraspEnv
+    from sim_bridge.skill_envs.lid_open import LidOpenEnv
+
+    config = load_skill_config("grasp")
+    config.extra["family_weight_knob"] = 1.0
+    grasp = GraspEnv(config=config)
+    try:
+        assert run_episode(grasp, ORACLES["grasp"](grasp), 4)["is_success"]
+        box = grasp.block.box
+
+        class ChainedLidOpen(LidOpenEnv):
+            rebuilds_scene = False
+
+            def _setup_scene(self, options: dict) -> None:
+                self.bind_lid(box, options.get("lid_angle_rad", 1.35))
+
+        lid = ChainedLidOpen(world=grasp.world)
+        assert lid.grasped() and lid.lid_angle_rad() < 0.02
+        oracle = ORACLES["open_lid"](lid)
+        info = {}
+        for _ in range(lid.config.max_steps):
+            _, _, terminated, truncated, info = lid.step(oracle.act())
+            if terminated or truncated:
+                break
+        assert info["is_success"] and lid.lid_angle_rad() >= 1.2
+        assert not lid.protective_stopped and lid.episode_force_stats.max_hand_force_n < 30.0
+    finally:
+        grasp.close()
