@@ -76,7 +76,7 @@ class TwinMergerNode(Node):
                 "twin_intrinsics": [0.0],
                 "colour_drop_rgb_min": [-1.0],  # [-1.0]: no colour threshold
                 "colour_drop_rgb_max": [-1.0],
-                "tactile_alignment": "",  # YAML (config/calibration/alignment.yaml): real pads -> sim pads
+                "tactile_alignment": "",  # YAML (config/calibration/tactile_alignment.yaml): real pads -> sim pads
             },
         )
         region = CropRegion.from_lists(p["crop_box_min_m"], p["crop_box_max_m"], p["gripper_radius_m"])
