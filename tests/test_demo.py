@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from rosbags.highlevel import AnyReader
 
 from msgs_py import topics as T
@@ -15,10 +16,11 @@ from msgs_py import topics as T
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.timeout(900)  # ~50 s idle; several minutes on the shared 2-core machine under training load
 def test_demo_plans_executes_records_and_reports(tmp_path):
     out = tmp_path / "demo_out"
     proc = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "demo", "--out", str(out)], cwd=REPO,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     summary = json.loads((out / "demo_summary.json").read_text())

@@ -89,7 +89,7 @@ def test_two_workers_interrupted_then_resumed_equal_one_worker(reference, tmp_pa
     interrupted = [e for e in stopped if e["reject_reason"] == INTERRUPTED]
     assert interrupted and all((out / e["bag"] / "metadata.yaml").is_file() for e in interrupted)
     resumed = subprocess.run(_cli(out, "--workers", "2", "--resume"), cwd=REPO, capture_output=True, text=True,
-                             timeout=300)
+                             timeout=900)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     figures = json.loads(resumed.stdout.strip().splitlines()[-1])
     assert figures["workers"] == 2 and figures["ran"] == len(interrupted)
