@@ -7,6 +7,7 @@ import numpy as np
 from sim_bridge import objects
 from sim_bridge.skill_envs import families, rewards
 from sim_bridge.skill_envs.base import SkillEnv, start_offset, uniform
+from sim_bridge.tasks.reference import object_grasp_z_m
 from sim_bridge.transforms import wrap_symmetric
 
 
@@ -49,10 +50,24 @@ class GraspEnv(SkillEnv):
             task = np.concatenate([task, families.one_hot(self.object_family)])
         return task
 
+    def grasp_point(self) -> np.ndarray:
+        """Where the fingertip pinch point belongs in a secure grasp: under the block centre by the TCP-to-tips
+        offset, so that the pads (centred on the TCP) are centred on the block, the tips kept >= 4 mm above the
+        table (sim_bridge.tasks.reference.object_grasp_z_m, the pose the task references and the solver use).
+
+        With the block centre itself as the target the pads held only the top ~1.7 cm of a 4.5 cm block: the
+        grasp lifted it, but Move then dropped it in 6 of 20 OS episodes (`vtdp vask run --task OS`)."""
+        robot = self.world.robot
+        centre = self.block.position(self.world)
+        if self.object_family != "block":   # knob, handle, cup: their own pinch geometry (families.py)
+            return centre
+        tips_below_tcp_m = float(robot.tcp_matrix()[2, 3] - robot.fingertip_pinch_point()[2])
+        return np.array([centre[0], centre[1], object_grasp_z_m(centre, self.block.size_m[2]) - tips_below_tcp_m])
+
     def grasp_distance_m(self) -> float:
-        """D_e: block centre to the fingertip pinch point (not the TCP, 15 mm above the tips: a TCP distance
-        pays the policy for pushing the tips past a small block, into the table)."""
-        return float(np.linalg.norm(self.block.position(self.world) - self.world.robot.fingertip_pinch_point()))
+        """D_e: the fingertip pinch point (not the TCP, 15 mm above the tips: a TCP distance pays the policy for
+        pushing the tips past a small block, into the table) to the grasp point."""
+        return float(np.linalg.norm(self.grasp_point() - self.world.robot.fingertip_pinch_point()))
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         family = self.object_family if self.family_weights() is not None else None

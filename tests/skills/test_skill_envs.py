@@ -145,7 +145,12 @@ def test_grasp_distance_is_measured_from_the_fingertip_pinch_point():
         pinch = robot.fingertip_pinch_point()
         tcp = robot.tcp_matrix()
         assert np.allclose(pinch, tcp[:3, 3] + 0.015 * tcp[:3, 2], atol=1e-4)  # 15 mm beyond the TCP
-        assert env.grasp_distance_m() == pytest.approx(float(np.linalg.norm(env.block.position(env.world) - pinch)))
+        assert env.grasp_distance_m() == pytest.approx(float(np.linalg.norm(env.grasp_point() - pinch)))
+        # the grasp point centres the pads (at the TCP) on the block, the tips clear of the table
+        centre, height_m = env.block.position(env.world), env.block.size_m[2]
+        point = env.grasp_point()
+        assert np.allclose(point[:2], centre[:2]) and point[2] >= 0.004 - 1e-9
+        assert point[2] + 0.015 == pytest.approx(max(centre[2] + 0.1 * height_m, 0.019), abs=2e-4)
     finally:
         env.close()
 
