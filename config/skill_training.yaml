@@ -66,17 +66,12 @@ skills:
     action_axes: [ax, ay, az, ac]
     success_radius_m: 0.02
     hold_steps: 3
-    # Skills v2: SAC from the MoveOracle demos as grasp. The learned F_p Grasp hands over a gentler hold
-    # (~3 N per pad) than the old 10-20 mm set-up squeeze (3-6 N): with it, the old Move dropped the block in
-    # 13 of 25 OS plan steps (`vtdp vask run --task OS --episodes 20 --loopback`), so the set-up squeeze now
-    # starts at 4 mm and Move must learn to tighten when the load needs it.
-    demo_episodes: 50
-    demo_batch_fraction: 0.5
-    bc_pretrain_steps: 3000
-    critic_pretrain_steps: 3000
+    # The committed Move predates Skills v2 (50k SAC steps, no demos). A retrain from 50 MoveOracle demos
+    # (demo_episodes / demo_batch_fraction / bc_pretrain_steps as grasp) with a 4-20 mm set-up squeeze reached
+    # 0.91 in 100 env episodes but 0.30 of its plan steps in OS (runs/skills_v10): not committed.
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
-      initial_squeeze_m: [0.004, 0.020]
+      initial_squeeze_m: [0.010, 0.020]
       goal_offset_xy_m: [-0.12, 0.12]
       goal_offset_z_m: [0.0, 0.10]
   rotate:
