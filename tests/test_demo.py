@@ -41,5 +41,6 @@ def test_demo_plans_executes_records_and_reports(tmp_path):
         for connection, _, _ in reader.messages():
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
     assert counts == summary["bag_messages"]
-    assert counts[T.JOINT_STATES.name] == summary["recorded_steps"] and counts[T.SKILL_PLAN.name] == 1
+    assert counts[T.JOINT_STATES.name] == summary["recorded_steps"]
+    assert counts[T.SKILL_PLAN.name] == 1 + summary["replans"]  # a replanned plan is recorded too
     assert "the task" in proc.stdout and str(out) in proc.stdout
