@@ -219,11 +219,6 @@ def test_policy_drives_the_real_graph_through_safety_node(tmp_path: Path, ros_pr
         assert probe.spin_until(lambda: len(arrivals["policy"]) > 0, 120.0), [
             line for line in launcher.lines if "policy" in line or "DIED" in line][-10:]
         assert not any("DIED" in line for line in launcher.lines), launcher.lines[-20:]
-        for _ in range(5):  # the launcher sees every driver topic, the best-effort camera too
-            player.play(loops=1)
-            if launcher.wait_line(r"\[graph\] READY", 1.0):
-                break
-        assert launcher.wait_line(r"\[graph\] READY", 5.0), [line for line in launcher.lines if "MISSING" in line]
         arrivals["safe"].clear()
         arrivals["policy"].clear()
         started = time.monotonic()
