@@ -78,7 +78,8 @@ def plot_vask_forces(samples: dict[str, dict[str, dict[str, list[float]]]], path
     import matplotlib.pyplot as plt
 
     tasks = sorted(samples)
-    fig, axes = plt.subplots(2, len(tasks), figsize=(3.2 * len(tasks), 6.0), constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(2, len(tasks), figsize=(max(3.2 * len(tasks), 6.5), 6.0), constrained_layout=True,
+                             squeeze=False)
     for column, task in enumerate(tasks):
         for row, (kind, label) in enumerate((("pad", "pad force (N)"), ("hand", "whole-hand force (N)"))):
             axis = axes[row, column]
@@ -100,7 +101,7 @@ def plot_vask_forces(samples: dict[str, dict[str, dict[str, list[float]]]], path
             axis.set_ylabel(label)
             if row == 0:
                 axis.set_title(task)
-    fig.suptitle("Long-horizon tasks: contact force with the F_p skills vs the no-F_p skills (contact steps only)")
+    fig.suptitle("vask run episodes: F_p skills vs no-F_p skills\n(contact steps only)", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
