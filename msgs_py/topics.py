@@ -268,7 +268,8 @@ def topic_by_name(name: str) -> TopicSpec:
 
 
 # topic groups by publisher, used by launchers and tests to know what must be alive
-SIM_ROBOT_TOPICS = [JOINT_STATES, TCP_POSE, FT_WRENCH, GRIPPER_STATE, CLOCK]
+# /clock is published only where the stamps are sim time (lockstep): in real time they are wall time
+SIM_ROBOT_TOPICS = [JOINT_STATES, TCP_POSE, FT_WRENCH, GRIPPER_STATE]
 SIM_CAMERA_TOPICS = [
     CAMERA_DEPTH,
     CAMERA_DEPTH_INFO,
@@ -316,6 +317,7 @@ _PAD_POSES = [pad_topics(side).pose for side in PAD_SIDES]
 GROUPS: dict[str, list[TopicSpec]] = {
     # publisher groups of the simulated cell
     "sim_robot": SIM_ROBOT_TOPICS,
+    "sim_clock": [CLOCK],            # sim_robot in lockstep mode only
     "sim_tactile": sim_tactile_topics(),
     "sim_camera": SIM_CAMERA_TOPICS,
     "merger": MERGER_TOPICS,

@@ -18,7 +18,7 @@ processes:
   - {name: recorder, node: recorder_node, required: true}
   - {name: vlm_planner, node: vlm_planner_node, required: true}
   - {name: skill_executor, node: skill_executor_node, required: true}
-expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
+expect_groups: [sim_robot, sim_clock, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: false}
   sim_robot: {mode: lockstep, safety_config: config/safety.yaml, task: "", seed: 0, publish_privileged: true}

@@ -11,7 +11,7 @@ processes:
   - {name: sim_cell, node: sim_cell_node, required: true}
   - {name: twin_merger, node: twin_merger_node, required: true}
   - {name: recorder, node: recorder_node, required: true}
-expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
+expect_groups: [sim_robot, sim_clock, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: false}        # nothing flows until the first command: publishers suffice
   sim_robot: {mode: lockstep, safety_config: config/safety.yaml, task: "", seed: 0}
@@ -39,4 +39,4 @@ parameters:
     # (3 s), so samples lost at the very end of an episode (nothing follows them in lockstep to reveal
     # the gap) are repaired before the bag closes
     end_grace_s: 3.5
-    topics: [group:sim_robot, group:sim_tactile, group:sim_camera, group:merger, group:commands, skill_plan, skill_status]
+    topics: [group:sim_robot, group:sim_clock, group:sim_tactile, group:sim_camera, group:merger, group:commands, skill_plan, skill_status]

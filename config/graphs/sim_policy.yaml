@@ -15,7 +15,7 @@ processes:
   - {name: sim_cell, node: sim_cell_node, required: true}
   - {name: twin_merger, node: twin_merger_node, required: true}
   - {name: policy, node: policy_node, required: true}
-expect_groups: [sim_robot, sim_tactile, sim_camera, merger]
+expect_groups: [sim_robot, sim_clock, sim_tactile, sim_camera, merger]
 parameters:
   launcher: {require_messages: false}
   sim_robot: {mode: lockstep, safety_config: config/safety.yaml, task: "", seed: 0}

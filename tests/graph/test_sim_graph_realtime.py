@@ -151,3 +151,8 @@ def test_killing_the_camera_process_trips_the_watchdog_and_the_launcher_reports_
     assert died and died.group(1) == "sim_cell" and died.group(2) == "-9", launcher.lines[-20:]
     assert launcher.proc.wait(timeout=30) == 1
     assert launcher.wait_line(r"\[graph\] SHUTDOWN required process died", 5)
+
+
+def test_no_clock_is_published_where_stamps_are_wall_time(realtime: tuple[Launcher, Probe]) -> None:
+    _, probe = realtime
+    assert probe.node.get_publishers_info_by_topic(T.CLOCK.name) == []

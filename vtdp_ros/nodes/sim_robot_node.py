@@ -1,4 +1,4 @@
-"""sim_robot_node: owns the physics; UR-driver-like state topics, /clock, twist + gripper commands.
+"""sim_robot_node: owns the physics; UR-driver-like state topics, /clock (lockstep only), twist + gripper commands.
 
 Modes (parameter ``mode``): ``lockstep`` runs one control step per TwistStamped command and stamps
 everything with sim time; ``realtime`` steps at the control rate with the newest command (stale ->
@@ -41,7 +41,9 @@ class SimRobotNode(Node):
         self.listeners: list[StepListener] = []
         specs = (T.JOINT_STATES, T.TCP_POSE, T.FT_WRENCH, T.GRIPPER_STATE)
         self._pubs = {s.name: publisher(self, s, deep=self.lockstep) for s in specs}
-        self._clock_pub = publisher(self, T.CLOCK, qos="record" if self.lockstep else None)
+        # /clock only where the stamps are sim time: in real-time mode they are wall time (now_ns), and a
+        # /clock beside them would make use_sim_time subscribers disagree with the stamps they receive
+        self._clock_pub = publisher(self, T.CLOCK, qos="record") if self.lockstep else None
         # SIM ONLY privileged ground truth (vtdp_ros/graph/privileged.py) for skill_executor_node; off by default
         self._privileged_pub = publisher(self, T.PRIVILEGED_STATE) if p["publish_privileged"] else None
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
@@ -128,7 +130,8 @@ class SimRobotNode(Node):
     def publish_state(self) -> None:
         s = self.core.robot_state()
         stamp = self.stamp_ns()
-        self._clock_pub.publish(Clock(clock=ns_to_time(seconds_to_ns(s.sim_time_s))))
+        if self._clock_pub is not None:
+            self._clock_pub.publish(Clock(clock=ns_to_time(seconds_to_ns(s.sim_time_s))))
         for topic, msg in robot_state_messages(s, stamp).items():
             self._pubs[topic].publish(msg)
         if self._privileged_pub is not None:
