@@ -24,15 +24,35 @@ class TopicProbe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.seen: dict[str, int] = {s.name: 0 for s in self.specs}
-        for spec in self.specs:
-            self.node.create_subscription(
-                spec.msg_class, spec.name, lambda _m, n=spec.name: self._seen(n), qos_profile(spec.qos), raw=True
-            )
+        self.subscriptions = {spec.name: self._subscribe(spec, qos_profile(spec.qos)) for spec in self.specs}
+        self.best_effort: set[str] = set()
+
+    def _subscribe(self, spec: TopicSpec, qos: object):  # noqa: ANN202 - rclpy Subscription
+        return self.node.create_subscription(spec.msg_class, spec.name, lambda _m, n=spec.name: self._seen(n), qos,
+                                             raw=True)
 
     def _seen(self, name: str) -> None:
         self.seen[name] += 1
 
+    def _match_best_effort_publishers(self) -> None:
+        """A reliable probe hears nothing from a best-effort publisher (realsense-ros with SENSOR_DATA QoS):
+        once only best-effort publishers are seen on a silent topic, probe it best-effort too (reliable
+        publishers keep the contract's QoS, so the sim graph's probes are unchanged)."""
+        from rclpy.qos import ReliabilityPolicy
+
+        for spec in self.specs:
+            if self.seen[spec.name] or spec.name in self.best_effort:
+                continue
+            infos = self.node.get_publishers_info_by_topic(spec.name)
+            if infos and all(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+                qos = qos_profile(spec.qos)
+                qos.reliability = ReliabilityPolicy.BEST_EFFORT
+                self.node.destroy_subscription(self.subscriptions[spec.name])
+                self.subscriptions[spec.name] = self._subscribe(spec, qos)
+                self.best_effort.add(spec.name)
+
     def spin_once(self, timeout_s: float) -> None:
+        self._match_best_effort_publishers()
         self.executor.spin_once(timeout_sec=timeout_s)
 
     def alive(self, spec: TopicSpec) -> bool:
