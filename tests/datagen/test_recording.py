@@ -94,8 +94,8 @@ def test_decoded_clouds_and_semantics(recorded):
     assert json.loads(by_topic[T.SKILL_PLAN.name][0].data)["plan_id"] == "test-os"
 
 
-@pytest.mark.xfail(strict=False, reason="the committed Grasp checkpoint predates Skills v2's learned 10-20 cm "
-                                        "reach and whole-hand protective stop; retraining is pending")
+@pytest.mark.xfail(strict=False, reason="Skills v2: the retrained F_p Grasp with the pre-v2 Move solves OS in 14 of "
+                                        "20 seeds, not seed 0 (Move is not retrained yet)")
 def test_the_recorded_os_episode_succeeds_gently(recorded):
     out, _, _ = recorded
     entry = json.loads((out / MANIFEST).read_text())["episodes"][0]

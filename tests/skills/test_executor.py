@@ -111,8 +111,9 @@ def test_executor_runs_the_os_plan_and_records_every_step(os_world):
     json.dumps(figures)
 
 
-@pytest.mark.xfail(reason="the committed checkpoints predate Skills v2 (learned reach from 10-20 cm, whole-hand F_p, "
-                          "protective stop); they are retrained by issue 9 item 8", strict=False)
+@pytest.mark.xfail(reason="Skills v2: the retrained F_p Grasp with the pre-v2 Move solves OS in 14 of 20 seeds "
+                          "(vtdp vask run --task OS --episodes 20 --loopback), not seed 0; Move is not retrained yet",
+                   strict=False)
 def test_os_plan_succeeds_with_the_committed_policies(os_world):
     result = PlanExecutor(os_world).execute(_plan(OS_PLAN))
     assert all(r.outcome == "success" and r.steps > 0 for r in result.records)
