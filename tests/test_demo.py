@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.timeout(900)  # ~50 s idle; several minutes on the shared 2-core machine under training load
 def test_demo_plans_executes_records_and_reports(tmp_path):
     out = tmp_path / "demo_out"
-    proc = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "demo", "--out", str(out)], cwd=REPO,
+    proc = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "demo", "--out", str(out), "--no-policy"], cwd=REPO,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr

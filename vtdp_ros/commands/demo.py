@@ -36,6 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="grounded: the offline default; keyword: the loopback rule-table fixture")
     parser.add_argument("--models-dir", type=arguments.existing_dir, default=None,
                         help="skill checkpoints (default: models/skills)")
+    parser.add_argument("--policy-steps", type=arguments.positive_int, default=150,
+                        help="then run the committed VT-DP checkpoint for this many control steps on the same task "
+                             "in the lockstep sim graph (policy/ in --out)")
+    parser.add_argument("--no-policy", action="store_true", help="skip the VT-DP part")
     parser.set_defaults(func=run)
 
 
@@ -141,6 +145,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"  {summary['path_length_steps']} control steps, contact force mean {summary['mean_contact_force_n']} N "
           f"peak {summary['peak_contact_force_n']} N; filter: {'kept' if reason is None else reason}")
     print(f"  bag {summary['bag']} ({summary['bag_mb']} MB); summary and picture in {out}/")
+    if not args.no_policy:
+        # VT-DP (issue 11): the committed checkpoint on the same task, through policy_node in the lockstep graph
+        from vtdp_ros.eval.demo_policy import run_policy_demo
+
+        policy = run_policy_demo(out / "policy", max_steps=args.policy_steps)
+        summary["policy"] = policy
+        (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        print(f"  VT-DP ({policy.get('checkpoint', 'models/policy/vtdp_OS')}): {args.policy_steps} steps max, "
+              f"task success {policy.get('success')}; summary and picture in {out / 'policy'}/")
     return 0
 
 
