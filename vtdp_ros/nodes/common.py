@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -84,6 +87,10 @@ def diagnostics_publisher(node: Node) -> Any:
     return publisher(node, DIAGNOSTICS)
 
 
+# a node's clean shutdown (close + destroy) gets this long before SIGALRM ends it
+SHUTDOWN_DEADLINE_S = int(os.environ.get("VTDP_SHUTDOWN_DEADLINE_S", "15"))
+
+
 def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
     """Spin nodes in one executor (``threads`` > 1: multi-threaded) until Ctrl-C / SIGTERM; clean shutdown."""
     executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
@@ -99,6 +106,11 @@ def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
         if rclpy.ok():
             raise
     finally:
+        # Fast DDS 2.14 can deadlock while a DataWriter is destroyed (its timer unregister waits on the PDP
+        # mutex; seen once under load, after the launcher had died): the main thread then holds the GIL, so no
+        # Python watchdog can run. SIGALRM's default action ends the process in the kernel: shutdown is bounded.
+        with contextlib.suppress(ValueError):   # not in the main thread (tests): no alarm
+            signal.alarm(SHUTDOWN_DEADLINE_S)
         for node in nodes:
             close = getattr(node, "close", None)
             if close is not None:
@@ -107,6 +119,8 @@ def spin_nodes(nodes: Sequence[Node], threads: int = 1) -> int:
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()
+        with contextlib.suppress(ValueError):
+            signal.alarm(0)
     return 0
 
 
