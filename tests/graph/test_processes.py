@@ -81,7 +81,9 @@ def test_kill_9_of_the_sim_launcher_takes_every_node_down(ros_processes: Process
 def test_kill_9_of_the_launcher_while_nodes_start(ros_processes: ProcessGroup, tmp_path: Path) -> None:
     """The launcher dies before its nodes have even imported rclpy (the getppid check's case)."""
     config = "config/graphs/real.yaml"
-    launcher = Launcher(ros_processes, config, [f"recorder.out_dir={tmp_path}"], script="real_graph.py")
+    # --drivers vendor: our driver nodes would try to reach the robot's (non-loopback) address
+    launcher = Launcher(ros_processes, config, [f"recorder.out_dir={tmp_path}"], script="real_graph.py",
+                        extra_args=["--drivers", "vendor"])
     pids: dict[str, int] = {}
     try:
         pids = _node_pids(launcher, config)
@@ -100,7 +102,7 @@ def test_sigterm_of_the_launcher_stops_nodes_and_removes_its_params_folder(
 ) -> None:
     config = "config/graphs/real.yaml"
     launcher = Launcher(ros_processes, config, [f"recorder.out_dir={tmp_path}"], script="real_graph.py",
-                        extra_args=["--startup-timeout-s", "3"])
+                        extra_args=["--startup-timeout-s", "3", "--drivers", "vendor"])
     pids: dict[str, int] = {}
     try:
         pids = _node_pids(launcher, config)
