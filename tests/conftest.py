@@ -8,8 +8,6 @@ process groups and kills the groups on teardown.
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,35 +33,9 @@ def ros_domain() -> Iterator[int]:
     yield _LEASE.domain_id
 
 
-class ProcessGroup:
-    """Subprocesses started in their own sessions; :meth:`kill_all` ends their whole process groups."""
-
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, argv: list[str], **kwargs: object) -> subprocess.Popen:
-        proc = subprocess.Popen(argv, cwd=REPO, start_new_session=True, **kwargs)  # type: ignore[call-overload]
-        self.procs.append(proc)
-        return proc
-
-    def kill_all(self, grace_s: float = 5.0) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                _signal_group(proc, signal.SIGINT)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                pass
-            _signal_group(proc, signal.SIGKILL)  # children left behind in the group go too
-            proc.wait()
-
-
-def _signal_group(proc: subprocess.Popen, sig: int) -> None:
-    try:
-        os.killpg(proc.pid, sig)
-    except ProcessLookupError:
-        pass
+# ProcessGroup lives in its own module: test files import it from there (``from conftest import`` picks up
+# whichever conftest.py pytest imported last, e.g. tests/planner's, and fails in a whole-suite run)
+from ros_process_group import ProcessGroup  # noqa: E402, F401
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from conftest import ProcessGroup
+from ros_process_group import ProcessGroup
 from rosbags.highlevel import AnyReader
 
 from graph.harness import REPO, Launcher, Probe

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import signal
 
-from conftest import ProcessGroup
+from ros_process_group import ProcessGroup
 
 from graph.harness import Launcher
 from msgs_py import topics as T

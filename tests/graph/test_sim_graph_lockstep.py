@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import ProcessGroup
+from ros_process_group import ProcessGroup
 from scipy.spatial.transform import Rotation
 
 from graph.graph_expect import LOCKSTEP, PUBLISHED_GROUPS, declared_rates_hz

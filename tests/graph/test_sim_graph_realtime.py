@@ -12,9 +12,9 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import ProcessGroup
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.serialization import deserialize_message
+from ros_process_group import ProcessGroup
 
 from graph.graph_expect import PUBLISHED_GROUPS, SIM
 from graph.harness import Launcher, Probe

@@ -9,9 +9,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import ProcessGroup
 from diagnostic_msgs.msg import DiagnosticStatus
 from graph.harness import REPO, Probe
+from ros_process_group import ProcessGroup
 
 from msgs_py import geometry
 from msgs_py import topics as T

@@ -9,8 +9,8 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import ProcessGroup
 from graph.harness import Probe
+from ros_process_group import ProcessGroup
 
 from msgs_py import geometry
 from msgs_py import topics as T

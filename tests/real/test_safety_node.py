@@ -12,9 +12,9 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import ProcessGroup
 from diagnostic_msgs.msg import DiagnosticStatus
 from graph.harness import REPO, Probe
+from ros_process_group import ProcessGroup
 from scipy.spatial.transform import Rotation
 
 from msgs_py import geometry

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ProcessGroup
 from graph.harness import REPO, Probe
+from ros_process_group import ProcessGroup
 from scipy.spatial.transform import Rotation
 
 from msgs_py import geometry, semantic
