@@ -138,10 +138,9 @@ class HandleTarget:
         return self.cabinet.opening_m(world)
 
 
-class CupTarget:
-    """The PB cup: centre at half height on its axis, bounding-box size (as the executor's CupTarget)."""
-
-    family = "cup"
+class CupBody:
+    """The PB cup's geometry as a 'block': centre at half height on its axis, bounding-box size. The executor's
+    CupTarget is this; the family envs use :class:`CupTarget`, which adds the family rules (ball, pinch height)."""
 
     def __init__(self, cup: objects.CupWithBall) -> None:
         self.cup = cup
@@ -162,6 +161,12 @@ class CupTarget:
         axis_z = abs(pose[2, 2])
         radius = self.size_m[0] / 2
         return float(pose[2, 3] - axis_z * self.cup.spec.height_m / 2 - radius * math.sqrt(max(0.0, 1 - axis_z ** 2)))
+
+
+class CupTarget(CupBody):
+    """The PB cup in the Grasp / Move / Rotate family envs: its ball must stay in."""
+
+    family = "cup"
 
     def ball_in_cup(self, world: Any) -> bool:
         return self.cup.ball_in_cup(world)

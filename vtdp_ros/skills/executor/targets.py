@@ -8,33 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from sim_bridge.skill_envs import skill_env_classes
+from sim_bridge.skill_envs import families, skill_env_classes
 from sim_bridge.skill_envs.base import SkillConfig, SkillEnv
 
 
 # ---- scene objects as the skill envs see them ------------------------------------------------------------
-class CupTarget:
-    """The PB cup as a 'block' for the skill envs: centre at half height on its axis, bounding-box size."""
-
-    def __init__(self, cup: Any) -> None:
-        self.cup = cup
-        outer = cup.spec.inner_radius_m + cup.spec.wall_m
-        self.size_m = (2 * outer, 2 * outer, cup.spec.height_m)
-        self.body_id = cup.cup_id
-
-    def pose(self, world: Any) -> np.ndarray:
-        pose = self.cup.pose(world).copy()
-        pose[:3, 3] += pose[:3, 2] * self.cup.spec.height_m / 2
-        return pose
-
-    def position(self, world: Any) -> np.ndarray:
-        return self.pose(world)[:3, 3]
-
-    def bottom_z_m(self, world: Any) -> float:
-        pose = self.pose(world)
-        axis_z = abs(pose[2, 2])
-        radius = self.size_m[0] / 2
-        return float(pose[2, 3] - axis_z * self.cup.spec.height_m / 2 - radius * math.sqrt(max(0.0, 1 - axis_z ** 2)))
+class CupTarget(families.CupBody):
+    """The PB cup as a 'block' for the skill envs (families.CupBody's geometry). Not a families.CupTarget: the
+    family envs' rules (the ball must stay in) are not applied to the pre-v2 skills bound to the task."""
 
 
 class LidHandleTarget:
