@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 from msgs_py.semantic import SkillPlan
-from vtdp_ros.datagen.filtering import MANIFEST, Manifest, ManifestEntry, judge, place_bag
+from vtdp_ros.datagen.filtering import Manifest, ManifestEntry, judge, place_bag
+from vtdp_ros.datagen.generate import _figures
 from vtdp_ros.datagen.recording import DatagenConfig
 
 GRAPH = "config/graphs/sim_datagen.yaml"
@@ -124,23 +125,11 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
             lease.release()
             del os.environ["ROS_DOMAIN_ID"]
     seconds = time.perf_counter() - started
-    kept = [e for e in entries if e.kept]
-    rejected: dict[str, int] = {}
-    for entry in entries:
-        if entry.reject_reason:
-            rejected[entry.reject_reason] = rejected.get(entry.reject_reason, 0) + 1
-    forces = [e.mean_contact_force_n for e in kept if e.mean_contact_force_n is not None]
-    hand = [e.mean_hand_force_n for e in entries if e.mean_hand_force_n is not None]
-    hand_kept = [e.mean_hand_force_n for e in kept if e.mean_hand_force_n is not None]
-    return {"task": task, "episodes": episodes, "recorded": sum(e.bag is not None for e in entries),
-            "kept": len(kept), "kept_rate": round(len(kept) / episodes, 4), "rejected": dict(sorted(rejected.items())),
-            "mean_contact_force_n_kept": round(float(np.mean(forces)), 4) if forces else None,
-            "mean_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
-            "mean_hand_force_n_kept": round(float(np.mean(hand_kept)), 4) if hand_kept else None,
-            "protective_stops": sum(e.protective_stop for e in entries),
-            "out": str(out_dir), "manifest": str(out_dir / MANIFEST),
+    figures = _figures(task, episodes, entries, out_dir)   # the in-process run's keys, computed once
+    kept = figures["kept"]
+    return {**figures,
             "seconds_per_episode": round(seconds / episodes, 2),
-            "kept_per_hour": round(len(kept) / seconds * 3600, 1) if seconds > 0 else None, "via": "graph",
+            "kept_per_hour": round(kept / seconds * 3600, 1) if seconds > 0 else None, "via": "graph",
             "workers": 1, "resumed_finished": 0}
 
 
