@@ -42,6 +42,16 @@ def _pose_action(env, target: np.ndarray, width_m: float, speed: float = 1.0) ->
     return np.clip(action, -1.0, 1.0)
 
 
+def _rise_first(here: np.ndarray, above: np.ndarray) -> np.ndarray:
+    """The pose to servo to on the way to ``above``: straight up first while low and off to the side, so the
+    fingers never sweep the object."""
+    if here[2] < above[2, 3] - 0.01 and np.linalg.norm(here[:2] - above[:2, 3]) > 0.02:
+        target = above.copy()
+        target[:2, 3] = here[:2]
+        return target
+    return above
+
+
 class GraspOracle:
     """Rise above the block, descend open, squeeze gently through the compliant drive, lift."""
 
@@ -158,10 +168,7 @@ class HorizontalPullOracle:
             above = grasp.copy()
             above[2, 3] += self.approach_m
             if self.phase == "above":
-                target = above
-                if here[2] < above[2, 3] - 0.01 and np.linalg.norm(here[:2] - above[:2, 3]) > 0.02:
-                    target = above.copy()
-                    target[:2, 3] = here[:2]
+                target = _rise_first(here, above)
                 if np.linalg.norm(here - above[:3, 3]) < 0.004:
                     self.phase = "descend"
                 return _pose_action(env, target, OPEN_WIDTH_M)
@@ -253,11 +260,7 @@ class FamilyGraspOracle:
             if self.phase == "above":
                 above = grasp.copy()
                 above[2, 3] += self.approach_m
-                target = above
-                # Rise first when low and off to the side, so the fingers never sweep the object.
-                if here[2] < above[2, 3] - 0.01 and np.linalg.norm(here[:2] - above[:2, 3]) > 0.02:
-                    target = above.copy()
-                    target[:2, 3] = here[:2]
+                target = _rise_first(here, above)
                 if np.linalg.norm(here - above[:3, 3]) < 0.004:
                     self.phase = "descend"
                 return _pose_action(env, target, OPEN_WIDTH_M)
