@@ -17,18 +17,22 @@ class GraspEnv(SkillEnv):
     # yaw the policy sees is folded into [-period/2, period/2).
     yaw_symmetry_rad = np.pi / 2
 
-    def _setup_scene(self, options: dict) -> None:
-        if self.family_weights() is not None:
-            self._setup_family_scene(options)
-            return
+    def _add_random_block(self) -> objects.RigidObject:
+        """A cube of randomized size, mass, friction, position and yaw on the table."""
         r = self.config.randomization
         size_m = uniform(self.rng, r["object_size_m"])
         (x_lo, x_hi), (y_lo, y_hi) = r["object_xy_m"]
-        self.block = objects.add_block(
+        return objects.add_block(
             self.world, (size_m, size_m, size_m), uniform(self.rng, r["object_mass_kg"]),
             uniform(self.rng, r["object_friction"]),
             (uniform(self.rng, [x_lo, x_hi]), uniform(self.rng, [y_lo, y_hi]), 0.0),
             yaw_rad=uniform(self.rng, r["object_yaw_rad"]))
+
+    def _setup_scene(self, options: dict) -> None:
+        if self.family_weights() is not None:
+            self._setup_family_scene(options)
+            return
+        self.block = self._add_random_block()
         self.block_start = self.block.position(self.world).copy()
         # Learned reach: the TCP starts 10-20 cm from the block (any azimuth, from above the horizontal).
         self.place_reach_start(self.block_start)
@@ -113,16 +117,9 @@ class GraspEnv(SkillEnv):
             raise ValueError(f"object_family {family!r} is not one of this env's families {sorted(weights)}")
         self.object_family = family
         self.yaw_symmetry_rad = families.YAW_SYMMETRY_RAD[family]
-        r = self.config.randomization
         heading_rad, azimuth = 0.0, None
         if family == "block":
-            size_m = uniform(self.rng, r["object_size_m"])
-            (x_lo, x_hi), (y_lo, y_hi) = r["object_xy_m"]
-            self.block = objects.add_block(
-                self.world, (size_m, size_m, size_m), uniform(self.rng, r["object_mass_kg"]),
-                uniform(self.rng, r["object_friction"]),
-                (uniform(self.rng, [x_lo, x_hi]), uniform(self.rng, [y_lo, y_hi]), 0.0),
-                yaw_rad=uniform(self.rng, r["object_yaw_rad"]))
+            self.block = self._add_random_block()
         elif family == "knob":
             self.block = families.add_knob_scene(self.world, self.rng)
         elif family == "handle":
