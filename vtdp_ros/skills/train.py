@@ -205,13 +205,13 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
     policy_path, buffer_path = out / "policy.zip", out / "replay_buffer.pkl"
     sac = {**config.sac, **(sac_overrides or {})}
     net_arch = sac.pop("net_arch")
+    n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
     if resume and policy_path.exists():
         model = SAC.load(str(policy_path), env=monitored, device="cpu")
         if buffer_path.exists():
             model.load_replay_buffer(str(buffer_path))
         print(f"resuming {skill} ({out.name}) from {model.num_timesteps} steps")
     else:
-        n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
         demo_fraction = float(config.extra.get("demo_batch_fraction", 0.0))
         if n_demos > 0 and demo_fraction > 0:
             from vtdp_ros.skills.demo_buffer import DemoMixReplayBuffer
@@ -226,7 +226,6 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
                     verbose=0, **sac)
     remaining = max(0, total_steps - model.num_timesteps)
     demos = {"demo_episodes": 0}
-    n_demos = int(demo_episodes if demo_episodes is not None else config.extra.get("demo_episodes", 0))
     if n_demos > 0 and model.num_timesteps == 0 and model.replay_buffer.size() == 0 \
             and getattr(model.replay_buffer, "demo", model.replay_buffer).size() == 0:
         demos = seed_replay_buffer(model, env, skill, n_demos, seed)
