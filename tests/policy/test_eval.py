@@ -35,3 +35,20 @@ def test_eval_refuses_demo_seeds_and_wrong_method(checkpoint):
         evaluate("OS", "vtdp", checkpoint, episodes=5, seed=66)
     with pytest.raises(ValueError, match="needs a dp3 checkpoint"):
         evaluate("OS", "dp3", checkpoint, episodes=1, seed=500)
+
+
+def test_eval_refuses_the_checkpoints_own_demo_seeds(checkpoint, tmp_path):
+    """Seeds of the checkpoint's training demos (its info's demo_seeds, as `vtdp policy train` writes them) are
+    refused; the rest of the range is not checked against them."""
+    from vtdp_ros.eval.closed_loop import checkpoint_demo_seeds
+    from vtdp_ros.policy.checkpoint import load_policy
+
+    policy = load_policy(checkpoint)
+    trained = save_checkpoint(tmp_path / "trained.safetensors", policy, policy,
+                              {"data": str(tmp_path / "gone.zarr"), "demo_seeds": [0, 1, 120, 139]})
+    assert checkpoint_demo_seeds(trained) == [0, 1, 120, 139]
+    with pytest.raises(ValueError, match="training demos"):
+        evaluate("OS", "vtdp", trained, episodes=30, seed=110)
+    # info without demo_seeds and a dataset that no longer exists: nothing known beyond the fixed range
+    old = save_checkpoint(tmp_path / "old.safetensors", policy, policy, {"data": str(tmp_path / "gone.zarr")})
+    assert checkpoint_demo_seeds(old) == []

@@ -101,6 +101,8 @@ def test_training_lowers_loss_and_resumes(tmp_path):
     assert summary["final_val_loss"] is not None and (tmp_path / "run" / "loss_curve.png").stat().st_size > 1000
     for name in ("policy.safetensors", "policy_fp16.safetensors", "policy.json", "latest.resume.pt"):
         assert (tmp_path / "run" / name).is_file(), name
+    # the demos' scene seeds travel in the checkpoint (the evaluation refuses them)
+    assert json.loads((tmp_path / "run" / "policy_fp16.json").read_text())["info"]["demo_seeds"] == [0, 1, 2, 3]
     other = dataclasses.replace(config, horizon=6)
     with pytest.raises(ValueError, match="config differs"):
         train(other, data, tmp_path / "run", progress=False, log=lambda *_: None)

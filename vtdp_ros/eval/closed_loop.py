@@ -5,7 +5,8 @@ the sim cell's robot state and tactile readings (SimCellCore), the TwinMerger wi
 settings for the policy clouds (visual cloud seeded by the stamp), the same proprioception vector as the
 dataset. Commands take the graph's path: action -> TwistStamped + gripper width target (what policy_node
 publishes) -> SimCellCore.step_command, i.e. through the safety filter, one control step each.
-Episode i uses scene seed ``seed + i``; the demos use seeds 0..69, so evaluation seeds start above them.
+Episode i uses scene seed ``seed + i``; seeds 0..69 (the first demos) and the scene seeds of the checkpoint's own
+training demos (``checkpoint_demo_seeds``) are refused, so evaluation seeds start above them.
 """
 
 from __future__ import annotations
@@ -124,6 +125,21 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     return result
 
 
+def checkpoint_demo_seeds(checkpoint: Path) -> list[int]:
+    """The scene seeds of the demos a checkpoint was trained on: its info's ``demo_seeds`` (written by
+    ``vtdp policy train``), else those of its training dataset if that store is still there, else none known."""
+    from vtdp_ros.policy.checkpoint import read_checkpoint
+    from vtdp_ros.policy.dataset import DatasetError, episode_seeds
+
+    info = read_checkpoint(checkpoint)[0].get("info", {})
+    if "demo_seeds" in info:
+        return [int(s) for s in info["demo_seeds"]]
+    try:
+        return episode_seeds(Path(info["data"])) if info.get("data") else []
+    except DatasetError:
+        return []
+
+
 def _load_checked(method: str, checkpoint: Path) -> Any:
     from vtdp_ros.policy.checkpoint import load_policy
     from vtdp_ros.policy.policy import model_method
@@ -176,6 +192,11 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     _load_checked(method, checkpoint)  # fail before starting anything
+    trained = sorted(set(range(seed, seed + episodes)) & set(checkpoint_demo_seeds(checkpoint)))
+    if trained:
+        raise ValueError(f"--seed {seed}: evaluation seeds {trained[0]}..{trained[-1]} include scene seeds of "
+                         f"{checkpoint}'s training demos (up to {max(checkpoint_demo_seeds(checkpoint))}); "
+                         f"use seeds above them")
     seeds = list(range(seed, seed + episodes))
     if perturbation is not None:
         from vtdp_ros.eval.perturbation import PerturbedTask

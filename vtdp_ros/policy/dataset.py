@@ -324,6 +324,19 @@ class ReplayBuffer:
         return [(int(a), int(b)) for a, b in zip(starts, self.episode_ends, strict=True)]
 
 
+def episode_seeds(path: Path) -> list[int]:
+    """The scene seeds of a store's demo episodes (meta/episode_seed); DatasetError if it has none."""
+    import zarr
+
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: dataset not found (build it with `vtdp dataset build`)")
+    try:
+        return [int(s) for s in zarr.open_group(str(path), mode="r")["meta/episode_seed"][...]]
+    except KeyError:
+        raise DatasetError(f"{path}: missing array meta/episode_seed") from None
+
+
 def load_replay(path: Path, keys: Iterable[str] | None = None) -> ReplayBuffer:
     """Read a store written by :func:`write_zarr`, checking shapes and finiteness (DatasetError otherwise)."""
     import zarr

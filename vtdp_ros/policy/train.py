@@ -19,7 +19,7 @@ import torch
 
 from vtdp_ros.policy.checkpoint import load_training_state, save_checkpoint
 from vtdp_ros.policy.config import PolicyConfig
-from vtdp_ros.policy.dataset import SequenceSampler, load_replay, split_episodes
+from vtdp_ros.policy.dataset import SequenceSampler, episode_seeds, load_replay, split_episodes
 from vtdp_ros.policy.policy import EMA, DiffusionPolicy, make_policy, parameter_count
 
 
@@ -90,6 +90,8 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
     out_dir.mkdir(parents=True, exist_ok=True)
     train_sampler, val_sampler, replay = make_samplers(config, data)
     shapes = {k: list(v.shape[1:]) for k, v in replay.data.items()}
+    # the scene seeds of the demos, in the checkpoint's info: an evaluation refuses to reuse them
+    demo_seeds = sorted(set(episode_seeds(data)))
     size = config.encoder.image_size
     if "img" in shapes and shapes["img"][:2] != [size, size]:
         raise ValueError(f"{data}: data/img is {shapes['img'][0]}x{shapes['img'][1]}, the config's "
@@ -142,7 +144,8 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
         generator.set_state(state["torch_rng"])
 
     def checkpoint(epoch: int) -> None:
-        info = {"epoch": epoch, "global_step": global_step, "data": str(data), "method": config.method}
+        info = {"epoch": epoch, "global_step": global_step, "data": str(data), "method": config.method,
+                "demo_seeds": demo_seeds}
         save_checkpoint(latest, policy, ema.model, info)
         torch.save({"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(), "ema_steps": ema.steps,
                     "numpy_rng": rng.bit_generator.state, "torch_rng": generator.get_state(), "history": history},
@@ -186,7 +189,8 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
         checkpoint(len(history) and history[-1]["epoch"])
         raise
     elapsed = time.perf_counter() - started
-    info = {"epoch": epochs, "global_step": global_step, "data": str(data), "method": config.method}
+    info = {"epoch": epochs, "global_step": global_step, "data": str(data), "method": config.method,
+            "demo_seeds": demo_seeds}
     save_checkpoint(out_dir / "policy.safetensors", policy, ema.model, info, weights="ema")
     save_checkpoint(out_dir / "policy_fp16.safetensors", policy, ema.model, info, fp16=True, weights="ema")
     summary = {"method": config.method, "params": parameter_count(policy), "epochs": epochs,
