@@ -368,7 +368,9 @@ class CabinetSpec:
     cabinet_mass_kg: float = 6.0
     # Mushroom pull: a stem protruding from the front panel (pinched across y) ending in a wider cap, so a
     # pinch on the stem also hooks behind the cap when pulling (form closure, like a fingertip on a knob).
-    handle_size_m: tuple[float, float, float] = (0.036, 0.02, 0.02)  # stem: x (protrusion), y (pinched), z
+    # stem: x (protrusion; real bar handles stand 30-60 mm off the panel), y (pinched), z. At 36 mm the rigid
+    # fingers (22 mm along it) cleared the panel by 4-7 mm, and a cloned pull policy 4-7 mm off hit it.
+    handle_size_m: tuple[float, float, float] = (0.06, 0.02, 0.02)
     handle_cap_size_m: tuple[float, float, float] = (0.008, 0.036, 0.024)
     handle_friction: float = 1.2
     slide_friction_n: float = 3.0

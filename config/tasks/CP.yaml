@@ -9,7 +9,9 @@ cabinet:
     drawer_height_m: 0.075
     drawer_clearance_m: 0.004
     cabinet_mass_kg: 6.0
-    handle_size_m: [0.036, 0.02, 0.02]   # pull stem: 2 cm across the pinch (pads are 18.6 x 14.3 mm)
+    # pull stem: 6 cm out of the panel (real bar handles stand 30-60 mm off), 2 cm across the pinch (pads are
+    # 18.6 x 14.3 mm): the rigid fingers (22 mm along it) clear the panel and the cap by 19 mm at a centred pinch
+    handle_size_m: [0.06, 0.02, 0.02]
     handle_cap_size_m: [0.008, 0.036, 0.024]  # cap at the stem's end: a pinch on the stem hooks behind it
     handle_friction: 1.2
     slide_damping_ns_m: 8.0

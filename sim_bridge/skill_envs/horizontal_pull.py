@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from sim_bridge import objects
-from sim_bridge.skill_envs import rewards
+from sim_bridge.skill_envs import families, rewards
 from sim_bridge.skill_envs.base import SkillEnv, uniform
 
 
@@ -15,7 +17,12 @@ class HorizontalPullEnv(SkillEnv):
 
     def _setup_scene(self, options: dict) -> None:
         r = self.config.randomization
-        spec = objects.CabinetSpec(slide_friction_n=uniform(self.rng, r["slide_friction_n"]))
+        # The cabinet the CP task uses (config/tasks/CP.yaml geometry: stem, cap, carcass), with this skill's
+        # randomization of the runners' friction and, where given, the drawer's mass.
+        spec = dataclasses.replace(families.task_config("CP").cabinet.geometry,
+                                   slide_friction_n=uniform(self.rng, r["slide_friction_n"]))
+        if "drawer_mass_kg" in r:
+            spec = dataclasses.replace(spec, drawer_mass_kg=uniform(self.rng, r["drawer_mass_kg"]))
         self.cabinet = objects.add_drawer_cabinet(self.world, spec, (uniform(self.rng, r["cabinet_x_m"]),
                                                                     uniform(self.rng, r["cabinet_y_m"])))
         handle = self.cabinet.handle_pose(self.world)[:3, 3]

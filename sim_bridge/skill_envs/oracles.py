@@ -129,13 +129,14 @@ class HorizontalPullOracle:
     """Above the handle's stem, descend slowly, pinch it with the pads, pull out along the drawer's axis,
     slower as the pinch creeps along the stem (a rigid finger on the cap spikes past the crush limit)."""
 
-    # The pads pinch the middle of the stem: 7 mm of clearance to the panel / carcass and to the cap both ways
-    # (the task reference pinches 3 mm towards the panel, 4 mm from it). A cloned policy is a few mm off, and
-    # 4 mm was too little: SAC's pulls stopped on a finger against the carcass (runs/skills_v9). 10 of 10
-    # seeds at 0, 3 and -2 mm, 143 steps each on average.
+    # The pads pinch the middle of the 60 mm stem (CP.yaml): 19 mm of clearance between the rigid fingers
+    # (22 mm along the stem) and the panel, and the cap. On the former 36 mm stem it was 7 mm, and a cloned
+    # policy 4-7 mm off put a finger into the carcass (runs/skills_v9, v11). Measured on the 60 mm stem: 4 of 4
+    # seeds at every pinch inset in -15 .. +15 mm, 0 stops. The longer stem also leaves room for 12 mm of creep
+    # before a re-pinch, so the pull runs faster: 99-135 steps (6 seeds) against 117-165 at 6 mm / (0.05, 0.14).
     stem_inset_m = 0.0
-    regrasp_slip_m = 0.006
-    pull_speed = (0.05, 0.14)   # fraction of the per-step bound: at regrasp slip, at no slip
+    regrasp_slip_m = 0.012
+    pull_speed = (0.1, 0.3)   # fraction of the per-step bound: at regrasp slip, at no slip
 
     def __init__(self, env, grip_force_n: float = 8.0, approach_m: float = 0.06) -> None:
         self.env = env

@@ -259,8 +259,8 @@ def solve_op(task: Task, servo: Servo) -> None:
     release_and_retreat(servo)
 
 
-# CP pull: the pads pinch the 36 mm stem a little towards the panel, so that the rigid fingers (22 mm along
-# the stem) clear both the panel (4 mm) and the cap (10 mm). A finger that touches the cap, even at a few
+# CP pull: the pads pinch the 60 mm stem a little towards the panel, so that the rigid fingers (22 mm along
+# the stem) clear both the panel (16 mm) and the cap (22 mm). A finger that touches the cap, even at a few
 # mm/s, spikes to 40-60 N in one substep (rigid-rigid contact): the pull must go through the gel alone.
 CP_STEM_INSET_M = 0.003
 CP_PULL_BEYOND_M = 0.02           # pull this far past the success opening (the drawer coasts back a little)
@@ -282,7 +282,7 @@ def _pinch_stem(servo: Servo, cabinet: DrawerCabinet, yaw: float, approach_m: fl
         above = grasp.copy()
         above[2, 3] += approach_m
         servo.move(above, width)
-    # The last centimetres slowly: the fingers pass 4 mm from the drawer front.
+    # The last centimetres slowly: the fingers pass 16 mm from the drawer front.
     servo.move(grasp, width, tolerance_m=0.0015, speed_scale=0.3)
     servo.gripper(squeeze_width_m(cabinet.spec.handle_size_m[1], world))
     return invert(cabinet.handle_pose(world)) @ world.robot.tcp_matrix()
