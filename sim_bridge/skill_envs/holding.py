@@ -12,13 +12,34 @@ import pybullet as p
 from sim_bridge import objects
 from sim_bridge.skill_envs import families, rewards
 from sim_bridge.skill_envs.base import SkillEnv, uniform
-from sim_bridge.transforms import quat_to_matrix
+from sim_bridge.transforms import quat_to_matrix, tcp_down_rotation
 
 
 class HeldObjectSkillEnv(SkillEnv):
     lift_before_start_m = 0.0
     setup_lift_step_m = 0.005      # a gentle set-up lift; a full-speed jerk slides heavy blocks down the pads
-    max_setup_offset_m = 0.004     # a block further than this from the pads' centre has slid in the grip
+    max_setup_offset_m = 0.004     # a block further than this from its hold point has slid in the grip
+    # Where the block's centre is held, in the tool frame (x along the pads, z down): zero = the pads' centre
+    # (the TCP). Opt-in randomization keys hold_offset_x_m / hold_offset_z_m draw it per episode (_draw_hold).
+    hold_offset_tool_m = np.zeros(3)
+
+    def _draw_hold(self, size_m: float) -> tuple[float, np.ndarray]:
+        """(TCP yaw in rad, the block centre's hold offset in the tool frame in m) of a held-block start.
+
+        Opt-in randomization keys, to match the hold that Grasp hands over in a plan (measured on OS with the
+        F_p Grasp, seeds 0-19: TCP yaw -0.45..0.56 rad, the block centre 4-27 mm below the pads' centre and
+        -7..5 mm along the pads):
+          hold_yaw_rad: [low, high]       TCP yaw about base z (the block is spawned at the same yaw)
+          hold_offset_x_m: [low, high]    the block centre along the pads (tool x) from the TCP
+          hold_offset_z_m: [low, high]    the block centre below the TCP (tool z points down); at most half the
+                                          block's height, so the pads always overlap the block
+        Absent keys draw nothing (the episode's random stream is unchanged) and mean 0.
+        """
+        r = self.config.randomization
+        yaw_rad = uniform(self.rng, r["hold_yaw_rad"]) if "hold_yaw_rad" in r else 0.0
+        offset_x_m = uniform(self.rng, r["hold_offset_x_m"]) if "hold_offset_x_m" in r else 0.0
+        offset_z_m = min(uniform(self.rng, r["hold_offset_z_m"]), size_m / 2) if "hold_offset_z_m" in r else 0.0
+        return yaw_rad, np.array([offset_x_m, 0.0, offset_z_m])
 
     def _spawn_held_block(self, max_draws: int = 3, squeeze_attempts: int = 4) -> None:
         """Randomized block, closed in the gripper (and lifted), seated between the pads.
@@ -37,11 +58,14 @@ class HeldObjectSkillEnv(SkillEnv):
             mass_kg, friction = uniform(self.rng, r["object_mass_kg"]), uniform(self.rng, r["object_friction"])
             xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
             squeeze_m = uniform(self.rng, r["initial_squeeze_m"])
+            yaw_rad, self.hold_offset_tool_m = self._draw_hold(size_m)
             for attempt in range(squeeze_attempts):
                 self.world.remove_task_bodies()
                 self.block = objects.add_block(self.world, (size_m, size_m, size_m), mass_kg, friction,
-                                               (*xy_m, 0.0))
-                self.place_tcp(self.block.position(self.world), width_m=min(size_m + 0.012, 0.085))
+                                               (*xy_m, 0.0), yaw_rad=yaw_rad)
+                centre = self.block.position(self.world)
+                tcp_m = centre - tcp_down_rotation(yaw_rad) @ self.hold_offset_tool_m
+                self.place_tcp(tcp_m, yaw_rad=yaw_rad, width_m=min(size_m + 0.012, 0.085))
                 needed_per_pad_n = 3.0 * (1.5 ** attempt) * mass_kg * gravity / (2.0 * friction)
                 min_squeeze_m = 2.0 * needed_per_pad_n / stiffness
                 self.squeeze_to(max(size_m - max(squeeze_m, min_squeeze_m), 0.0))
@@ -139,8 +163,11 @@ class HeldObjectSkillEnv(SkillEnv):
         return not isinstance(self.block, families.CupTarget) or self.block.ball_in_cup(self.world)
 
     def seated_offset_m(self) -> float:
-        """Distance of the held block's centre from the TCP (the pads' centre)."""
-        return float(np.linalg.norm(self.block.position(self.world) - self.world.robot.tcp_matrix()[:3, 3]))
+        """Distance of the held block's centre from its hold point (the TCP, the pads' centre, unless the
+        hold_offset_* keys moved it)."""
+        tcp = self.world.robot.tcp_matrix()
+        hold_point = tcp[:3, 3] + tcp[:3, :3] @ self.hold_offset_tool_m
+        return float(np.linalg.norm(self.block.position(self.world) - hold_point))
 
     def _dropped(self) -> bool:
         self.no_contact_steps = 0 if any(self.pads_in_contact()) else self.no_contact_steps + 1
@@ -164,11 +191,37 @@ class MoveEnv(HeldObjectSkillEnv):
                            uniform(self.rng, r["goal_offset_z_m"])])
         self.goal = {"target_position_m": np.asarray(options.get("target_position_m", start + offset), float)}
 
+    def _yaw_frame(self) -> np.ndarray | None:
+        """Opt-in (skill key ``yaw_frame_observation: 1``): the base frame turned about base z by the TCP's yaw,
+        in which the Move observation's vectors are given; None when the key is absent (base frame).
+
+        The translation command acts in the tool frame, so in the base frame the map from goal error to action
+        turns with the TCP's yaw: a policy trained at yaw 0 (the held set-up's) steers wrong at the yaw a Grasp
+        hands over (OS: -0.45..0.56 rad). In the yaw frame the map is the same at every yaw, and at yaw 0 the
+        observation equals the base-frame one.
+        """
+        if not self.config.extra.get("yaw_frame_observation"):
+            return None
+        x_axis = self.world.robot.tcp_matrix()[:3, 0]
+        yaw_rad = float(np.arctan2(x_axis[1], x_axis[0]))
+        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def robot_observation(self) -> np.ndarray:
+        observation = super().robot_observation()
+        frame = self._yaw_frame()
+        if frame is not None:
+            observation[3:6] = frame.T @ observation[3:6]   # the tool x axis in the yaw frame
+        return observation
+
     def _observe_task(self) -> np.ndarray:
         position = self.block.position(self.world)
         velocity = objects.body_velocity(self.world, self.block.body_id)[0]
-        return self._with_family(np.concatenate([(self.goal["target_position_m"] - position) * 10,
-                                                 self._held_object_offset(), velocity]))
+        vectors = [(self.goal["target_position_m"] - position) * 10, self._held_object_offset(), velocity]
+        frame = self._yaw_frame()
+        if frame is not None:
+            vectors = [frame.T @ v for v in vectors]
+        return self._with_family(np.concatenate(vectors))
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward

@@ -43,6 +43,7 @@ class ExecutorConfig:
     approach: dict[str, Any]
     settle_steps: int
     transitions: TransitionConfig = DEFAULT_TRANSITIONS
+    move_min_leg_m: float | None = None
 
 
 def load_executor_config(path: Path | None = None) -> ExecutorConfig:
@@ -83,6 +84,8 @@ def load_executor_config(path: Path | None = None) -> ExecutorConfig:
         # null: one Move goal however far / no lowering into containers (documented ablations)
         move_max_segment_m=vd.number(binding.get("move_max_segment_m"), f"{b}.move_max_segment_m", gt=0,
                                     allow_none=True),
+        # null: every corner of the rise-across-descend path is a waypoint, however close to the last one
+        move_min_leg_m=vd.number(binding.get("move_min_leg_m"), f"{b}.move_min_leg_m", gt=0, allow_none=True),
         cup_symmetry_rad=vd.number(get(binding, "cup_symmetry_rad", b), f"{b}.cup_symmetry_rad", gt=0),
         min_target_lift_m=vd.number(get(binding, "min_target_lift_m", b), f"{b}.min_target_lift_m", ge=0),
         lower_into_container_m=vd.number(binding.get("lower_into_container_m"), f"{b}.lower_into_container_m",

@@ -174,6 +174,15 @@ class SkillRunners:
             return [goal]
         travel_z = max(start[2], goal[2])
         corners = [start, np.array([start[0], start[1], travel_z]), np.array([goal[0], goal[1], travel_z]), goal]
+        min_leg = self.config.move_min_leg_m
+        if min_leg is not None:
+            # A corner this close to the last kept point is dropped (the next leg covers it): a rise of a few mm
+            # is a goal already inside Move's success radius, far outside the goals it was trained on.
+            kept = [start]
+            for corner in corners[1:-1]:
+                if float(np.linalg.norm(corner - kept[-1])) >= min_leg:
+                    kept.append(corner)
+            corners = [*kept, goal]
         points: list[np.ndarray] = []
         for a, b in zip(corners[:-1], corners[1:], strict=True):
             length = float(np.linalg.norm(b - a))
