@@ -47,5 +47,11 @@ class HorizontalPullEnv(SkillEnv):
         progress = (rewards.distance_term(error_m, weights["distance_scale_per_m"])
                     + 0.5 * rewards.distance_term(handle_distance_m, weights["distance_scale_per_m"])
                     + rewards.contact_reward(*in_contact, weights["contact"]))
+        if "premature_closure" in weights:
+            # PC_p, as grasp: closing below the stem's width while the TCP (between the pads) is still away from
+            # the stem; a cloned policy closed 4-6 cm above it and landed the closed fingers on the stem.
+            progress += rewards.premature_closure_penalty(
+                self.world.robot.target_gripper_width_m(), self.cabinet.spec.handle_size_m[1], handle_distance_m,
+                weights["near_m"], weights["premature_closure"])
         achieved = error_m < self.config.extra["success_tolerance_m"]
         return progress, achieved, False
