@@ -55,9 +55,11 @@ binding:
   # null: one goal, however far (the untransformed skill; for the ablation in the report).
   move_max_segment_m: 0.10
   # A corner of the rise / across / descend path closer than this to the last waypoint is dropped, the next leg
-  # covers it: after Grasp the rise to the platform's carry height is 2-7 mm in OS, a goal already inside Move's
-  # 2 cm success radius (Move trains on goals 0-17 cm away). null: every corner is a waypoint.
-  move_min_leg_m: 0.02
+  # covers it (null: every corner is a waypoint). After Grasp the rise to OS's carry height is 2-7 mm, inside
+  # Move's 2 cm success radius; with the yaw-frame Move that short first leg helps (3 held steps before the
+  # carry): OS seeds 0-19 without replanning, first plan 18/20 with null vs 0.02 failing 4 of the 4 seeds probed
+  # (1, 8, 12, 19; one protective stop). So null.
+  move_min_leg_m: null
   # Grasp with target_lift_m 0 (the OP lid knob, fixed to the lid) is bound as this lift: the grasp env's
   # height reward divides by the target lift, and its success condition is "grasped and lifted by it".
   min_target_lift_m: 0.002

@@ -73,7 +73,7 @@ def test_move_waypoints_drop_a_rise_inside_the_success_radius():
     with SimWorld(seed=0) as world:
         world.reset(task="OS", seed=0)
         executor = PlanExecutor(world)
-        assert executor.config.move_min_leg_m == pytest.approx(0.02)
+        executor.config = dataclasses.replace(executor.config, move_min_leg_m=0.02)
         start, goal = np.array([0.45, -0.14, 0.077]), np.array([0.46, 0.13, 0.082])   # a 5 mm rise, 27 cm across
         points = executor.move_waypoints(start, goal)
         assert not np.allclose(points[0][:2], start[:2])  # no 5 mm straight-up leg first
