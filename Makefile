@@ -30,7 +30,8 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m ruff check .
-	$(VPY) -m pytest -q tests
+	@# both cores (pytest-xdist; a file's tests stay in one worker, so module fixtures run once); the slowest 25 listed
+	$(VPY) -m pytest -q -n 2 --dist loadfile --durations=25 tests
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .

@@ -1,9 +1,9 @@
 """`vtdp datagen --via graph` records the same episode as the in-process path (VASK v2 item 5).
 
-One seeded OS episode with a short fixed plan (the scripted approach, then the learned Grasp; settle_steps 5 to
-keep it short), recorded in-process (vtdp_ros.datagen.generate) and through the lockstep graph (sim_cell with the
-SIM ONLY privileged state, twin_merger, recorder_node, skill_executor_node; no planner process: the driver
-publishes the plan). The bags are compared, not the task's success:
+One seeded OS episode with a short fixed plan (the learned Grasp for 20 control steps from the home pose, no
+scripted approach; settle_steps 5), recorded in-process (vtdp_ros.datagen.generate) and through the lockstep
+graph (sim_cell with the SIM ONLY privileged state, twin_merger, recorder_node, skill_executor_node; no planner
+process: the driver publishes the plan). The bags are compared, not the task's success:
 
 - topics: the same, except /vtdp/episode_events, which recorder_node acts on and keeps out of the bag;
 - counts and stamps: commands equal; every observation topic holds exactly one more message in the graph bag,
@@ -30,6 +30,8 @@ from vtdp_ros.datagen.generate import episode_id, generate
 from vtdp_ros.datagen.graph import generate_via_graph
 from vtdp_ros.datagen.recording import load_datagen_config
 from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+
+pytestmark = pytest.mark.timeout(600)  # the module fixture runs both episodes in the first test's setup
 
 TASK, SEED = "OS", 3
 STEPS = [SkillStep("grasp", {"target_object": "block"})]
@@ -88,7 +90,12 @@ def _largest_difference(a: Any, b: Any) -> float:
 def bags(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> dict[str, Any]:
     folder = tmp_path_factory.mktemp("via")
     data = yaml.safe_load((config_dir() / "executor.yaml").read_text())
+    # a short episode (25 control steps: the learned Grasp for 20 from the home pose, no scripted approach, then 5
+    # settle steps): every lockstep step is a round trip through four processes, 2.5 s per step at load average 9
+    # on 2 cores; a full approach + grasp (~90 steps) took over 120 s on the CI runner. Equality needs no success.
     data["settle_steps"] = 5
+    data["scripted_approach"]["enabled"] = False
+    data["transitions"]["timeout_steps"]["grasp"] = 20
     executor_yaml = folder / "executor.yaml"
     executor_yaml.write_text(yaml.safe_dump(data))
     executor_config = load_executor_config(executor_yaml)
@@ -97,7 +104,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> dict[str,
                                                                                         episode_id(TASK, seed)),
                          config, lambda world: PlanExecutor(world, world.task, executor_config))
     graph = generate_via_graph(TASK, 1, SEED, folder / "graph", config, "grasp the block", fixed_plan=_plan,
-                               executor_config=executor_yaml, episode_timeout_s=120.0)
+                               executor_config=executor_yaml, episode_timeout_s=240.0)
     out = {"figures": {"inprocess": inprocess, "graph": graph}}
     for name, figures in out["figures"].items():
         entry = json.loads(Path(figures["manifest"]).read_text())["episodes"][0]
@@ -109,7 +116,7 @@ def test_same_topics_and_counts(bags):
     a, b = bags["inprocess"]["messages"], bags["graph"]["messages"]
     assert set(a) - set(b) == {EVENTS} and set(b) <= set(a)
     commands = [t for t, _ in a[COMMANDS[0]]]
-    assert len(commands) > 50  # approach + grasp + settle: a real episode
+    assert len(commands) >= 20  # the grasp's 20 steps (+ settle): a real, policy-driven episode
     for topic in COMMANDS:
         assert [t for t, _ in b[topic]] == [t for t, _ in a[topic]] == commands, topic
     observations = [t for t in a if t not in (*COMMANDS, *SEMANTIC, EVENTS)]
