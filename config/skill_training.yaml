@@ -118,7 +118,9 @@ skills:
     # As grasp: a failure (protective stop) must cost more than the rest of a far-away episode (-20 at gamma
     # 0.95), and the bonus must still be visible after a ~30-step reach + clamp + pull (50 x 0.95^30 = 11).
     # PC_p as grasp (premature_closure, near_m): the BC clone of the solver closed 4-6 cm above the stem.
-    reward: {success: 50.0, failure: 25.0, protective_stop: 10.0, premature_closure: 0.3, near_m: 0.02}
+    # opening_progress_per_cm: paid per cm of opening gained in a step, taken back per cm lost (horizontal_pull.py).
+    reward: {success: 50.0, failure: 25.0, protective_stop: 10.0, premature_closure: 0.3, near_m: 0.02,
+             opening_progress_per_cm: 1.0}
     randomization:
       goal_opening_m: [0.08, 0.14]
       drawer_mass_kg: [0.4, 0.7]      # as CP.yaml

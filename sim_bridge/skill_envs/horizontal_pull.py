@@ -31,6 +31,7 @@ class HorizontalPullEnv(SkillEnv):
         # Learned reach: the TCP starts 10-20 cm from the handle, in front of and above it.
         self.place_reach_start(handle, front_rad)
         self.goal = {"opening_m": float(options.get("opening_m", uniform(self.rng, r["goal_opening_m"])))}
+        self.last_opening_m = self.cabinet.opening_m(self.world)
 
     def _observe_task(self) -> np.ndarray:
         handle = self.cabinet.handle_pose(self.world)[:3, 3]
@@ -47,6 +48,14 @@ class HorizontalPullEnv(SkillEnv):
         progress = (rewards.distance_term(error_m, weights["distance_scale_per_m"])
                     + 0.5 * rewards.distance_term(handle_distance_m, weights["distance_scale_per_m"])
                     + rewards.contact_reward(*in_contact, weights["contact"]))
+        # Opening progress (reward key opening_progress_per_cm): paid per cm the drawer opened this step, taken
+        # back for every cm it closes (a difference of potentials: opening and shutting again earns nothing).
+        # The success bonus sits ~100 steps after the pinch (50 x 0.95^100 = 0.3), and without this term SAC
+        # learned to hold the pinched stem without pulling (runs of 40k steps, 0 successes).
+        opening_now_m = self.cabinet.opening_m(self.world)
+        last_opening_m = getattr(self, "last_opening_m", opening_now_m)   # a bound executor env starts here
+        progress += weights.get("opening_progress_per_cm", 0.0) * (opening_now_m - last_opening_m) / 0.01
+        self.last_opening_m = opening_now_m
         if "premature_closure" in weights:
             # PC_p, as grasp: closing below the stem's width while the TCP (between the pads) is still away from
             # the stem; a cloned policy closed 4-6 cm above it and landed the closed fingers on the stem.
