@@ -112,6 +112,11 @@ skills:
     critic_pretrain_steps: 3000
     bc_weight: 10.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
     start_clearance_m: 0.02
+    # Proximity speed scaling (base.SkillEnv.command): within 3 cm of the cabinet (stem and cap included) the
+    # translation bound is 3 mm/step. The solver pulled through a finger resting on the cap at 3 mm/step
+    # without a stop; SAC's pulls at 5 mm/step and faster stopped on it (45-54 N).
+    slow_zone_m: 0.03
+    slow_translation_scale: 0.3
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015
     hold_steps: 3

@@ -52,6 +52,14 @@ def _rise_first(here: np.ndarray, above: np.ndarray) -> np.ndarray:
     return above
 
 
+def _unslowed(env, speed: float) -> float:
+    """``speed`` (a fraction of the full per-step bound) as an action under the env's proximity speed scaling
+    (skill keys slow_zone_m / slow_translation_scale): the same mm per step, at most the slowed bound."""
+    extra = env.config.extra
+    slow = float(extra.get("slow_translation_scale", 1.0)) if extra.get("slow_zone_m") else 1.0
+    return min(1.0, speed / slow)
+
+
 class GraspOracle:
     """Rise above the block, descend open, squeeze gently through the compliant drive, lift."""
 
@@ -175,7 +183,7 @@ class HorizontalPullOracle:
                 return _pose_action(env, target, OPEN_WIDTH_M)
             if np.linalg.norm(here - grasp[:3, 3]) < 0.0015:
                 self.phase = "squeeze"
-            return _pose_action(env, grasp, OPEN_WIDTH_M, speed=0.3)
+            return _pose_action(env, grasp, OPEN_WIDTH_M, speed=_unslowed(env, 0.3))
         handle = env.cabinet.handle_pose(env.world)
         if self.phase == "squeeze":
             width_m = squeeze_width_m(stem_width_m, env.world, self.grip_force_n)
@@ -191,6 +199,7 @@ class HorizontalPullOracle:
             return _pose_action(env, robot.target_tcp_matrix(), 0.032)
         fraction = float(np.clip(slip_m / self.regrasp_slip_m, 0.0, 1.0))
         speed = self.pull_speed[1] + fraction * (self.pull_speed[0] - self.pull_speed[1])
+        speed = _unslowed(env, speed)
         ahead = np.eye(4)
         ahead[0, 3] = -0.02   # the handle frame's -x is the drawer's way out
         return _pose_action(env, handle @ self.grasp_in_handle @ ahead, robot.target_gripper_width_m(), speed)
