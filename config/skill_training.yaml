@@ -97,9 +97,15 @@ skills:
     success_radius_m: 0.015
     max_lift_m: 0.01
     hold_steps: 3
+    # The pre-v2 F_p policy lost 9-11 of 100 episodes to the protective stop: it lifted, opened the gripper and
+    # drove down at 1 cm/step, a fingertip into the table (670-1590 N); its start had the tips 0-10 mm above the
+    # table. The F_p retrain (60k SAC steps) starts with the block held 5-12 mm below the pads' centre (the tips
+    # that much higher) and a stop costs 25 on top of the failure (was 10).
+    reward: {protective_stop: 25.0}
     randomization:
       object_size_m: [0.03, 0.056]   # covers the task objects: OS block 4.25-5.5 cm, OP/CP object 3.6-4.4 cm
       initial_squeeze_m: [0.010, 0.020]
+      hold_offset_z_m: [0.005, 0.012]
       goal_distance_m: [0.05, 0.12]
   horizontal_pull:
     # learned reach of 10-20 cm, clamp, pull 8-14 cm, hold. The gel pinch creeps along the stem when pulled
