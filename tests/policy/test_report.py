@@ -39,8 +39,9 @@ def results(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
     results = folder / "results"
     committed = REPO / "models/policy/vtdp_OS/policy_fp16.safetensors"
-    # the committed OS checkpoint on seed 1002 touches the scene and trips the protective stop at step 37
-    runs = [("OS", "vtdp", committed, ["--seed", "1002", "--max-steps", "40"]),
+    # the committed OS checkpoint (Skills-v2 run) on seed 1013 presses a finger into the block: the protective
+    # stop trips at step 40 (hand_object_force, measured 01:30 UTC)
+    runs = [("OS", "vtdp", committed, ["--seed", "1013", "--max-steps", "45"]),
             ("OS", "dp3", None, []), ("OP", "vtdp", None, []), ("OS", "vtdp", None, ["--perturb"])]
     for task, method, checkpoint, extra in runs:
         code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
@@ -85,14 +86,15 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
 
 
 def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
-    """models/policy/vtdp_OS/eval.json was captured from stdout (PyBullet banner lines first)."""
+    """models/policy/vtdp_OS/eval.json, read as a JSON captured from stdout with PyBullet's banner lines first."""
     (tmp_path / "OS").mkdir()
-    shutil.copy(REPO / "models/policy/vtdp_OS/eval.json", tmp_path / "OS" / "vtdp.json")
+    banner = "pybullet build time: Jan 29 2025 23:17:20\n" * 2
+    (tmp_path / "OS" / "vtdp.json").write_text(banner + (REPO / "models/policy/vtdp_OS/eval.json").read_text())
     summary = write_report(tmp_path, vlm_planning=[VASK_RUN])
     text = (tmp_path / "report.md").read_text()
     assert summary["results"]["nominal"] == {"vtdp": ["OS"], "vlm_planning": ["OS"]}
     assert "does not state its mode" in text  # a skills-mode `vask run` JSON carries no "mode": flagged
-    assert "| VT-DP | ours | 0.00 (n=30) | not run |" in text and "| 3.087 (n=30) |" in text
+    assert "| VT-DP | ours | 0.00 (n=30) | not run |" in text and "| 2.503 (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
 
 
