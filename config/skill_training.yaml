@@ -69,7 +69,8 @@ skills:
     # Goal error, held offset, velocity and the tool x axis observed in the frame turned by the TCP's yaw
     # (holding.MoveEnv._yaw_frame): the command acts in the tool frame, and a Grasp hands over at -0.45..0.56 rad
     # of yaw (OS), where a base-frame Move trained at yaw 0 steered wrong. At yaw 0 (every training start) the
-    # observation is the base-frame one, so the committed checkpoint is unchanged in its env.
+    # observation is the base-frame one, so the committed checkpoints were kept (100 env episodes, F_p: 0.98 with
+    # it, 0.99 without; the yaw drifts slightly in an episode).
     yaw_frame_observation: 1
     # The committed Move predates Skills v2 (50k SAC steps, no demos). A retrain from 50 MoveOracle demos
     # (demo_episodes / demo_batch_fraction / bc_pretrain_steps as grasp) with a 4-20 mm set-up squeeze reached
