@@ -111,10 +111,9 @@ def test_executor_runs_the_os_plan_and_records_every_step(os_world):
     json.dumps(figures)
 
 
-@pytest.mark.xfail(reason="Skills v2: the retrained F_p Grasp with the pre-v2 Move solves OS in 14 of 20 seeds "
-                          "(vtdp vask run --task OS --episodes 20 --loopback), not seed 0; Move is not retrained yet",
-                   strict=False)
 def test_os_plan_succeeds_with_the_committed_policies(os_world):
+    # seed 0 failed with the base-frame Move (it drove away from its first goal, 2 mm off, at the TCP yaw Grasp
+    # left); with the yaw-frame observation it stacks (vtdp vask run --task OS --episodes 20: 0.95)
     result = PlanExecutor(os_world).execute(_plan(OS_PLAN))
     assert all(r.outcome == "success" and r.steps > 0 for r in result.records)
     assert result.records[2].segments >= 2  # the ~30 cm carry is split into waypoints within the trained range
