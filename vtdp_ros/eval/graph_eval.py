@@ -20,7 +20,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: spinning OpenMP threads collapse here
 
-from vtdp_ros.eval.closed_loop import DEMO_SEEDS, summarize  # noqa: E402
+from vtdp_ros.eval.closed_loop import DEMO_SEEDS, checkpoint_demo_seeds, summarize  # noqa: E402
 
 GRAPH = "config/graphs/sim_policy.yaml"
 IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
@@ -46,6 +46,10 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
     if model_method(method) != policy.config.method:
         raise ValueError(f"--method {method} needs a {model_method(method)} checkpoint; {checkpoint} is "
                          f"{policy.config.method}")
+    trained = sorted(set(range(seed, seed + episodes)) & set(checkpoint_demo_seeds(checkpoint)))
+    if trained:
+        raise ValueError(f"--seed {seed}: evaluation seeds {trained[0]}..{trained[-1]} include scene seeds of "
+                         f"{checkpoint}'s training demos; use seeds above them")
     config = load_graph(graph)
     lease = None
     if "ROS_DOMAIN_ID" not in os.environ:  # a domain of our own (tests and users may set theirs)
