@@ -88,6 +88,7 @@ def test_bound_horizontal_pull_observation_on_the_cp_cabinet():
 
 
 def test_executor_runs_the_os_plan_and_records_every_step(os_world):
+    block_start_m = os_world.task.block.position(os_world)  # before the plan: Move carries the block away
     result = PlanExecutor(os_world).execute(_plan(OS_PLAN))
     assert [(r.skill, r.kind) for r in result.records] == [
         (APPROACH, "scripted helper"), ("grasp", "learned (SAC)"), ("move", "learned (SAC)"), ("open", "primitive")]
@@ -95,8 +96,7 @@ def test_executor_runs_the_os_plan_and_records_every_step(os_world):
     approach, grasp = result.records[0], result.records[1]
     assert approach.outcome == "success" and grasp.steps > 0
     # The scripted helper only brings the TCP into the grasp env's start distribution (10-20 cm away).
-    start_distance_m = np.linalg.norm(np.asarray(approach.goal["tcp_position_m"])
-                                      - os_world.task.block.position(os_world))
+    start_distance_m = np.linalg.norm(np.asarray(approach.goal["tcp_position_m"]) - block_start_m)
     assert 0.10 <= start_distance_m <= 0.20 + 0.02
     assert grasp.steps <= 80 and set(grasp.contact_forces_n) == set(os_world.robot.pad_names)
     assert all(min(v) > 0.05 for v in grasp.contact_forces_n.values() if v)  # contact periods only
