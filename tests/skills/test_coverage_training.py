@@ -27,7 +27,8 @@ OPT_IN = {
 
 
 def smoke(skill: str, models: Path) -> dict:
-    path = train_skill(skill, steps=300, models_dir=models, progress_bar=False, sac_overrides=SMOKE, demo_episodes=1)
+    path = train_skill(skill, steps=300, models_dir=models, progress_bar=False, sac_overrides=SMOKE, demo_episodes=1,
+                       pretrain_steps=20)
     config = json.loads((path.parent / "config.json").read_text())
     assert config["demos"]["demo_episodes"] == 1 and config["demos"]["demo_protective_stops"] == 0
     figures = evaluate_skill(skill, episodes=2, models_dir=models, progress_bar=False)

@@ -63,7 +63,7 @@ def test_demo_mixing_buffer_draws_its_share_from_the_demos_and_survives_resume(t
 
     from vtdp_ros.skills.train import train_skill
 
-    train_skill("grasp", steps=150, models_dir=tmp_path, progress_bar=False, demo_episodes=1,
+    train_skill("grasp", steps=150, models_dir=tmp_path, progress_bar=False, demo_episodes=1, pretrain_steps=20,
                 sac_overrides={"learning_starts": 100, "batch_size": 32})
     path = tmp_path / "grasp" / "force_penalty" / "replay_buffer.pkl"
     buffer = pickle.loads(path.read_bytes())

@@ -3,7 +3,9 @@
 import json
 
 import pytest
+import yaml
 
+from sim_bridge.config import config_dir
 from vtdp_ros.skills.checkpoints import CheckpointError, checkpoint_path, load_policy
 from vtdp_ros.skills.evaluate import evaluate_skill
 from vtdp_ros.skills.train import train_skill
@@ -14,10 +16,17 @@ EVAL_KEYS = {"skill", "variant", "episodes", "success_rate", "mean_contact_force
 NEW_EVAL_KEYS = {"mean_hand_force_n", "max_hand_force_n", "protective_stops", "action_dims", "success_by_family"}
 
 
+def _configured_demo_episodes(skill: str) -> int:
+    training = yaml.safe_load((config_dir() / "skill_training.yaml").read_text())
+    return int(training["skills"][skill].get("demo_episodes", 0))
+
+
 @pytest.mark.parametrize("skill", SKILLS)
 def test_train_then_load_and_evaluate(skill, tmp_path):
-    path = train_skill(skill, steps=200, models_dir=tmp_path, progress_bar=False,
-                       sac_overrides={"learning_starts": 100, "batch_size": 32})
+    # where the config trains from solver demos: one demo and 20 pretraining steps (the recipe, at a smoke size)
+    demos = 1 if _configured_demo_episodes(skill) else None
+    path = train_skill(skill, steps=200, models_dir=tmp_path, progress_bar=False, demo_episodes=demos,
+                       pretrain_steps=20, sac_overrides={"learning_starts": 100, "batch_size": 32})
     assert path == checkpoint_path(skill, True, tmp_path) and path.is_file()
     run = path.parent
     assert (run / "config.json").is_file() and (run / "progress.csv").is_file()
@@ -56,7 +65,7 @@ def test_report_writes_table_box_plots_and_curves(tmp_path):
     models = tmp_path / "models"
     for force_penalty in (True, False):
         train_skill("grasp", steps=150, force_penalty=force_penalty, models_dir=models, progress_bar=False,
-                    sac_overrides={"learning_starts": 100, "batch_size": 32})
+                    demo_episodes=1, pretrain_steps=20, sac_overrides={"learning_starts": 100, "batch_size": 32})
         evaluate_skill("grasp", force_penalty=force_penalty, episodes=2, models_dir=models, progress_bar=False,
                        save=True)
     table, boxes, curves = write_report(tmp_path / "report", models_dir=models, episodes=2)

@@ -187,7 +187,8 @@ def add_bc_regularizer(model, weight: float, batch_size: int = 128) -> None:
 
 def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
                 models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
-                sac_overrides: dict | None = None, demo_episodes: int | None = None) -> Path:
+                sac_overrides: dict | None = None, demo_episodes: int | None = None,
+                pretrain_steps: int | None = None) -> Path:
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -231,8 +232,10 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         demos = seed_replay_buffer(model, env, skill, n_demos, seed)
         print(f"{skill}: replay buffer seeded with {demos['demo_transitions']} transitions of {n_demos} scripted "
               f"oracle episodes ({demos['demo_successes']} successful, {demos['demo_protective_stops']} stopped)")
-        actor_steps = int(config.extra.get("bc_pretrain_steps", 0))
-        critic_steps = int(config.extra.get("critic_pretrain_steps", 0))
+        # pretrain_steps (smoke tests): each pretraining phase at most this long (the config's are 3000)
+        cap = pretrain_steps if pretrain_steps is not None else float("inf")
+        actor_steps = int(min(int(config.extra.get("bc_pretrain_steps", 0)), cap))
+        critic_steps = int(min(int(config.extra.get("critic_pretrain_steps", 0)), cap))
         if actor_steps or critic_steps:
             demos["pretraining"] = pretrain_from_demos(model, actor_steps, critic_steps)
             model.learning_starts = 0   # the cloned actor acts from the first step (no uniform-random warm-up)
