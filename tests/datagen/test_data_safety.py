@@ -24,6 +24,9 @@ from vtdp_ros.datagen.lock import LOCK_NAME, FolderLock, FolderLocked
 from vtdp_ros.datagen.recording import load_datagen_config
 from vtdp_ros.graph.bagging import recover_partials
 
+# a signal ends the run within seconds (measured 2-5 s; 12.7 s once with the suite on both cores at load ~9)
+STOP_WITHIN_S = 20
+
 REPO = Path(__file__).resolve().parents[2]
 DATAGEN = [sys.executable, "-m", "vtdp_ros.cli", "datagen", "--task", "OS", "--loopback"]
 
@@ -100,7 +103,7 @@ def test_sigterm_mid_episode_and_a_second_run_is_refused(tmp_path):
         if run.poll() is None:
             run.kill()
             run.communicate()
-    assert run.returncode == 128 + signal.SIGTERM and seconds < 10, (run.returncode, seconds, err[-1500:])
+    assert run.returncode == 128 + signal.SIGTERM and seconds < STOP_WITHIN_S, (run.returncode, seconds, err[-1500:])
     assert "interrupted by SIGTERM" in err and "Traceback" not in err
     entries = _check_folder(out)
     assert entries[eid]["reject_reason"] == INTERRUPTED and entries[eid]["bag"] == f"rejected/{eid}"
@@ -118,7 +121,7 @@ def test_sigint_as_an_episode_starts(tmp_path):
         if run.poll() is None:
             run.kill()
             run.communicate()
-    assert run.returncode == 128 + signal.SIGINT and seconds < 10, (run.returncode, seconds, err[-1500:])
+    assert run.returncode == 128 + signal.SIGINT and seconds < STOP_WITHIN_S, (run.returncode, seconds, err[-1500:])
     assert "interrupted by SIGINT" in err and "Traceback" not in err
     entries = _check_folder(out)
     assert list(entries) == [eid] and entries[eid]["reject_reason"] == INTERRUPTED

@@ -295,7 +295,7 @@ def test_node_twin_best_effort_and_pad_tolerance(scene: SimScene, tmp_path: Path
                 for spec in (T.CAMERA_POINTS, T.JOINT_STATES, T.GRIPPER_STATE, T.TCP_POSE,
                              *(getattr(T.pad_topics(s), k) for s in T.PAD_SIDES for k in ("points", "pose")))}
         ros_processes.start(node)
-        assert probe.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 30.0), \
+        assert probe.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0), \
             "twin_merger did not subscribe (best-effort publishers must match)"
         probe.spin_for(1.0)
         # every 4th point (a 1.4 MB best-effort message is fragmented over UDP and easily lost on this loaded

@@ -199,7 +199,7 @@ class _Driver:
                 raise TimeoutError(f"datagen --via graph: {what} within {timeout_s:.0f} s")
             self.executor.spin_once(timeout_sec=0.05)
 
-    def wait_ready(self, timeout_s: float = 120.0) -> None:
+    def wait_ready(self, timeout_s: float = 180.0) -> None:
         """Until the recorder and the executor listen to episode events, the executor to plans and privileged
         state, the merger to the camera, the recorder to the merger, and (with one) the planner to requests."""
         T, node = self.T, self.node

@@ -222,8 +222,9 @@ def _check_alive(supervisor: Any) -> None:
 
 
 def _wait_ready(robot: Any, client: Any, diag: dict[str, Any], supervisor: Any, executor: Any,
-                timeout_s: float = 90.0) -> None:
-    """Until the policy commands the robot, hears its state and events, and the merger is up."""
+                timeout_s: float = 180.0) -> None:
+    """Until the policy commands the robot, hears its state and events, and the merger is up (a process that dies
+    ends the wait at once; the time-out only bounds a slow start: 90 s was too short on a crowded 2-core host)."""
     from msgs_py import topics as T
 
     deadline = time.monotonic() + timeout_s
