@@ -110,8 +110,9 @@ skills:
       goal_distance_m: [0.05, 0.12]
   horizontal_pull:
     # learned reach of 10-20 cm, clamp, pull 8-14 cm, hold. The gel pinch creeps along the stem when pulled
-    # faster than ~3 mm/step and the rigid finger then meets the cap (> 40 N): the scripted solver needs
-    # 118-172 steps (8 seeds) at 0.5-1.4 mm/step, so 70 steps could not be solved gently.
+    # faster than ~3 mm/step and the rigid finger then meets the cap (> 40 N): the scripted solver needed
+    # 118-172 steps (8 seeds) at 0.5-1.4 mm/step on the 36 mm stem (125-161 on the 60 mm stem with the slow
+    # zone below), so 70 steps could not be solved gently.
     max_steps: 200
     demo_episodes: 50                 # SAC from demonstrations, as grasp
     demo_batch_fraction: 0.5
