@@ -17,6 +17,8 @@ On the real cell (config/graphs/real.yaml):
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from rclpy.node import Node
 
@@ -40,6 +42,9 @@ from vtdp_ros.nodes.common import (
 )
 
 INPUTS = ("camera", "tactile", "tcp")
+
+TCP_POSE_HISTORY = 64          # TCP poses (and waiting camera frames) kept for pairing frames by stamp
+_OLDER_THAN_KNOWN = object()   # _tcp_pose_for: the frame is older than every pose kept
 
 
 class TwinMergerNode(Node):
@@ -122,7 +127,9 @@ class TwinMergerNode(Node):
         self.published = {"visual": 0, "tactile": 0}
         self._waiting_cloud = None
         self.tcp_by_stamp = bool(p["tcp_by_stamp"])
-        self._tcp_poses: list[tuple[int, object]] = []  # (stamp, position): the previous and newest TCP pose
+        # (stamp, position) of the recent TCP poses, oldest first: a camera frame can arrive after the poses of its
+        # own stamp and the next ones (the camera is its own process), and must still find its pose
+        self._tcp_poses: deque[tuple[int, object]] = deque(maxlen=TCP_POSE_HISTORY)
         self._frames_for_tcp: list = []  # camera frames waiting for the TCP pose of their stamp
         deep = not p["latest_only"]
         self._visual_pub = publisher(self, T.POLICY_VISUAL, deep=deep)
@@ -253,12 +260,15 @@ class TwinMergerNode(Node):
         self.watchdog.feed("camera", self._now_s())
         stamp = time_to_ns(msg.header.stamp)
         if self.tcp_by_stamp and not tcp_ready:
-            newest = self._tcp_poses[-1][0] if self._tcp_poses else None
-            if newest != stamp:
-                self._frames_for_tcp.append(msg)  # its TCP pose is still to come
+            position = self._tcp_pose_for(stamp)
+            if position is None or position is _OLDER_THAN_KNOWN:
+                # its pose is still to come (or sim time restarted and the new episode's poses are on their way)
+                self._frames_for_tcp = [*self._frames_for_tcp[-(TCP_POSE_HISTORY - 1):], msg]
                 return
-            self.core.set_tcp(self._tcp_poses[-1][1])
+            self.core.set_tcp(position)
         cloud = self.core.visual(xyz, seed=stamp % (2**32), keep=keep)
+        if self.tcp_by_stamp and self._tcp_poses:
+            self.core.set_tcp(self._tcp_poses[-1][1])  # the crop of later frames starts from the newest pose
         self._waiting_cloud = msg if cloud is None else None  # no extrinsic yet: redo when it arrives
         if cloud is not None:
             self._visual_pub.publish(pointcloud2.xyz_to_msg(cloud, T.BASE_FRAME, stamp))
@@ -277,19 +287,32 @@ class TwinMergerNode(Node):
         self.watchdog.feed("tcp", self._now_s())
         if self.tcp_by_stamp:
             stamp = time_to_ns(msg.header.stamp)
-            self._tcp_poses = [*self._tcp_poses[-1:], (stamp, position)]
+            if self._tcp_poses and stamp < self._tcp_poses[-1][0]:
+                self._tcp_poses.clear()  # sim time restarted (a reset): the old episode's poses are no one's
+            self._tcp_poses.append((stamp, position))
             frames, self._frames_for_tcp = self._frames_for_tcp, []
             for frame in frames:
-                frame_stamp = time_to_ns(frame.header.stamp)
-                if frame_stamp == stamp:
+                frame_position = self._tcp_pose_for(time_to_ns(frame.header.stamp))
+                if frame_position is None:
+                    self._frames_for_tcp.append(frame)  # newer than every pose: still waiting
+                elif frame_position is not _OLDER_THAN_KNOWN:  # older than every kept pose: an old episode's
+                    self.core.set_tcp(frame_position)
                     self._guard("camera_points", lambda m: self._camera(m, tcp_ready=True))(frame)
-                elif frame_stamp < stamp and len(self._tcp_poses) == 2 and self._tcp_poses[0][0] < frame_stamp:
-                    self.core.set_tcp(self._tcp_poses[0][1])  # between two state stamps: the earlier pose
-                    self._guard("camera_points", lambda m: self._camera(m, tcp_ready=True))(frame)
-                    self.core.set_tcp(position)
-                elif frame_stamp > stamp:
-                    self._frames_for_tcp.append(frame)
-                # else: a frame older than both known poses (a reset restarted sim time): dropped
+            self.core.set_tcp(position)
+
+    def _tcp_pose_for(self, stamp: int) -> object:
+        """The TCP position a camera frame of this stamp is cropped around: the pose of that stamp, else (a frame
+        between two state stamps) the newest earlier one; None while the frame is newer than every pose (its pose
+        is to come); _OLDER_THAN_KNOWN when it is older than every pose kept."""
+        if not self._tcp_poses or stamp > self._tcp_poses[-1][0]:
+            return None
+        earlier = _OLDER_THAN_KNOWN
+        for pose_stamp, position in self._tcp_poses:
+            if pose_stamp == stamp:
+                return position
+            if pose_stamp < stamp:
+                earlier = position
+        return earlier
 
     def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
