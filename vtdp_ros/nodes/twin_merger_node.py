@@ -287,8 +287,8 @@ class TwinMergerNode(Node):
         self.watchdog.feed("tcp", self._now_s())
         if self.tcp_by_stamp:
             stamp = time_to_ns(msg.header.stamp)
-            if self._tcp_poses and stamp < self._tcp_poses[-1][0]:
-                self._tcp_poses.clear()  # sim time restarted (a reset): the old episode's poses are no one's
+            if self._tcp_poses and stamp <= self._tcp_poses[-1][0]:
+                self._tcp_poses.clear()  # sim time restarted or repeated (a reset): the old poses are no one's
             self._tcp_poses.append((stamp, position))
             frames, self._frames_for_tcp = self._frames_for_tcp, []
             for frame in frames:
@@ -306,13 +306,10 @@ class TwinMergerNode(Node):
         is to come); _OLDER_THAN_KNOWN when it is older than every pose kept."""
         if not self._tcp_poses or stamp > self._tcp_poses[-1][0]:
             return None
-        earlier = _OLDER_THAN_KNOWN
-        for pose_stamp, position in self._tcp_poses:
-            if pose_stamp == stamp:
+        for pose_stamp, position in reversed(self._tcp_poses):  # newest first: a repeated stamp takes its newest
+            if pose_stamp <= stamp:
                 return position
-            if pose_stamp < stamp:
-                earlier = position
-        return earlier
+        return _OLDER_THAN_KNOWN
 
     def _on_pad_pose(self, side: str, msg) -> None:  # noqa: ANN001
         require_frame(msg.header, T.BASE_FRAME)
