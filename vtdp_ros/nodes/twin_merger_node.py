@@ -246,7 +246,7 @@ class TwinMergerNode(Node):
     def _on_camera(self, msg) -> None:  # noqa: ANN001
         self._guard("camera_points", self._camera)(msg)
 
-    def _camera(self, msg, tcp_ready: bool = False) -> None:  # noqa: ANN001
+    def _camera(self, msg, tcp_position: object = None) -> None:  # noqa: ANN001
         require_frame(msg.header, T.CAMERA_DEPTH_FRAME)
         keep = None
         if self.colour_drop is not None:
@@ -259,15 +259,15 @@ class TwinMergerNode(Node):
             xyz = pointcloud2.msg_to_xyz(msg, nan_policy=self.nan_policy)  # type: ignore[arg-type]
         self.watchdog.feed("camera", self._now_s())
         stamp = time_to_ns(msg.header.stamp)
-        if self.tcp_by_stamp and not tcp_ready:
-            position = self._tcp_pose_for(stamp)
+        if self.tcp_by_stamp:
+            position = tcp_position if tcp_position is not None else self._tcp_pose_for(stamp)
             if position is None or position is _OLDER_THAN_KNOWN:
                 # its pose is still to come (or sim time restarted and the new episode's poses are on their way)
                 self._frames_for_tcp = [*self._frames_for_tcp[-(TCP_POSE_HISTORY - 1):], msg]
                 return
             self.core.set_tcp(position)
         cloud = self.core.visual(xyz, seed=stamp % (2**32), keep=keep)
-        if self.tcp_by_stamp and self._tcp_poses:
+        if self.tcp_by_stamp:
             self.core.set_tcp(self._tcp_poses[-1][1])  # the crop of later frames starts from the newest pose
         self._waiting_cloud = msg if cloud is None else None  # no extrinsic yet: redo when it arrives
         if cloud is not None:
@@ -295,10 +295,8 @@ class TwinMergerNode(Node):
                 frame_position = self._tcp_pose_for(time_to_ns(frame.header.stamp))
                 if frame_position is None:
                     self._frames_for_tcp.append(frame)  # newer than every pose: still waiting
-                elif frame_position is not _OLDER_THAN_KNOWN:  # older than every kept pose: an old episode's
-                    self.core.set_tcp(frame_position)
-                    self._guard("camera_points", lambda m: self._camera(m, tcp_ready=True))(frame)
-            self.core.set_tcp(position)
+                elif frame_position is not _OLDER_THAN_KNOWN:  # (older than every kept pose: dropped)
+                    self._guard("camera_points", lambda m, at=frame_position: self._camera(m, tcp_position=at))(frame)
 
     def _tcp_pose_for(self, stamp: int) -> object:
         """The TCP position a camera frame of this stamp is cropped around: the pose of that stamp, else (a frame

@@ -232,10 +232,10 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         demos = seed_replay_buffer(model, env, skill, n_demos, seed)
         print(f"{skill}: replay buffer seeded with {demos['demo_transitions']} transitions of {n_demos} scripted "
               f"oracle episodes ({demos['demo_successes']} successful, {demos['demo_protective_stops']} stopped)")
-        # pretrain_steps (smoke tests): each pretraining phase at most this long (the config's are 3000)
-        cap = pretrain_steps if pretrain_steps is not None else float("inf")
-        actor_steps = int(min(int(config.extra.get("bc_pretrain_steps", 0)), cap))
-        critic_steps = int(min(int(config.extra.get("critic_pretrain_steps", 0)), cap))
+        actor_steps = int(config.extra.get("bc_pretrain_steps", 0))
+        critic_steps = int(config.extra.get("critic_pretrain_steps", 0))
+        if pretrain_steps is not None:  # smoke tests: each pretraining phase at most this long (the config's: 3000)
+            actor_steps, critic_steps = min(actor_steps, pretrain_steps), min(critic_steps, pretrain_steps)
         if actor_steps or critic_steps:
             demos["pretraining"] = pretrain_from_demos(model, actor_steps, critic_steps)
             model.learning_starts = 0   # the cloned actor acts from the first step (no uniform-random warm-up)
