@@ -94,3 +94,46 @@ def test_a_bad_parameter_is_one_error_line_and_exit_2(param: str, named: str, ro
     lines = [line for line in proc.stderr.splitlines() if line.strip() and "pybullet build time" not in line]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and named in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_a_plan_that_arrives_before_its_reset_done_waits_for_it(ros_domain: int):
+    """The plan (/vtdp/skill_plan) and the reset's reset_done (/vtdp/episode_events) have no order between them:
+    a plan that comes first runs on the scene of the reset that follows it; one whose reset never comes is refused
+    once the bounded wait is over (seen in CI: a plan refused as 'reset to no task', the episode then timed out)."""
+    import threading
+    import time
+
+    import rclpy
+
+    from msgs_py import semantic
+    from vtdp_ros.nodes.skill_executor_node import SkillExecutorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = SkillExecutorNode(context=context)
+    ran: list[tuple[str, object]] = []
+    done = threading.Event()
+
+    def episode(plan, scene):  # the cell is not up here: record what the worker would run the plan on
+        ran.append((plan.plan_id, scene))
+        done.set()
+
+    node._episode = episode
+    node.scene_wait_s = 3.0
+    try:
+        node._on_plan(semantic.encode(SkillPlan("early", "grasp the block", PLAN.steps, task="OS")))
+        time.sleep(0.5)
+        assert ran == []  # still waiting for its reset
+        node._on_event(semantic.encode(semantic.EpisodeEvent("reset_done", "", task="OS", seed=7)))
+        assert done.wait(5.0)
+        assert ran == [("early", ("OS", 7))]
+        done.clear()
+        started = time.monotonic()
+        node._on_plan(semantic.encode(SkillPlan("other", "open the cabinet", PLAN.steps, task="CP")))
+        assert done.wait(10.0)
+        assert ran[-1] == ("other", ("OS", 7))  # handed on to _episode, which refuses a plan for another task
+        assert time.monotonic() - started >= 2.5
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -161,6 +161,9 @@ class _Driver:
         self.request_pub = publisher(self.node, T.PLAN_REQUEST)
         subscription(self.node, T.EPISODE_EVENTS, self._on_event)
         subscription(self.node, T.PLANNER_STATUS, self._on_planner_status)
+        # the executor refuses a plan before its start (step -1 'failed', e.g. a plan for another task): the
+        # episode ends there, as a planner failure does, instead of running into the episode timeout
+        subscription(self.node, T.SKILL_STATUS, self._on_skill_status)
         self.T = T
 
     def _on_event(self, msg: Any) -> None:
@@ -180,6 +183,16 @@ class _Driver:
             return
         if status.state == "failed":
             self.planner_failures[status.plan_id] = status.message
+
+    def _on_skill_status(self, msg: Any) -> None:
+        from msgs_py import semantic
+
+        try:
+            status = semantic.decode(msg, expected=semantic.SkillStatus)
+        except ValueError:
+            return
+        if status.state == "failed" and status.step_index == -1 and not status.skill:
+            self.planner_failures.setdefault(status.plan_id, f"executor refused the plan: {status.message}")
 
     def _check_alive(self) -> None:
         dead = [c for c in self.supervisor.children if c.proc.poll() is not None]

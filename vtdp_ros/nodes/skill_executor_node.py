@@ -109,6 +109,7 @@ class SkillExecutorNode(Node):
         self._busy = False
         self._closing = False
         self.rejected = 0
+        self.scene_wait_s = 10.0  # how long a plan waits for the reset_done of its task (see _run)
         self.twin: privileged.TwinWorld | None = None
         subscription(self, T.PRIVILEGED_STATE, self._on_state)
         subscription(self, T.EPISODE_EVENTS, self._on_event)
@@ -200,6 +201,14 @@ class SkillExecutorNode(Node):
                 if self._closing:
                     return
                 plan = self._plans.popleft()
+                # the reset's reset_done event and the plan come on different topics with no order between them:
+                # a plan that arrives first waits (bounded) for the reset it was made for
+                deadline = time.monotonic() + self.scene_wait_s
+                while (self._scene is None or (plan.task and plan.task != self._scene[0])) and not self._closing:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cv.wait(min(left, 0.2))
                 scene = self._scene
                 self._busy = True
                 self._done.add(plan.plan_id)  # its re-publication below must not queue it again
