@@ -154,3 +154,35 @@ def test_corrupt_checkpoint_and_bad_config_fail_clearly(tmp_path):
     assert model_method("oracle_demos") == "vtdp"
     with pytest.raises(ValueError, match="unknown policy method"):
         model_method("bc")
+
+
+def test_tcp_cloud_frame_centres_clouds_on_the_tcp_for_encoders_and_normalizer(tmp_path):
+    """encoder.cloud_frame: tcp subtracts the step's TCP position (state[:3]) from every cloud point, both in the
+    normalizer's fit and in the encoders; moving the clouds with the TCP leaves the cloud tokens unchanged; the
+    setting travels in the checkpoint; a bad value is a config error naming the key."""
+    config = dataclasses.replace(TINY, encoder=dataclasses.replace(TINY.encoder, cloud_frame="tcp"))
+    torch.manual_seed(2)
+    policy = make_policy(config, SHAPES).eval()
+    rng = np.random.default_rng(0)
+    state = rng.uniform(-0.3, 0.3, (40, STATE_DIM))
+    cloud = state[:, None, :3] + rng.uniform(-0.05, 0.05, (40, 256, 3))  # points within 5 cm of the TCP
+    policy.fit_normalizer({"action": rng.uniform(-0.01, 0.01, (40, 7)), "state": state, "point_cloud": cloud,
+                           "tactile_point_cloud": state[:, None, :3] + rng.uniform(-0.02, 0.02, (40, 128, 3))})
+    scale = policy.normalizer.point_cloud_scale.numpy()
+    assert np.allclose(scale, 2.0 / 0.1, rtol=0.05)  # the relative span (10 cm), not the base-frame one (70 cm)
+    obs = _obs(config)
+    shifted = dict(obs)
+    offset = torch.tensor([0.1, -0.2, 0.05])
+    shifted["point_cloud"] = obs["point_cloud"] + offset
+    shifted["tactile_point_cloud"] = obs["tactile_point_cloud"] + offset
+    shifted["state"] = obs["state"].clone()
+    shifted["state"][..., :3] += offset
+    n_obs = config.n_obs_steps
+    a, b = policy.cond_tokens(obs), policy.cond_tokens(shifted)
+    torch.testing.assert_close(a[:, : 2 * n_obs], b[:, : 2 * n_obs])  # the cloud tokens (state's differ)
+    assert not torch.allclose(a[:, 2 * n_obs:], b[:, 2 * n_obs:])
+    loaded = load_policy(save_checkpoint(tmp_path / "t.safetensors", policy, policy))
+    assert loaded.config.encoder.cloud_frame == "tcp"
+    assert torch.equal(loaded.cond_tokens(obs), a)
+    with pytest.raises(PolicyConfigError, match="encoder.cloud_frame"):
+        config_from_dict({"encoder": {"cloud_frame": "camera"}})

@@ -22,6 +22,9 @@ METHOD_OBS_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 
+CLOUD_FRAMES = ("base", "tcp")
+
+
 @dataclasses.dataclass(frozen=True)
 class EncoderConfig:
     point_mlp: tuple[int, ...] = (64, 128, 256)     # DP3 per-point MLP widths (then max-pool)
@@ -33,6 +36,9 @@ class EncoderConfig:
     image_channels: tuple[int, ...] = (32, 64, 128)  # ResNet-ish stages (GroupNorm), then spatial softmax
     image_out: int = 64
     image_size: int = 96
+    # "base": clouds enter the encoders in the robot base frame (DP3); "tcp": centred on the TCP position of the
+    # same step (state[:3]) first, so a target's offset from the gripper is what the per-point MLP sees
+    cloud_frame: str = "base"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +119,10 @@ class PolicyConfig:
             need(len(getattr(e, key)) >= 1 and all(w > 0 for w in getattr(e, key)), f"encoder.{key}",
                  "needs >= 1 positive width")
         need(e.image_size >= 16, "encoder.image_size", "must be >= 16")
+        need(e.cloud_frame in CLOUD_FRAMES, "encoder.cloud_frame",
+             f"one of {list(CLOUD_FRAMES)}, got {e.cloud_frame!r}")
+        need(e.cloud_frame == "base" or "state" in self.obs_keys, "encoder.cloud_frame",
+             "tcp needs the state (the TCP position) among the observation keys")
         r = self.train
         need(r.batch_size >= 1 and r.epochs >= 1 and r.lr > 0, "train", "need batch_size, epochs >= 1 and lr > 0")
         need(0.0 <= r.ema_decay < 1.0, "train.ema_decay", "must be in [0, 1)")

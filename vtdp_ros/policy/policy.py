@@ -105,6 +105,8 @@ class DiffusionPolicy(nn.Module):
             x = obs[key]
             if x.shape[1] != n_obs:
                 raise ValueError(f"obs[{key!r}] has {x.shape[1]} steps, the policy takes n_obs_steps={n_obs}")
+            if key in CLOUD_KEYS:
+                x = self.cloud_in_frame(x, obs["state"])
             batch = x.shape[0]
             x = x.reshape(batch * n_obs, *x.shape[2:])
             if key == "img":
@@ -113,6 +115,21 @@ class DiffusionPolicy(nn.Module):
                 x = self.normalizer.normalize(key, x.float())
             tokens.append(self.to_token[key](self.encoders[key](x)).reshape(batch, n_obs, -1))
         return torch.cat(tokens, dim=1)
+
+    def cloud_in_frame(self, cloud: torch.Tensor | np.ndarray, state: torch.Tensor | np.ndarray) -> Any:
+        """A (..., N, 3) cloud in the encoders' frame (config.encoder.cloud_frame); ``state`` (..., D) of the same
+        steps. Used by the encoders and by the normalizer's fit, so both see the same numbers."""
+        if self.config.encoder.cloud_frame == "base":
+            return cloud
+        return cloud - state[..., None, :3]
+
+    def fit_normalizer(self, data: dict[str, np.ndarray]) -> None:
+        """Fit the normalizer on raw training arrays (clouds taken into the encoders' frame first)."""
+        arrays = {k: data[k] for k in self.normalizer.keys}
+        for key in CLOUD_KEYS:
+            if key in arrays:
+                arrays[key] = self.cloud_in_frame(np.asarray(arrays[key], np.float64), np.asarray(data["state"]))
+        self.normalizer.fit(arrays)
 
     # ---- training ----------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:

@@ -123,7 +123,8 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
     else:
         policy = make_policy(config, shapes).to(device)
         train_rows = np.concatenate([train_sampler.indices(w) for w in range(len(train_sampler))])
-        policy.normalizer.fit({k: replay.data[k][np.unique(train_rows)] for k in policy.normalizer.keys})
+        rows = np.unique(train_rows)
+        policy.fit_normalizer({k: replay.data[k][rows] for k in {*policy.normalizer.keys, "state"}})
         ema = EMA(policy, run.ema_decay)
         state, start_epoch, global_step, history = None, 0, 0, []
     optimizer = torch.optim.AdamW(policy.parameters(), lr=run.lr, weight_decay=run.weight_decay)
