@@ -155,9 +155,15 @@ skills:
     success_tolerance_rad: 0.05      # goals from 1.25 rad: a success leaves the lid open (>= 1.2) for OP
     hold_steps: 3
     demo_episodes: 30                 # SAC from demonstrations (LidOpenOracle), as grasp and horizontal_pull
+    demo_batch_fraction: 0.5          # the grasp recipe: half of every batch from the demos, BC + critic pretraining
+    bc_pretrain_steps: 3000
+    critic_pretrain_steps: 3000
     # As grasp: losing the knob (failure) must cost more than the rest of a slow episode, and the bonus must
-    # still count after ~100 steps of arc.
-    reward: {success: 50.0, failure: 25.0, protective_stop: 10.0}
+    # still count after ~100 steps of arc. angle_progress_per_rad (lid_open.py): paid per rad gained toward the
+    # goal, taken back per rad lost. Without it, at gamma 0.95 the solver's episodes were worth less than holding
+    # still (F_p: discounted return -39 vs -27) and letting go (failure 25) about as much as holding; with 50 /
+    # rad and failure 40: solver -20..-22, holding still -27, letting go at once -35 (F_p; no-F_p: +4, -15, -35).
+    reward: {success: 50.0, failure: 40.0, protective_stop: 10.0, angle_progress_per_rad: 50.0}
     randomization:
       initial_grip_n: [4.0, 8.0]      # per finger, at the start pinch
       goal_angle_rad: [1.25, 1.5]     # OP counts the lid open from 1.2 rad; the hinge stop is at 2.0

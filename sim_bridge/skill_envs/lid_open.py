@@ -64,6 +64,7 @@ class LidOpenEnv(SkillEnv):
         self.hinge_start = hinge @ invert(opened)
         self.hinge_axis = self.hinge_start[:3, :3] @ self.hinge_axis_local   # base frame
         self.goal = {"lid_angle_rad": float(goal_rad)}
+        self.last_lid_angle_rad = box.lid_angle_rad(self.world)
 
     def lid_angle_rad(self) -> float:
         return self.box.lid_angle_rad(self.world)
@@ -88,5 +89,14 @@ class LidOpenEnv(SkillEnv):
         in_contact = self.pads_in_contact()
         progress = (rewards.distance_term(error_rad, weights.get("angle_scale_per_rad", 2.0))
                     + rewards.contact_reward(*in_contact, weights["contact"]))
+        # Angle progress (reward key angle_progress_per_rad): paid per rad the lid moved toward the goal this
+        # step, taken back per rad it moved away (a difference of potentials: swinging there and back earns
+        # nothing). The bonus sits ~100 steps after the start (50 x 0.95^100 = 0.3), and opening costs more F_p
+        # than holding still (solver: about 1.2 vs 0.6 per step), so without it holding still, or letting go,
+        # was worth more than opening at gamma 0.95 (solver episodes: discounted return -39 vs -27 holding).
+        angle_rad = self.lid_angle_rad()
+        last_error_rad = abs(self.goal["lid_angle_rad"] - getattr(self, "last_lid_angle_rad", angle_rad))
+        progress += weights.get("angle_progress_per_rad", 0.0) * (last_error_rad - error_rad)
+        self.last_lid_angle_rad = angle_rad
         achieved = error_rad < self.config.extra["success_tolerance_rad"] and self.grasped()
         return progress, achieved, self._dropped()

@@ -7,7 +7,7 @@ import json
 
 from vtdp_ros import arguments
 
-LEARNED_SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+LEARNED_SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull", "open_lid"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
