@@ -10,7 +10,7 @@ from sim_bridge import validation as vd
 from sim_bridge.config import config_dir, load_yaml
 from vtdp_ros.skills.executor.transitions import DEFAULT_TRANSITIONS, TransitionConfig
 
-LEARNED_SKILLS = ("grasp", "move", "rotate", "lateral_move", "horizontal_pull")
+LEARNED_SKILLS = ("grasp", "move", "rotate", "lateral_move", "horizontal_pull", "open_lid")
 PRIMITIVES = ("open",)
 APPROACH = "approach[scripted]"
 KINDS = ("rigid", "cup", "lid_handle", "drawer_handle", "platform", "drawer", "box", "bowl", "fixture")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -106,12 +107,31 @@ class PlanExecutor(SkillRunners, PrimitiveRunners):
                     self.resolve(params.get("target_object"), MOVE_TARGET_KINDS, where)
             elif step.skill == "rotate":
                 self._number(params, "angle_rad", where)
+            elif step.skill == "open_lid":
+                name = params.get("target_object") or self._default_of_kind("lid_handle", where)
+                self.resolve(name, ("lid_handle",), where)
+                self.lid_goal_rad(params, where)
             elif step.skill == "lateral_move":
                 self._number(params, "heading_rad", where)
                 self._number(params, "distance_m", where)
             elif step.skill not in PRIMITIVES:
                 raise PlanBindingError(f"{where}: unknown skill {step.skill!r} (learned: {', '.join(LEARNED_SKILLS)}; "
                                        f"primitives: {', '.join(PRIMITIVES)})")
+
+    def lid_goal_rad(self, params: dict[str, Any], where: str) -> float:
+        """open_lid's goal: lid_angle_rad (default: the knowledge base's, config/skills.yaml), inside the hinge's
+        range [0, lid_max_rad] of the task's box."""
+        if "lid_angle_rad" in params:
+            goal = self._number(params, "lid_angle_rad", where)
+        else:
+            from vtdp_ros.skills.library import load_skill_library
+
+            goal = float(load_skill_library()["open_lid"].parameters["lid_angle_rad"]["default"])
+        box = getattr(self.task, "box", None)
+        top = float(box.spec.lid_max_rad) if box is not None else math.pi
+        if not (math.isfinite(goal) and 0.0 <= goal <= top):
+            raise PlanBindingError(f"{where}: lid_angle_rad {goal} is outside the hinge's range [0, {top}] rad")
+        return goal
 
     @staticmethod
     def _number(params: dict[str, Any], key: str, where: str) -> float:

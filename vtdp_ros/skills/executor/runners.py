@@ -13,6 +13,7 @@ import numpy as np
 
 from msgs_py.semantic import SkillStep
 from sim_bridge.contacts import ForceStatistics
+from sim_bridge.skill_envs import families
 from sim_bridge.skill_envs.base import SkillEnv
 from vtdp_ros.skills.executor.config import GRASP_KINDS, MOVE_TARGET_KINDS, PlanBindingError
 from vtdp_ros.skills.executor.metering import StepMeter
@@ -45,6 +46,12 @@ class SkillRunners:
 
             def bind(env: SkillEnv) -> None:
                 env.block = target
+                if kind == "lid_handle" and env.family_weights() is not None:
+                    # a family-trained Grasp: the knob's own rule (a gentle still pinch, nothing lifted) and
+                    # its one-hot in the observation, as in training
+                    env.block = families.KnobTarget(target.box)
+                    env.object_family = "knob"
+                    env.articulation_start = env.block.articulation(env.world)
                 env.block_start = target.position(env.world).copy()
                 env.goal = {"target_lift_m": lift}
 
@@ -72,6 +79,8 @@ class SkillRunners:
             record = self._run_policy(index, "horizontal_pull", bind, meter, name, {"opening_m": opening})
             self.held = None  # clamping a fixed handle: nothing free is held
             return [*helpers, record]
+        if step.skill == "open_lid":
+            return [self._open_lid(index, params, meter, where)]
         if self.held is None:
             return [StepRecord(index, step.skill, "learned (SAC)", "nothing_held")]
         held = self.held
@@ -130,6 +139,23 @@ class SkillRunners:
         steps, forces = meter.take()
         return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces,
                           meter.taken_hand)
+
+    def _open_lid(self, index: int, params: dict[str, Any], meter: StepMeter, where: str) -> StepRecord:
+        """Open lid on the task's box: the env bound to the box in the world (LidOpenEnv.bind_lid: the hinge
+        pose taken now, with the lid where it is), its goal the plan's lid_angle_rad. The knob must be held
+        (a Grasp on it succeeded); the knob stays held afterwards (Open releases it)."""
+        name = params.get("target_object") or self._default_of_kind("lid_handle", where)
+        name, knob, _ = self.resolve(name, ("lid_handle",), where)
+        goal = self.lid_goal_rad(params, where)
+        held = self.held
+        if held is None or getattr(held, "box", None) is not knob.box:
+            return StepRecord(index, "open_lid", "learned (SAC)", "nothing_held", target_object=name,
+                              goal={"lid_angle_rad": goal})
+
+        def bind(env: SkillEnv) -> None:
+            env.bind_lid(knob.box, goal)
+
+        return self._run_policy(index, "open_lid", bind, meter, name, {"lid_angle_rad": goal})
 
     def _move(self, index: int, params: dict[str, Any], held: Any, meter: StepMeter, where: str) -> StepRecord:
         name, body, kind = None, None, None
