@@ -9,7 +9,7 @@
 #                receptacle  an open vessel (the bowl) that a poured content ends up in
 #                vessel      a graspable free object holding a content that is poured out by tilting it
 #                content     what a vessel holds (not grasped; poured)
-#                handle      the grip of an articulated part: open_skill (rotate or horizontal_pull) with
+#                handle      the grip of an articulated part: open_skill (open_lid, rotate or horizontal_pull) with
 #                            open_params opens `opens`; grasp_params are used when it is grasped
 #                part        a part of another object: a mention of it means `refers_to`
 version: 1
@@ -29,8 +29,8 @@ tasks:
     lid_handle:
       kind: handle
       opens: box
-      open_skill: rotate
-      open_params: {angle_rad: 1.3}
+      open_skill: open_lid          # the learned hinge-arc skill (config/skills.yaml "Open lid"), not Rotate
+      open_params: {lid_angle_rad: 1.35}
       grasp_params: {target_lift_m: 0.0}
       aliases: [knob, lid handle, lid knob, handle, box handle]
     object: {kind: free, aliases: [object, item, block, cube, thing, piece, small block]}

@@ -45,7 +45,7 @@ scene_objects:
   OP:
     box: "a box (16 x 18 x 8 cm) fixed to the table, closed by a lid hinged along its edge nearest the robot"
     lid: "the box's hinged lid; it opens by swinging its far edge up and back towards the robot"
-    lid_handle: "the knob on top of the lid near its far (+x) edge; grasp it with target_lift_m 0 (it is fixed to the lid); with the knob held, Rotate by about 1.3 rad swings the lid open (open means past 1.2 rad), then Open releases it"
+    lid_handle: "the knob on top of the lid near its far (+x) edge; grasp it with target_lift_m 0 (it is fixed to the lid); with the knob held, Open lid (open_lid, lid_angle_rad about 1.35) swings the lid open along its hinge arc (open means past 1.2 rad), then Open releases it"
     object: "a small block (about 4 x 4 x 5 cm) on the table, to be placed inside the box"
   CP:
     cabinet: "a cabinet fixed to the table with one drawer"

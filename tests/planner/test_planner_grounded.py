@@ -83,6 +83,17 @@ def test_every_paraphrase_gives_the_tasks_hand_checked_plan(planner, library, co
     assert wrong == {}
 
 
+def test_op_opens_the_lid_with_open_lid_not_rotate(planner, library, config):
+    """Skills v2 item 6: the knob is held (Grasp, no lift), then the learned Open lid swings the lid along its
+    hinge arc to its goal angle; Rotate is not used to open the lid."""
+    steps, _ = _plan(planner, library, config, "OP", "Open the box and place the object inside")
+    assert [s for s, _ in steps] == ["grasp", "open_lid", "open", "grasp", "move", "open"]
+    assert steps[0][1] == {"target_object": "lid_handle", "target_lift_m": 0.0}
+    assert steps[1][1] == {"target_object": "lid_handle", "lid_angle_rad": 1.35}
+    assert steps[4][1] == {"target_object": "box"}
+    assert steps == _reference("OP", library, config)
+
+
 def test_the_configured_instructions_plan_in_the_cli_path(planner, library, config):
     from sim_bridge.tasks import load_task_config
 
@@ -104,9 +115,9 @@ def test_a_negated_pour_with_a_push_gives_the_push_not_the_pour(planner, library
     ("OS", "Don't stack the block, just pick it up", ["grasp"]),
     ("PB", "Don't pour the ball, just carry the cup above the bowl", ["grasp", "move"]),
     ("CP", "Open the drawer but do not put anything inside", ["horizontal_pull", "open"]),
-    ("OP", "Open the box but do not place the object inside", ["grasp", "rotate", "open"]),
-    ("OP", "Place the object in the box instead of the drawer", ["grasp", "rotate", "open", "grasp", "move", "open"]),
-    ("OP", "Do not touch the cup; put the object in the box", ["grasp", "rotate", "open", "grasp", "move", "open"]),
+    ("OP", "Open the box but do not place the object inside", ["grasp", "open_lid", "open"]),
+    ("OP", "Place the object in the box instead of the drawer", ["grasp", "open_lid", "open", "grasp", "move", "open"]),
+    ("OP", "Do not touch the cup; put the object in the box", ["grasp", "open_lid", "open", "grasp", "move", "open"]),
 ])
 def test_restrictions_change_the_plan(planner, library, config, task, instruction, skills):
     steps, _ = _plan(planner, library, config, task, instruction)

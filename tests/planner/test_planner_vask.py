@@ -94,11 +94,19 @@ def test_keyword_planner_plans_every_task_instruction(config, library, task, ins
     skills = [step.skill for step in result.plan.steps]
     objects = [step.params.get("target_object") for step in result.plan.steps]
     expected = {"OS": (["grasp", "move", "open"], "platform"),
-                "OP": (["grasp", "rotate", "open", "grasp", "move", "open"], "box"),
+                "OP": (["grasp", "open_lid", "open", "grasp", "move", "open"], "box"),
                 "CP": (["horizontal_pull", "open", "grasp", "move", "open"], "drawer"),
                 "PB": (["grasp", "move", "rotate", "rotate"], "bowl")}[task]
     assert skills == expected[0] and expected[1] in objects
     assert set(filter(None, objects)) <= set(config.objects_for(task))
+
+
+def test_keyword_planner_opens_the_lid_with_open_lid(config, library):
+    messages = build_messages(config, library, "Open the box and place the object inside", RGB, task="OP")
+    plan = parse_plan(keyword_planner(messages), library, "box", scene_objects=config.objects_for("OP"))
+    assert "rotate" not in [step.skill for step in plan.steps]
+    assert plan.steps[1].skill == "open_lid"
+    assert plan.steps[1].params == {"target_object": "lid_handle", "lid_angle_rad": pytest.approx(1.35)}
 
 
 def test_keyword_planner_pours_with_a_large_tilt(config, library):

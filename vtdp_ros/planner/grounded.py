@@ -39,6 +39,7 @@ from vtdp_ros.skills.library import SkillEntry
 
 KINDS = ("free", "support", "container", "receptacle", "vessel", "content", "handle", "part")
 SUBGOALS = ("pour", "open", "place", "push", "pick", "move", "release")
+HELD_OPENERS = ("open_lid", "rotate")  # handle open_skills that hold the handle and swing it (a lid knob)
 POUR_ANGLE_RAD = 1.6  # the reference PB plan's tilt; inside rotate's [-1.8, 1.8]
 DETERMINERS = {"the", "a", "an", "this", "that", "its", "my", "your", "our", "their", "each", "every"}
 # Heading in the base frame (x forward, away from the robot; y to the robot's left).
@@ -67,7 +68,7 @@ class SceneObject:
     kind: str
     aliases: tuple[str, ...]
     opens: str = ""              # handle: the container it opens
-    open_skill: str = ""         # handle: rotate | horizontal_pull
+    open_skill: str = ""         # handle: open_lid | rotate (held, then swung) | horizontal_pull (clamped)
     open_params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     grasp_params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     opened_by: str = ""          # container: its handle
@@ -149,8 +150,8 @@ def _scene_object(name: str, spec: Any, where: str) -> SceneObject:
     if set(spec) - fields:
         raise ConfigError(f"{where}: unknown key(s) {sorted(set(spec) - fields)}")
     aliases = tuple(sorted({name.replace("_", " "), *map(str, spec.get("aliases", []))}, key=lambda a: -len(a)))
-    if spec["kind"] == "handle" and spec.get("open_skill") not in ("rotate", "horizontal_pull"):
-        raise ConfigError(f"{where}: open_skill: expected rotate or horizontal_pull")
+    if spec["kind"] == "handle" and spec.get("open_skill") not in (*HELD_OPENERS, "horizontal_pull"):
+        raise ConfigError(f"{where}: open_skill: expected one of {', '.join((*HELD_OPENERS, 'horizontal_pull'))}")
     return SceneObject(name=name, aliases=aliases, **{k: v for k, v in spec.items() if k != "aliases"})
 
 
@@ -614,7 +615,7 @@ class GroundedPlanner:
         facts = state.facts
         if state.gripper == "empty":
             for obj in objects.values():
-                if obj.kind in ("free", "vessel") or (obj.kind == "handle" and obj.open_skill == "rotate"):
+                if obj.kind in ("free", "vessel") or (obj.kind == "handle" and obj.open_skill in HELD_OPENERS):
                     kept = frozenset(f for f in facts if not f.startswith((f"on:{obj.name}:", f"in:{obj.name}:")))
                     out.append((("grasp", obj.name), _State("holding", obj.name, kept | {f"held:{obj.name}"})))
                 if obj.kind == "handle" and obj.open_skill == "horizontal_pull" and f"open:{obj.opens}" not in facts:
@@ -624,9 +625,9 @@ class GroundedPlanner:
         held = objects[state.held]
         released = frozenset(f for f in facts if not f.startswith(("held:", "above:")))
         if held.kind == "handle":
-            if held.open_skill == "rotate" and f"open:{held.opens}" not in facts:
+            if held.open_skill in HELD_OPENERS and f"open:{held.opens}" not in facts:
                 opened = facts | {f"open:{held.opens}"}
-                out.append((("rotate", held.name, "open"), _State("holding", held.name, opened)))
+                out.append(((held.open_skill, held.name, "open"), _State("holding", held.name, opened)))
             out.append((("open",), _State("empty", "", released)))
             return out
         if state.gripper == "clamping":
@@ -676,6 +677,10 @@ class GroundedPlanner:
         if skill == "move":
             return {"skill": "move", "params": {"target_object": action[2]},
                     "description": f"carry the {action[1]} above the {action[2]}"}
+        if skill == "open_lid":
+            obj = objects[action[1]]
+            return {"skill": skill, "params": {"target_object": obj.name, **obj.open_params},
+                    "description": f"swing the {obj.opens}'s lid open along its hinge arc"}
         if skill == "rotate":
             obj = objects[action[1]]
             if action[2] == "open":

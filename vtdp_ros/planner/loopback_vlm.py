@@ -78,12 +78,13 @@ _PLANS: dict[str, tuple[str, list[dict[str, Any]]]] = {
                 {"skill": "grasp", "params": {"target_object": "object"}, "description": "grasp the object"},
                 {"skill": "move", "params": {"target_object": "drawer"}, "description": "carry it above the drawer"},
                 {"skill": "open", "params": {}, "description": "place the object in the drawer"}]),
-    "box": ("The lid opens by holding its knob (Grasp, gentle normal force) and swinging it about the hinge, "
-            "where torque and shear on the pads dominate (Rotate). Then release the knob (Open), grasp the "
-            "object, carry it above the box (Move) and release it inside.",
+    "box": ("The lid opens by holding its knob (Grasp, gentle normal force) and swinging it along its arc about "
+            "the hinge, where torque and shear on the pads dominate (Open lid). Then release the knob (Open), "
+            "grasp the object, carry it above the box (Move) and release it inside.",
             [{"skill": "grasp", "params": {"target_object": "lid_handle", "target_lift_m": 0.0},
               "description": "hold the lid's knob"},
-             {"skill": "rotate", "params": {"angle_rad": 1.3}, "description": "swing the lid open"},
+             {"skill": "open_lid", "params": {"target_object": "lid_handle", "lid_angle_rad": 1.35},
+              "description": "swing the lid open along its hinge arc"},
              {"skill": "open", "params": {}, "description": "release the knob"},
              {"skill": "grasp", "params": {"target_object": "object"}, "description": "grasp the object"},
              {"skill": "move", "params": {"target_object": "box"}, "description": "carry it above the box"},
