@@ -158,6 +158,10 @@ skills:
     demo_batch_fraction: 0.5          # the grasp recipe: half of every batch from the demos, BC + critic pretraining
     bc_pretrain_steps: 3000
     critic_pretrain_steps: 3000
+    # The deterministic BC clone opens the lid (4 of 4 eval seeds), but without a BC term SAC's first updates
+    # undid it: 0 successes in 4.7k steps, the knob lost after 6-20 steps. As horizontal_pull, actor updates keep a
+    # behaviour-cloning term (train.add_bc_regularizer).
+    bc_weight: 10.0
     # As grasp: losing the knob (failure) must cost more than the rest of a slow episode, and the bonus must
     # still count after ~100 steps of arc. angle_progress_per_rad (lid_open.py): paid per rad gained toward the
     # goal, taken back per rad lost. Without it, at gamma 0.95 the solver's episodes were worth less than holding
