@@ -45,7 +45,7 @@ parameters:
     tactile_alignment: config/calibration/tactile_alignment.yaml   # real GelSight clouds -> the sim pads'
     pad_pair_tolerance_ms: 10.0              # two USB GelSights are stamped independently (a few ms apart)
     sensor_qos: best_effort                  # matches realsense-ros SENSOR_DATA and reliable writers (reliable: fewer drops)
-    crop_box_min_m: [0.15, -0.4, 0.005]
+    crop_box_min_m: [0.15, -0.4, 0.012]
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12
     n_visual: 256

@@ -42,7 +42,7 @@ parameters:
     pad_pair_tolerance_ms: 10.0              # the two GelSights are stamped independently
     pad_pose_by_stamp: false                 # pad poses come from kinematics with their own stamps
     sensor_qos: best_effort                  # matches realsense-ros SENSOR_DATA and reliable writers (reliable: fewer drops)
-    crop_box_min_m: [0.15, -0.4, 0.005]
+    crop_box_min_m: [0.15, -0.4, 0.012]
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12
     n_visual: 256

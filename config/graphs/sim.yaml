@@ -27,7 +27,7 @@ parameters:
   sim_tactile: {rate_hz: 25.0}               # GelSight Mini frame rate
   sim_depth_camera: {rate_hz: 30.0, publish_images: true}
   twin_merger: &merger
-    crop_box_min_m: [0.15, -0.4, 0.005]      # object region: above the table top (z = 0) in front of the robot
+    crop_box_min_m: [0.15, -0.4, 0.012]      # object region: above the table top (z = 0) in front of the robot
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12                   # plus everything within this of the TCP
     n_visual: 256

@@ -22,7 +22,7 @@ parameters:
   twin_merger:
     use_sim_time: true
     latest_only: false                       # process every camera frame: recorded outputs are deterministic
-    crop_box_min_m: [0.15, -0.4, 0.005]
+    crop_box_min_m: [0.15, -0.4, 0.012]     # 12 mm: above the D415 depth noise on the table (~1 mm at 0.5 m); at 5 mm ~220 of the 256 policy points were table noise
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12
     n_visual: 256

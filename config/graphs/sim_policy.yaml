@@ -27,7 +27,7 @@ parameters:
     use_sim_time: true
     latest_only: false
     tcp_by_stamp: true                       # crop each frame around the TCP of its own stamp (deterministic)
-    crop_box_min_m: [0.15, -0.4, 0.005]
+    crop_box_min_m: [0.15, -0.4, 0.012]
     crop_box_max_m: [0.85, 0.4, 0.45]
     gripper_radius_m: 0.12
     n_visual: 256

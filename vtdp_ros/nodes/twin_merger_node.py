@@ -53,7 +53,7 @@ class TwinMergerNode(Node):
         p = declare(
             self,
             {
-                "crop_box_min_m": [0.2, -0.35, 0.005],
+                "crop_box_min_m": [0.2, -0.35, 0.012],
                 "crop_box_max_m": [0.8, 0.35, 0.5],
                 "gripper_radius_m": 0.12,
                 "n_visual": 256,
