@@ -10,8 +10,13 @@ import numpy as np
 
 from vtdp_ros.skills.checkpoints import checkpoint_path, run_dir
 
-SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull"]
+SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull", "open_lid"]
 PAPER_SUCCESS = {"grasp": 0.98, "rotate": 0.96, "move": 0.89, "lateral_move": 0.92, "horizontal_pull": 0.95}
+NEW_SKILL_TARGET = 0.9  # Skills v2: a skill the paper does not have (open_lid) must reach this success rate
+
+
+def _paper_cell(skill: str) -> str:
+    return f"{PAPER_SUCCESS[skill]:.2f}" if skill in PAPER_SUCCESS else f"new (target {NEW_SKILL_TARGET:.2f})"
 
 
 def _action_axes(skill: str) -> list[str]:
@@ -130,7 +135,7 @@ def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 
     for r in rows:
         axes = r.get("action_axes") or _action_axes(r["skill"])
         lines.append(f"| {r['skill']} | {r['variant']} | {len(axes)} ({', '.join(axes)}) | {r['episodes']} | "
-                     f"{r['success_rate']:.2f} | {PAPER_SUCCESS[r['skill']]:.2f} | {r['mean_contact_force_n']:.3f} | "
+                     f"{r['success_rate']:.2f} | {_paper_cell(r['skill'])} | {r['mean_contact_force_n']:.3f} | "
                      f"{r['p95_contact_force_n']:.3f} | {r['max_contact_force_n']:.3f} | "
                      f"{_fmt(r.get('mean_hand_force_n'))} | {_fmt(r.get('max_hand_force_n'))} | "
                      f"{_fmt(r.get('protective_stops'))} |")
@@ -144,7 +149,11 @@ def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 
     for skill, with_fp, without_fp in box_data:
         if with_fp and without_fp and without_fp["mean_contact_force_n"] > 0:
             reduction = 1 - with_fp["mean_contact_force_n"] / without_fp["mean_contact_force_n"]
-            lines.append(f"- {skill}: {reduction * 100:.0f}% lower")
+            line = f"- {skill}: {reduction * 100:.0f}% lower"
+            if with_fp.get("mean_hand_force_n") is not None and without_fp.get("mean_hand_force_n"):
+                hand = 1 - with_fp["mean_hand_force_n"] / without_fp["mean_hand_force_n"]
+                line += f" (mean hand force: {hand * 100:.0f}% lower)"
+            lines.append(line)
     table_path = out_dir / "skills_eval.md"
     table_path.write_text("\n".join(lines) + "\n")
 
