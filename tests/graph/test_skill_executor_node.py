@@ -137,3 +137,54 @@ def test_a_plan_that_arrives_before_its_reset_done_waits_for_it(ros_domain: int)
         node.close()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_a_lost_reset_done_is_recovered_from_sim_robots_parameters(ros_domain: int):
+    """reset_done is volatile: published before the executor's subscription matched sim_robot's publisher, it is
+    never delivered (CI under load: the plan was refused as 'reset to no task' and the episode had no bag). After
+    the bounded wait the executor asks sim_robot's parameter service for the scene; with no answer it refuses."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+
+    from msgs_py import semantic
+    from msgs_py import topics as T
+    from vtdp_ros.nodes.skill_executor_node import SkillExecutorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = SkillExecutorNode(context=context)
+    cell = Node(T.SIM_ROBOT_NODE, context=context)  # stands in for sim_robot's parameters only
+    cell.declare_parameter("task", "OS")
+    cell.declare_parameter("seed", 11)
+    executor = MultiThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(cell)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    ran: list[tuple[str, object]] = []
+    done = threading.Event()
+
+    def episode(plan, scene):
+        ran.append((plan.plan_id, scene))
+        done.set()
+
+    node._episode = episode
+    node.scene_wait_s = 1.0
+    try:
+        node._on_plan(semantic.encode(SkillPlan("lost", "grasp the block", PLAN.steps, task="OS")))
+        assert done.wait(20.0)
+        assert ran == [("lost", ("OS", 11))]
+        done.clear()
+        # a plan for another task than the cell's: the parameters do not make it runnable
+        node._on_plan(semantic.encode(SkillPlan("other", "open the cabinet", PLAN.steps, task="CP")))
+        assert done.wait(20.0)
+        assert ran[-1] == ("other", None)
+    finally:
+        executor.shutdown()
+        node.close()
+        node.destroy_node()
+        cell.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -219,7 +219,7 @@ def test_the_node_module_runs_as_a_process_and_stops_on_ctrl_c(ros_processes, pr
         output = proc.stdout.read()
         started = f"planning with the endpoint planner: {server.model} at {server.base_url}"
     assert code == 0, output
-    assert [s.skill for s in plan.steps][:2] == ["grasp", "rotate"]
+    assert [s.skill for s in plan.steps][:2] == ["grasp", "open_lid"]  # the knob, then the lid along its arc
     assert started in output, output
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -98,6 +98,7 @@ class SkillExecutorNode(Node):
         self.request_pub = publisher(self, T.PLAN_REQUEST)
         self.plan_pub = publisher(self, T.SKILL_PLAN)
         self._set_params = self.create_client(SetParameters, f"/{T.SIM_ROBOT_NODE}/set_parameters")
+        self._get_params = self.create_client(GetParameters, f"/{T.SIM_ROBOT_NODE}/get_parameters")
         self._reset = self.create_client(T.SIM_RESET.srv_class, T.SIM_RESET.name)
         self._cv = threading.Condition()
         self._state: dict[str, Any] | None = None
@@ -109,7 +110,8 @@ class SkillExecutorNode(Node):
         self._busy = False
         self._closing = False
         self.rejected = 0
-        self.scene_wait_s = 10.0  # how long a plan waits for the reset_done of its task (see _run)
+        self.scene_wait_s = 5.0  # how long a plan waits for the reset_done of its task (see _run)
+        self.scene_query_s = 2.0  # then how long for sim_robot's parameter service (see _scene_from_cell)
         self.twin: privileged.TwinWorld | None = None
         subscription(self, T.PRIVILEGED_STATE, self._on_state)
         subscription(self, T.EPISODE_EVENTS, self._on_event)
@@ -210,6 +212,15 @@ class SkillExecutorNode(Node):
                         break
                     self._cv.wait(min(left, 0.2))
                 scene = self._scene
+            if scene is None or (plan.task and plan.task != scene[0]):
+                # outside the lock: the service answer arrives on the spinning thread, whose callbacks take it
+                cell = self._scene_from_cell()
+                if cell is not None and (not plan.task or cell[0] == plan.task):
+                    self.get_logger().warning(
+                        f"plan {plan.plan_id}: no reset_done for task {plan.task!r} within {self.scene_wait_s} s; "
+                        f"sim_robot's parameters say task {cell[0]!r}, seed {cell[1]}")
+                    scene = cell
+            with self._cv:
                 self._busy = True
                 self._done.add(plan.plan_id)  # its re-publication below must not queue it again
             try:
@@ -279,6 +290,23 @@ class SkillExecutorNode(Node):
         if not done.wait(self.step_timeout_s):
             raise CellLost(f"{what}: no answer within {self.step_timeout_s} s")
         return future.result()
+
+    def _scene_from_cell(self) -> tuple[str, int] | None:
+        """The cell's (task, seed) from sim_robot's parameters, or None without an answer.
+
+        reset_done is a volatile event: one published before this node's subscription matched sim_robot's
+        publisher (DDS discovery is per pair, slow under load) is never delivered, although the driver saw every
+        subscriber (CI: 'reset to no task'). A plan is published after its reset returned, so the parameters
+        are that reset's; the episode then resets the cell to them again (_reset_cell)."""
+        if self._closing or not self._get_params.wait_for_service(timeout_sec=self.scene_query_s):
+            return None
+        done = threading.Event()
+        future = self._get_params.call_async(GetParameters.Request(names=["task", "seed"]))
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.scene_query_s) or future.result() is None or len(future.result().values) != 2:
+            return None
+        task, seed = future.result().values
+        return str(task.string_value), int(seed.integer_value)
 
     def _reset_cell(self, task: str, seed: int) -> dict[str, Any]:
         """The cell reset to (task, seed) again; the privileged state it published after the reset."""
