@@ -39,9 +39,9 @@ def results(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
     results = folder / "results"
     committed = REPO / "models/policy/vtdp_OS/policy_fp16.safetensors"
-    # the committed OS checkpoint (Skills-v2 run) on seed 1013 presses a finger into the block: the protective
-    # stop trips at step 40 (hand_object_force, measured 01:30 UTC)
-    runs = [("OS", "vtdp", committed, ["--seed", "1013", "--max-steps", "45"]),
+    # the committed OS checkpoint (runs/vtdp_OS_v4) on seed 1024 presses a finger into the block before any pad
+    # contact: the protective stop trips at step 42 (hand_object_force, measured 2026-12-19 19:55 UTC)
+    runs = [("OS", "vtdp", committed, ["--seed", "1024", "--max-steps", "45"]),
             ("OS", "dp3", None, []), ("OP", "vtdp", None, []), ("OS", "vtdp", None, ["--perturb"])]
     for task, method, checkpoint, extra in runs:
         code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
@@ -94,7 +94,7 @@ def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert summary["results"]["nominal"] == {"vtdp": ["OS"], "vlm_planning": ["OS"]}
     assert "does not state its mode" in text  # a skills-mode `vask run` JSON carries no "mode": flagged
-    assert "| VT-DP | ours | 0.00 (n=30) | not run |" in text and "| 2.503 (n=30) |" in text
+    assert "| VT-DP | ours | 0.40 (n=30) | not run |" in text and "| 3.372 (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
 
 

@@ -4,7 +4,7 @@
 path of ``vtdp policy eval --via graph`` (vtdp_ros.eval.graph_eval: policy_node and twin_merger as processes,
 the sim cell judged from the privileged state) and writes ``policy_demo_summary.json`` and ``policy_demo.png``
 (the end state of the scene beside the TCP path). The scene seed defaults to 1000: the checkpoint was trained on
-demos of seeds 0..139, which an evaluation never reuses. That checkpoint does not solve OS yet
+demos of seeds 200..299, which an evaluation never reuses. That checkpoint solves 12 of 30 seeded OS episodes
 (models/policy/vtdp_OS/README.md): the summary reports what happened, success or not.
 """
 
@@ -61,7 +61,8 @@ def run_policy_demo(out_dir: str | Path, checkpoint: str | Path | None = None, t
         "inference_hz": figures["inference_hz"], "steps_per_s": figures["steps_per_s"],
         "dropped_commands": figures["dropped_commands"], "seconds": round(time.perf_counter() - started, 1),
         "picture": PICTURE,
-        "note": "VT-DP (CPU config, fp16) trained on pre-Skills-v2 OS demos; see models/policy/vtdp_OS/README.md",
+        "note": ("VT-DP (CPU config, fp16) trained on 86 VASK OS demos (0.40 success over 30 seeded episodes); "
+                 "see models/policy/vtdp_OS/README.md"),
     }
     _picture(out / PICTURE, end.get("rgb"), np.asarray(trace["tcp_m"], float), summary)
     (out / SUMMARY).write_text(json.dumps(summary, indent=1) + "\n")
