@@ -148,13 +148,23 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             self._report_flags: list[str] = []
 
         def begin(self, max_steps: int | None, keep_trace: bool) -> None:
+            # "reset": False until this episode's reset ran: a late answer to the previous episode's last
+            # observation (stamped with the still newest stamp) must not step the old scene as this episode's
+            # first step (seen under load: the second episode began with a step of the first one's world)
             self.episode = {"max_steps": max_steps, "steps": 0, "done": False, "success": False, "stop": None,
                             "forces": [], "hand": ForceStatistics(), "flags": collections.Counter(),
-                            "trace": keep_trace, "actions": [], "tcp_m": []}
+                            "trace": keep_trace, "actions": [], "tcp_m": [], "reset": False}
+
+        def _on_reset(self, request, response):  # noqa: ANN001, ANN201
+            response = super()._on_reset(request, response)
+            if self.episode is not None and response.success:
+                self.episode["reset"] = True
+            return response
 
         def _on_twist(self, msg) -> None:  # noqa: ANN001
             ep = self.episode
-            if ep is None or ep["done"] or time_to_ns(msg.header.stamp) != self.stamp_ns():
+            if (ep is None or ep["done"] or not ep["reset"]
+                    or time_to_ns(msg.header.stamp) != self.stamp_ns()):
                 self.dropped += 1  # not the answer to the newest observation, or the episode is over
                 return
             # the pads' forces of the observation this command answers (closed_loop: per observation)
