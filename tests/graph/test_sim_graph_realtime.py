@@ -136,15 +136,17 @@ def test_killing_the_camera_process_trips_the_watchdog_and_the_launcher_reports_
     launcher, probe = realtime
     probe.listen(T.DIAGNOSTICS)
 
-    def camera_stale() -> bool:
-        return any(
-            status.name == "twin_merger: input camera" and status.level == DiagnosticStatus.STALE
-            for array in probe.messages[T.DIAGNOSTICS.name]
-            for status in array.status
-        )
+    def camera_levels() -> list[bytes]:
+        return [status.level for array in probe.messages[T.DIAGNOSTICS.name] for status in array.status
+                if status.name == "twin_merger: input camera"]
 
-    assert probe.spin_until(lambda: len(probe.messages[T.DIAGNOSTICS.name]) > 0, 10)
-    assert not camera_stale()
+    def camera_stale() -> bool:
+        return DiagnosticStatus.STALE in camera_levels()
+
+    # the live camera first reports OK (a real-time camera on a loaded machine may miss its rate for a moment, so
+    # one early STALE is no failure: CI saw one at load), then the kill must turn it STALE
+    assert probe.spin_until(lambda: camera_levels()[-1:] == [DiagnosticStatus.OK], 15), camera_levels()
+    probe.messages[T.DIAGNOSTICS.name].clear()
     launcher.kill_process("sim_cell")  # the process that hosts sim_depth_camera_node (one shared world)
     assert probe.spin_until(camera_stale, 10), "merger never reported the camera input STALE"
     died = launcher.wait_line(r"\[graph\] DIED (\S+) exit=(-?\d+)", 10)
