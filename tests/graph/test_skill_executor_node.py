@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -96,11 +97,24 @@ def test_a_bad_parameter_is_one_error_line_and_exit_2(param: str, named: str, ro
     assert len(lines) == 1 and named in lines[0] and "Traceback" not in proc.stderr
 
 
+def _record_episodes(node) -> tuple[list[tuple[str, object]], threading.Event]:  # noqa: ANN001
+    """Replaces the node's episode runner (the cell is not up in these tests): records (plan id, scene) of each
+    plan the worker would run and sets the event."""
+    ran: list[tuple[str, object]] = []
+    done = threading.Event()
+
+    def episode(plan, scene) -> None:  # noqa: ANN001
+        ran.append((plan.plan_id, scene))
+        done.set()
+
+    node._episode = episode
+    return ran, done
+
+
 def test_a_plan_that_arrives_before_its_reset_done_waits_for_it(ros_domain: int):
     """The plan (/vtdp/skill_plan) and the reset's reset_done (/vtdp/episode_events) have no order between them:
     a plan that comes first runs on the scene of the reset that follows it; one whose reset never comes is refused
     once the bounded wait is over (seen in CI: a plan refused as 'reset to no task', the episode then timed out)."""
-    import threading
     import time
 
     import rclpy
@@ -111,14 +125,7 @@ def test_a_plan_that_arrives_before_its_reset_done_waits_for_it(ros_domain: int)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = SkillExecutorNode(context=context)
-    ran: list[tuple[str, object]] = []
-    done = threading.Event()
-
-    def episode(plan, scene):  # the cell is not up here: record what the worker would run the plan on
-        ran.append((plan.plan_id, scene))
-        done.set()
-
-    node._episode = episode
+    ran, done = _record_episodes(node)
     node.scene_wait_s = 3.0
     try:
         node._on_plan(semantic.encode(SkillPlan("early", "grasp the block", PLAN.steps, task="OS")))
@@ -143,7 +150,6 @@ def test_a_lost_reset_done_is_recovered_from_sim_robots_parameters(ros_domain: i
     """reset_done is volatile: published before the executor's subscription matched sim_robot's publisher, it is
     never delivered (CI under load: the plan was refused as 'reset to no task' and the episode had no bag). After
     the bounded wait the executor asks sim_robot's parameter service for the scene; with no answer it refuses."""
-    import threading
 
     import rclpy
     from rclpy.executors import MultiThreadedExecutor
@@ -164,14 +170,7 @@ def test_a_lost_reset_done_is_recovered_from_sim_robots_parameters(ros_domain: i
     executor.add_node(cell)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    ran: list[tuple[str, object]] = []
-    done = threading.Event()
-
-    def episode(plan, scene):
-        ran.append((plan.plan_id, scene))
-        done.set()
-
-    node._episode = episode
+    ran, done = _record_episodes(node)
     node.scene_wait_s = 1.0
     try:
         node._on_plan(semantic.encode(SkillPlan("lost", "grasp the block", PLAN.steps, task="OS")))

@@ -284,11 +284,12 @@ class SkillExecutorNode(Node):
     def _event(self, event: semantic.EpisodeEvent) -> None:
         self.events_pub.publish(semantic.encode(event))
 
-    def _wait_future(self, future: Any, what: str) -> Any:
+    def _wait_future(self, future: Any, what: str, timeout_s: float | None = None) -> Any:
+        timeout_s = self.step_timeout_s if timeout_s is None else timeout_s
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.step_timeout_s):
-            raise CellLost(f"{what}: no answer within {self.step_timeout_s} s")
+        if not done.wait(timeout_s):
+            raise CellLost(f"{what}: no answer within {timeout_s} s")
         return future.result()
 
     def _scene_from_cell(self) -> tuple[str, int] | None:
@@ -300,12 +301,14 @@ class SkillExecutorNode(Node):
         are that reset's; the episode then resets the cell to them again (_reset_cell)."""
         if self._closing or not self._get_params.wait_for_service(timeout_sec=self.scene_query_s):
             return None
-        done = threading.Event()
-        future = self._get_params.call_async(GetParameters.Request(names=["task", "seed"]))
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.scene_query_s) or future.result() is None or len(future.result().values) != 2:
+        try:
+            answer = self._wait_future(self._get_params.call_async(GetParameters.Request(names=["task", "seed"])),
+                                       "get task/seed", self.scene_query_s)
+        except CellLost:
             return None
-        task, seed = future.result().values
+        if answer is None or len(answer.values) != 2:
+            return None
+        task, seed = answer.values
         return str(task.string_value), int(seed.integer_value)
 
     def _reset_cell(self, task: str, seed: int) -> dict[str, Any]:
