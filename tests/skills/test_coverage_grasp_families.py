@@ -112,3 +112,28 @@ def test_family_keys_of_a_skill_without_that_family_are_a_clear_error():
 
     with pytest.raises(ConfigError, match=r"skills.lateral_move: families \['cup'\] are not supported"):
         LateralMoveEnv(config=config)
+
+
+def test_the_executor_binds_a_family_trained_skill_to_the_cups_family_rules():
+    """A family-trained skill bound by the executor sees the PB cup as in training: families.CupTarget (its ball
+    rule) and the cup's one-hot; a block stays a block; a block-only skill keeps what it was bound to."""
+    from vtdp_ros.skills.executor.runners import bind_family
+    from vtdp_ros.skills.executor.targets import CupTarget as ExecutorCup
+
+    mixed, default = family_env("block", "cup"), GraspEnv()
+    try:
+        mixed.reset(seed=0, options={"object_family": "cup"})
+        executor_cup = ExecutorCup(mixed.block.cup)
+        mixed.object_family = "block"
+        bind_family(mixed, executor_cup)
+        assert isinstance(mixed.block, families.CupTarget) and mixed.block.cup is executor_cup.cup
+        assert mixed.object_family == "cup"
+        assert np.array_equal(mixed._observe_task()[-len(families.FAMILIES):], families.one_hot("cup"))
+        bind_family(mixed, default.block)
+        assert mixed.object_family == "block"
+        default.block = executor_cup
+        bind_family(default, executor_cup)
+        assert default.block is executor_cup and default.object_family == "block"
+    finally:
+        mixed.close()
+        default.close()

@@ -21,6 +21,19 @@ from vtdp_ros.skills.executor.results import StepRecord, _yaw_of
 from vtdp_ros.skills.executor.targets import Binder, bound_skill_env
 
 
+def bind_family(env: SkillEnv, target: Any) -> None:
+    """A family-trained skill (family_weight_* keys on) sees the object's family as in training: its one-hot
+    in the observation and, for the PB cup, the family rules (the ball must stay in: a Grasp or Move that spills
+    it has failed). A block-only skill keeps the object as bound."""
+    if env.family_weights() is None:
+        return
+    if isinstance(target, families.CupBody):
+        env.block = target if isinstance(target, families.CupTarget) else families.CupTarget(target.cup)
+        env.object_family = "cup"
+    else:
+        env.object_family = "block"
+
+
 class SkillRunners:
     """PlanExecutor's per-step runners (a mixin: it uses the executor's world, config, resolve and policies)."""
 
@@ -52,6 +65,8 @@ class SkillRunners:
                     env.block = families.KnobTarget(target.box)
                     env.object_family = "knob"
                     env.articulation_start = env.block.articulation(env.world)
+                else:
+                    bind_family(env, target)
                 env.block_start = target.position(env.world).copy()
                 env.goal = {"target_lift_m": lift}
 
@@ -91,6 +106,7 @@ class SkillRunners:
 
             def bind(env: SkillEnv) -> None:
                 env.block = held
+                bind_family(env, held)
                 env.no_contact_steps = 0
                 env.goal = {"angle_rad": angle}
                 tcp = env.world.robot.tcp_matrix()
@@ -179,6 +195,7 @@ class SkillRunners:
         for waypoint in waypoints:
             def bind(env: SkillEnv, point: np.ndarray = waypoint) -> None:
                 env.block = held
+                bind_family(env, held)
                 env.no_contact_steps = 0
                 env.goal = {"target_position_m": point}
 
