@@ -54,10 +54,12 @@ def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
         raise ValueError(f"skill_training.yaml: skills.{skill}.action_axes has unknown axes {bad_axes}")
     reward = {**defaults["reward"], **entry.pop("reward", {})}
     randomization = {**defaults["randomization"], **entry.pop("randomization", {})}
+    # a skill's own SAC settings (e.g. a longer-horizon gamma) override the defaults key by key
+    sac = {**defaults["sac"], **entry.pop("sac", {})}
     return SkillConfig(
         name=skill, max_steps=int(entry.pop("max_steps")), action_axes=list(entry.pop("action_axes")),
         reward=reward, randomization=randomization, contact_threshold_n=float(defaults["contact_threshold_n"]),
-        force_penalty=force_penalty, extra=entry, sac=dict(defaults["sac"]),
+        force_penalty=force_penalty, extra=entry, sac=sac,
         total_steps=int(defaults["total_steps"]), checkpoint_every_steps=int(defaults["checkpoint_every_steps"]),
         eval_episodes=int(defaults["eval_episodes"]))
 
@@ -72,8 +74,15 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     validation.integer(validation.require_key(entry, "max_steps", where), f"{where}.max_steps", gt=0)
     validation.string_list(validation.require_key(entry, "action_axes", where), f"{where}.action_axes",
                            allow_empty=False)
+    unknown_sac = sorted(set(validation.mapping(entry.get("sac", {}), f"{where}.sac")) - set(defaults["sac"]))
+    if unknown_sac:
+        raise validation.ConfigError(f"{where}.sac: unknown SAC settings {unknown_sac} "
+                                     f"(known: {sorted(defaults['sac'])})")
+    gamma = entry.get("sac", {}).get("gamma")
+    if gamma is not None and not (isinstance(gamma, (int, float)) and not isinstance(gamma, bool) and 0 < gamma < 1):
+        raise validation.ConfigError(f"{where}.sac.gamma: expected a number in (0, 1), got {gamma!r}")
     for key, value in entry.items():
-        if key not in ("max_steps", "action_axes", "reward", "randomization"):
+        if key not in ("max_steps", "action_axes", "reward", "randomization", "sac"):
             # the skill's own settings (target_lift_m, hold_steps, success_radius_m, ...): positive numbers
             validation.number(value, f"{where}.{key}", gt=0)
     for section, at in ((validation.require_key(defaults, "reward", d), f"{d}.reward"),
