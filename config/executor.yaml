@@ -47,6 +47,11 @@ binding:
   # tips the 5 cm block over). NOTE: the Move policy was trained on goals level with or above the held
   # object only; this waypoint asks it to descend (out of its training distribution). null: no lowering.
   lower_into_container_m: 0.01
+  # Box: aim this far behind the cavity's centre (box +x), away from the opened lid, which stands on the front
+  # (hinge) edge and leans back over the cavity (at 1.35 rad its top edge is ~4 cm behind the front wall): at
+  # the centre the gripper body and wrist_3_link met it at 620-822 N (OP seeds 1000, 1002). The scripted OP
+  # reference aims behind the centre too. The inner depth is 14.4 cm, the object 3.6-4.4 cm.
+  box_place_offset_m: 0.03
   # Drawer: aim at the middle of the part of the cavity pulled out in front of the carcass.
   # Bowl: the cup bottom this much above the rim (PB's cup_above_bowl needs 0.01).
   bowl_clearance_m: 0.025

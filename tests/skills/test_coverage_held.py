@@ -45,17 +45,26 @@ def test_both_sign_goal_angles_cover_the_union_only():
     assert 0.4 < np.mean(angles < 0) < 0.6
 
 
-def test_default_rotate_and_move_are_block_only_with_positive_angles():
+def test_committed_rotate_covers_block_and_cup_both_ways_and_move_stays_block_only():
+    # config/skill_training.yaml switches the rotate families on (the committed checkpoints were trained so)
     rotate, move = RotateEnv(), MoveEnv()
     try:
-        assert rotate.family_weights() is None and move.family_weights() is None
-        for seed in range(5):
+        assert rotate.family_weights() == {"block": 0.5, "cup": 0.5} and move.family_weights() is None
+        seen, signs = set(), set()
+        for seed in range(8):
             rotate.reset(seed=seed)
-            low, high = rotate.config.randomization["goal_angle_rad"]
-            assert low <= rotate.goal["angle_rad"] <= high and rotate.object_family == "block"
-        families_env = rotate_env("block", "cup")
-        assert families_env.observation_space.shape[0] == rotate.observation_space.shape[0] + len(families.FAMILIES)
-        families_env.close()
+            angle = rotate.goal["angle_rad"]
+            assert 0.6 <= abs(angle) <= 1.8
+            seen.add(rotate.object_family)
+            signs.add(angle > 0)
+        assert seen == {"block", "cup"} and signs == {True, False}
+        block_only = load_skill_config("rotate")
+        for key in [k for k in block_only.extra if k.startswith(families.FAMILY_KEY_PREFIX)]:
+            del block_only.extra[key]
+        plain = RotateEnv(config=block_only)
+        assert plain.family_weights() is None
+        assert rotate.observation_space.shape[0] == plain.observation_space.shape[0] + len(families.FAMILIES)
+        plain.close()
     finally:
         rotate.close()
         move.close()

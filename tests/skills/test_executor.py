@@ -234,3 +234,33 @@ def test_drawer_place_point_is_over_the_pulled_out_part_of_the_cavity():
         assert object_inside_drawer(state, world.task.config.success)  # its xy lies inside the drawer's cavity
         front_x = (cabinet.base_pose(world) @ np.array([-cabinet.spec.outer_size_m[0] / 2, 0, 0, 1]))[0]
         assert target[0] < front_x  # in front of the carcass: the part of the drawer that is pulled out
+
+
+def test_a_move_into_the_op_box_travels_above_the_opened_lid_and_aims_behind_the_cavity_centre():
+    """The opened lid stands on the box's front (hinge) edge, leaning back over the cavity: a Move to the box
+    travels with the held object's bottom above the box's highest point (lid included) and places the object
+    box_place_offset_m behind the cavity's centre (box +x), away from the lid."""
+    from vtdp_ros.skills.executor.runners import body_top_z_m
+
+    with SimWorld(seed=0) as world:
+        world.reset(task="OP", seed=0)
+        box = world.task.box
+        closed_top = body_top_z_m(world, box.body_id)
+        p.resetJointState(box.body_id, box.lid_joint, 1.35, 0.0, physicsClientId=world.client)
+        open_top = body_top_z_m(world, box.body_id)
+        assert open_top > closed_top + 0.1   # the lid stands up
+        executor = PlanExecutor(world)
+        _, body, kind = executor.resolve("box", ("box",), "test")
+        _, held, _ = executor.resolve("object", ("rigid",), "test")
+        goal = executor.place_point(body, kind, held)
+        low, high = body.inner_bounds_local_m()
+        centre = body.base_pose(world) @ np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, high[2], 1.0])
+        box_x = body.base_pose(world)[:3, 0]
+        assert executor.config.box_place_offset_m > 0
+        assert float((goal[:3] - centre[:3]) @ box_x) == pytest.approx(executor.config.box_place_offset_m, abs=1e-6)
+        start = held.position(world)
+        hang = float(start[2] - held.bottom_z_m(world))
+        points = executor.move_waypoints(start, goal, open_top + executor.config.place_clearance_m + hang)
+        assert max(point[2] for point in points) == pytest.approx(open_top + executor.config.place_clearance_m + hang)
+        assert np.allclose(points[0][:2], start[:2]) and np.allclose(points[-1], goal)
+        assert np.allclose(executor.move_waypoints(start, goal), executor.move_waypoints(start, goal, None))

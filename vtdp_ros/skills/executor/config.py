@@ -44,6 +44,7 @@ class ExecutorConfig:
     settle_steps: int
     transitions: TransitionConfig = DEFAULT_TRANSITIONS
     move_min_leg_m: float | None = None
+    box_place_offset_m: float = 0.0
 
 
 def load_executor_config(path: Path | None = None) -> ExecutorConfig:
@@ -86,6 +87,8 @@ def load_executor_config(path: Path | None = None) -> ExecutorConfig:
                                     allow_none=True),
         # null: every corner of the rise-across-descend path is a waypoint, however close to the last one
         move_min_leg_m=vd.number(binding.get("move_min_leg_m"), f"{b}.move_min_leg_m", gt=0, allow_none=True),
+        # absent: the cavity's centre (older executor configs)
+        box_place_offset_m=vd.number(binding.get("box_place_offset_m", 0.0), f"{b}.box_place_offset_m", ge=0),
         cup_symmetry_rad=vd.number(get(binding, "cup_symmetry_rad", b), f"{b}.cup_symmetry_rad", gt=0),
         min_target_lift_m=vd.number(get(binding, "min_target_lift_m", b), f"{b}.min_target_lift_m", ge=0),
         lower_into_container_m=vd.number(binding.get("lower_into_container_m"), f"{b}.lower_into_container_m",

@@ -21,6 +21,14 @@ from vtdp_ros.skills.executor.results import StepRecord, _yaw_of
 from vtdp_ros.skills.executor.targets import Binder, bound_skill_env
 
 
+def body_top_z_m(world: Any, body_id: int) -> float:
+    """The highest point of a body, every link included (an opened lid), from PyBullet's AABBs (m)."""
+    import pybullet as p
+
+    links = range(-1, p.getNumJoints(body_id, physicsClientId=world.client))
+    return max(float(p.getAABB(body_id, link, physicsClientId=world.client)[1][2]) for link in links)
+
+
 def bind_family(env: SkillEnv, target: Any) -> None:
     """A family-trained skill (family_weight_* keys on) sees the object's family as in training: its one-hot
     in the observation and, for the PB cup, the family rules (the ball must stay in: a Grasp or Move that spills
@@ -181,7 +189,14 @@ class SkillRunners:
             name, body, kind = self.resolve(params["target_object"], MOVE_TARGET_KINDS, where)
             goal = self.place_point(body, kind, held)
         start = held.position(self.world)
-        waypoints = self.move_waypoints(start, goal)
+        travel_min_z = None
+        if name is not None and kind == "box":
+            # An opened lid stands up to a lid length over the rim (the hinge is at the front, the lid leans
+            # towards the robot): travel with the held object's bottom clear above the box's highest point,
+            # as the scripted OP reference does. Through the lid, wrist_3_link met it at 822 N (OP seed 1000).
+            hang_m = float(start[2] - held.bottom_z_m(self.world))
+            travel_min_z = body_top_z_m(self.world, body.body_id) + self.config.place_clearance_m + hang_m
+        waypoints = self.move_waypoints(start, goal, travel_min_z)
         if name is not None and kind in ("drawer", "box") and self.config.lower_into_container_m is not None:
             # Below the rim, onto lower_into_container_m above the cavity floor, before Open releases it.
             floor = self.container_floor_z(body, kind)
@@ -210,12 +225,14 @@ class SkillRunners:
         return StepRecord(index, "move", "learned (SAC)", outcome, total_steps, name, {"target_position_m": goal},
                           len(waypoints), forces, hand)
 
-    def move_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
-        """Up to the travel height first, then across, then to the goal; legs split at move_max_segment_m."""
+    def move_waypoints(self, start: np.ndarray, goal: np.ndarray,
+                       travel_min_z: float | None = None) -> list[np.ndarray]:
+        """Up to the travel height first (at least travel_min_z, m), then across, then to the goal; legs split
+        at move_max_segment_m."""
         segment = self.config.move_max_segment_m
         if segment is None:
             return [goal]
-        travel_z = max(start[2], goal[2])
+        travel_z = max(start[2], goal[2], -math.inf if travel_min_z is None else travel_min_z)
         corners = [start, np.array([start[0], start[1], travel_z]), np.array([goal[0], goal[1], travel_z]), goal]
         min_leg = self.config.move_min_leg_m
         if min_leg is not None:
@@ -259,7 +276,8 @@ class SkillRunners:
             xy, top = point[:2], float(point[2])
         elif kind == "box":
             low, high = body.inner_bounds_local_m()
-            point = body.base_pose(world) @ np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, high[2], 1.0])
+            centre_x = (low[0] + high[0]) / 2 + self.config.box_place_offset_m   # away from the opened lid
+            point = body.base_pose(world) @ np.array([centre_x, (low[1] + high[1]) / 2, high[2], 1.0])
             xy, top = point[:2], float(point[2])
         elif kind == "bowl":
             # Pouring works from any height above the rim; the Move policy was trained on goals level with
