@@ -134,6 +134,11 @@ def test_the_executor_binds_a_family_trained_skill_to_the_cups_family_rules():
         default.block = executor_cup
         bind_family(default, executor_cup)
         assert default.block is executor_cup and default.object_family == "block"
+        no_cup = family_env("block", "knob")
+        no_cup.block = executor_cup
+        bind_family(no_cup, executor_cup)
+        assert no_cup.block is executor_cup and no_cup.object_family == "block"
+        no_cup.close()
     finally:
         mixed.close()
         default.close()

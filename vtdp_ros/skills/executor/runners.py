@@ -32,10 +32,12 @@ def body_top_z_m(world: Any, body_id: int) -> float:
 def bind_family(env: SkillEnv, target: Any) -> None:
     """A family-trained skill (family_weight_* keys on) sees the object's family as in training: its one-hot
     in the observation and, for the PB cup, the family rules (the ball must stay in: a Grasp or Move that spills
-    it has failed). A block-only skill keeps the object as bound."""
-    if env.family_weights() is None:
+    it has failed). A block-only skill keeps the object as bound; so does a family-trained skill without the cup
+    family, for which the cup is a block (its one-hot never seen in training would be out of distribution)."""
+    weights = env.family_weights()
+    if weights is None:
         return
-    if isinstance(target, families.CupBody):
+    if isinstance(target, families.CupBody) and "cup" in weights:
         env.block = target if isinstance(target, families.CupTarget) else families.CupTarget(target.cup)
         env.object_family = "cup"
     else:
