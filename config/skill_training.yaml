@@ -47,8 +47,15 @@ skills:
              failure: 25.0, protective_stop: 10.0}
     # SAC from demonstrations: the replay buffer starts with this many episodes of the scripted privileged
     # solver (sim_bridge/skill_envs/oracles.py, 30 of 30 successful); without them 0 successes in ~60k steps.
-    demo_episodes: 50
+    demo_episodes: 60
     demo_batch_fraction: 0.5          # half of every SAC batch from the demos (as RLPD); 0 = one shared buffer
+    # Skills v2 coverage: blocks and the OP lid knob (one-hot family in the observation; the knob's success is a
+    # gentle still pinch, families.py). Without the BC term in the actor updates the knob was never pinched
+    # (block 0.81, knob 0.00 in 100 eval episodes); with it 0.99 (block 1.00, knob 0.98). The cup family is
+    # off: every run with it diverged (critic loss 1e8+, README "Skill coverage").
+    family_weight_block: 1.0
+    family_weight_knob: 1.0
+    bc_weight: 10.0
     # Before SAC: the actor clones the demos (alone: 8 of 10 eval episodes), the critics evaluate it on them.
     bc_pretrain_steps: 3000
     critic_pretrain_steps: 3000

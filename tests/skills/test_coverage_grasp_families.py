@@ -13,9 +13,25 @@ from sim_bridge.skill_envs.oracles import ORACLES, FamilyGraspOracle, GraspOracl
 
 
 def family_env(*names: str) -> GraspEnv:
+    """A Grasp env with exactly these families (none: the block-only mode), whatever the committed config has."""
     config = load_skill_config("grasp")
+    for key in [k for k in config.extra if k.startswith(families.FAMILY_KEY_PREFIX)]:
+        del config.extra[key]
     config.extra.update({f"family_weight_{name}": 1.0 for name in names})
     return GraspEnv(config=config)
+
+
+def test_the_committed_grasp_covers_blocks_and_the_knob():
+    env = GraspEnv()
+    try:
+        assert env.family_weights() == {"block": 0.5, "knob": 0.5}
+        seen = set()
+        for seed in range(8):
+            env.reset(seed=seed)
+            seen.add(env.object_family)
+        assert seen == {"block", "knob"}
+    finally:
+        env.close()
 
 
 def test_family_weights_are_opt_in_normalized_and_checked():
@@ -28,8 +44,8 @@ def test_family_weights_are_opt_in_normalized_and_checked():
         families.family_weights({"family_weight_knob": 0})
 
 
-def test_default_grasp_has_no_family_in_its_observation():
-    default = GraspEnv()
+def test_block_only_grasp_has_no_family_in_its_observation():
+    default = family_env()
     mixed = family_env("block", "knob", "handle", "cup")
     try:
         assert default.family_weights() is None and default.object_family == "block"
@@ -68,7 +84,7 @@ def test_the_family_oracle_grasps_each_family_gently(family):
 
 def test_the_registered_grasp_solver_is_the_block_oracle_on_blocks():
     """ORACLES['grasp'] delegates blocks to GraspOracle: the same actions, step by step."""
-    first, second = GraspEnv(), GraspEnv()
+    first, second = family_env(), family_env()
     try:
         first.reset(seed=3)
         second.reset(seed=3)
@@ -120,7 +136,7 @@ def test_the_executor_binds_a_family_trained_skill_to_the_cups_family_rules():
     from vtdp_ros.skills.executor.runners import bind_family
     from vtdp_ros.skills.executor.targets import CupTarget as ExecutorCup
 
-    mixed, default = family_env("block", "cup"), GraspEnv()
+    mixed, default = family_env("block", "cup"), family_env()
     try:
         mixed.reset(seed=0, options={"object_family": "cup"})
         executor_cup = ExecutorCup(mixed.block.cup)
