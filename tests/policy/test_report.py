@@ -5,6 +5,7 @@ committed OS checkpoint's 30-episode eval.json, a recorded `vtdp vask run --json
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -39,14 +40,29 @@ def results(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
     results = folder / "results"
     committed = REPO / "models/policy/vtdp_OS/policy_fp16.safetensors"
-    # the committed OS checkpoint (runs/vtdp_OS_v4) on seed 1024 presses a finger into the block before any pad
-    # contact: the protective stop trips at step 42 (hand_object_force, measured 2026-12-19 19:55 UTC)
-    runs = [("OS", "vtdp", committed, ["--seed", "1024", "--max-steps", "45"]),
-            ("OS", "dp3", None, []), ("OP", "vtdp", None, []), ("OS", "vtdp", None, ["--perturb"])]
-    for task, method, checkpoint, extra in runs:
-        code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
-                     str(checkpoint or _checkpoint(folder, method)), "--episodes", "1", "--seed", "700",
-                     "--max-steps", "3", "--threads", "1", "--save", "--results-dir", str(results), "--json", *extra])
+    # A protective stop from real whole-hand contact: the committed OS checkpoint on seed 1024 in a config copy
+    # whose crush limit is 1 N, so the first hand-object contact of its reach trips it (whatever the checkpoint).
+    low_limit = folder / "config"
+    shutil.copytree(REPO / "config", low_limit)
+    safety = low_limit / "safety.yaml"
+    safety.write_text(safety.read_text().replace("max_hand_object_force_n: 40.0", "max_hand_object_force_n: 1.0"))
+    runs = [("OS", "vtdp", committed, ["--seed", "1024", "--max-steps", "120"], low_limit),
+            ("OS", "dp3", None, [], None), ("OP", "vtdp", None, [], None), ("OS", "vtdp", None, ["--perturb"], None)]
+    for task, method, checkpoint, extra, config_dir in runs:
+        previous = os.environ.get("VTDP_CONFIG_DIR")
+        if config_dir is not None:
+            os.environ["VTDP_CONFIG_DIR"] = str(config_dir)
+        try:
+            code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
+                         str(checkpoint or _checkpoint(folder, method)), "--episodes", "1", "--seed", "700",
+                         "--max-steps", "3", "--threads", "1", "--save", "--results-dir", str(results), "--json",
+                         *extra])
+        finally:
+            if config_dir is not None:
+                if previous is None:
+                    os.environ.pop("VTDP_CONFIG_DIR", None)
+                else:
+                    os.environ["VTDP_CONFIG_DIR"] = previous
         assert code == 0
     shutil.copy(WAYPOINTS, results / "OS" / "vlm_planning.json")
     return results
@@ -94,7 +110,7 @@ def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert summary["results"]["nominal"] == {"vtdp": ["OS"], "vlm_planning": ["OS"]}
     assert "does not state its mode" in text  # a skills-mode `vask run` JSON carries no "mode": flagged
-    assert "| VT-DP | ours | 0.40 (n=30) | not run |" in text and "| 3.372 (n=30) |" in text
+    assert "| VT-DP | ours | 0.50 (n=30) | not run |" in text and "| 3.292 (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
 
 

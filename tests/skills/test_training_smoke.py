@@ -16,6 +16,14 @@ EVAL_KEYS = {"skill", "variant", "episodes", "success_rate", "mean_contact_force
 NEW_EVAL_KEYS = {"mean_hand_force_n", "max_hand_force_n", "protective_stops", "action_dims", "success_by_family"}
 
 
+def env_families(skill: str) -> dict | None:
+    """The families the committed config trains the skill on (None: its single default family)."""
+    from sim_bridge.skill_envs import families
+    from sim_bridge.skill_envs.base import load_skill_config
+
+    return families.family_weights(load_skill_config(skill).extra)
+
+
 def _configured_demo_episodes(skill: str) -> int:
     training = yaml.safe_load((config_dir() / "skill_training.yaml").read_text())
     return int(training["skills"][skill].get("demo_episodes", 0))
@@ -40,7 +48,8 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     assert set(figures) >= EVAL_KEYS | NEW_EVAL_KEYS and figures["episodes"] == 2
     assert 0.0 <= figures["success_rate"] <= 1.0 and figures["variant"] == "force_penalty"
     assert figures["action_dims"] == len(figures["action_axes"]) and 0 <= figures["protective_stops"] <= 2
-    assert set(figures["success_by_family"]) == {"handle" if skill == "horizontal_pull" else "block"}
+    trained_families = set(env_families(skill) or {"handle" if skill == "horizontal_pull" else "block"})
+    assert set(figures["success_by_family"]) <= trained_families and figures["success_by_family"]
     assert not (run / "eval.json").exists()
     saved = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False, save=True)
     assert json.loads((run / "eval.json").read_text()) == saved
