@@ -5,7 +5,6 @@ committed OS checkpoint's 30-episode eval.json, a recorded `vtdp vask run --json
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -49,20 +48,13 @@ def results(tmp_path_factory):
     runs = [("OS", "vtdp", committed, ["--seed", "1024", "--max-steps", "120"], low_limit),
             ("OS", "dp3", None, [], None), ("OP", "vtdp", None, [], None), ("OS", "vtdp", None, ["--perturb"], None)]
     for task, method, checkpoint, extra, config_dir in runs:
-        previous = os.environ.get("VTDP_CONFIG_DIR")
-        if config_dir is not None:
-            os.environ["VTDP_CONFIG_DIR"] = str(config_dir)
-        try:
+        with pytest.MonkeyPatch.context() as patch:   # a module fixture: no function-scoped monkeypatch
+            if config_dir is not None:
+                patch.setenv("VTDP_CONFIG_DIR", str(config_dir))
             code = main(["policy", "eval", "--task", task, "--method", method, "--checkpoint",
                          str(checkpoint or _checkpoint(folder, method)), "--episodes", "1", "--seed", "700",
                          "--max-steps", "3", "--threads", "1", "--save", "--results-dir", str(results), "--json",
                          *extra])
-        finally:
-            if config_dir is not None:
-                if previous is None:
-                    os.environ.pop("VTDP_CONFIG_DIR", None)
-                else:
-                    os.environ["VTDP_CONFIG_DIR"] = previous
         assert code == 0
     shutil.copy(WAYPOINTS, results / "OS" / "vlm_planning.json")
     return results
