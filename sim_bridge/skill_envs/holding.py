@@ -241,17 +241,48 @@ class RotateEnv(HeldObjectSkillEnv):
     skill_name = "rotate"
     lift_before_start_m = 0.08
 
+    setup_rotation_step_rad = 0.03   # the set-up tilt turns at 60% of the per-step rotation bound
+
     def _setup_scene(self, options: dict) -> None:
         self._spawn_held_object(options)
         r = self.config.randomization
         # drawn even when options give the angle, as before (the episode's random stream is unchanged)
         drawn_rad = (uniform_union(self.rng, r["goal_angle_ranges_rad"]) if "goal_angle_ranges_rad" in r
                      else uniform(self.rng, r["goal_angle_rad"]))
-        self.goal = {"angle_rad": float(options.get("angle_rad", drawn_rad))}
+        goal_rad = float(options.get("angle_rad", drawn_rad))
+        if "start_tilt_ranges_rad" in r:
+            # Opt-in: a share of the starts is tilted by a scripted set-up turn, with the goal of turning back
+            # upright (PB pours at +1.6 rad, then turns the empty cup back by -1.6). Trained from upright starts
+            # only, the F_p policy loosened its grip at the start of every turn, where an upright object's
+            # gravity torque is small, and dropped the tilted cup in 5-9 steps (PB, 17 of 20 episodes).
+            tilted = self.rng.uniform() < float(self.config.extra.get("start_tilt_fraction", 0.5))
+            drawn_tilt_rad = uniform_union(self.rng, r["start_tilt_ranges_rad"])
+            tilt_rad = float(options.get("start_tilt_rad", drawn_tilt_rad if tilted else 0.0))
+            if tilt_rad != 0.0:
+                self._tilt_held_object(tilt_rad)
+                goal_rad = float(options.get("angle_rad", -tilt_rad))
+        self.goal = {"angle_rad": goal_rad}
         tcp = self.world.robot.tcp_matrix()
         self.axis_base = tcp[:3, 0].copy()
         self.object_rotation_start = self.block.pose(self.world)[:3, :3].copy()
         self.tcp_rotation_start = tcp[:3, :3].copy()
+
+    def _tilt_held_object(self, tilt_rad: float) -> None:
+        """Set-up helper: turn the TCP about its x axis by tilt_rad, the grip held, then settle."""
+        steps = int(np.ceil(abs(tilt_rad) / self.setup_rotation_step_rad))
+        for _ in range(steps):
+            self.world.step(np.array([0, 0, 0, tilt_rad / steps, 0, 0, 0]))
+        for _ in range(3):
+            self.world.hold()
+        self.read_forces()
+        self.no_contact_steps = 0
+
+    def tcp_tilt_rad(self) -> float:
+        """Signed angle of the tool z axis from straight down, about the rotation axis: 0 for a top-down grip,
+        whatever the episode's start (the angles above are relative to the start)."""
+        tool_z = self.world.robot.tcp_matrix()[:3, 2]
+        down = np.array([0.0, 0.0, -1.0])
+        return float(np.arctan2(np.cross(down, tool_z) @ self.axis_base, down @ tool_z))
 
     def _angle_about_axis(self, rotation: np.ndarray, start: np.ndarray) -> float:
         relative = rotation @ start.T
@@ -265,8 +296,10 @@ class RotateEnv(HeldObjectSkillEnv):
     def _observe_task(self) -> np.ndarray:
         object_angle = self.object_angle_rad()
         gripper_angle = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
-        return self._with_family(np.concatenate([[self.goal["angle_rad"] - object_angle, object_angle,
-                                                  gripper_angle - object_angle], self._held_object_offset()]))
+        angles = [self.goal["angle_rad"] - object_angle, object_angle, gripper_angle - object_angle]
+        if self.config.extra.get("tilt_observation"):   # opt-in: how far from upright the grip is now
+            angles.append(self.tcp_tilt_rad())
+        return self._with_family(np.concatenate([angles, self._held_object_offset()]))
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward

@@ -111,3 +111,52 @@ def test_a_spilled_ball_ends_move_as_a_failure():
         assert terminated and info["failed"] and not info["is_success"]
     finally:
         env.close()
+
+
+def tilted_rotate_env() -> RotateEnv:
+    env_config = load_skill_config("rotate")
+    env_config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12,
+                             "tilt_observation": 1, "start_tilt_fraction": 0.5})
+    env_config.randomization["goal_angle_ranges_rad"] = BOTH_SIGNS
+    env_config.randomization["start_tilt_ranges_rad"] = BOTH_SIGNS
+    return RotateEnv(config=env_config)
+
+
+@pytest.mark.parametrize("family,tilt_rad", [("cup", 1.6), ("cup", -1.2), ("block", 1.7)])
+def test_a_tilted_start_asks_to_turn_back_upright_and_the_oracle_does_it(family, tilt_rad):
+    # PB turns the cup back by -1.6 rad after pouring: a start the upright-only training never showed
+    env = tilted_rotate_env()
+    try:
+        env.reset(seed=2, options={"object_family": family, "start_tilt_rad": tilt_rad})
+        assert env.grasped() and env.goal["angle_rad"] == pytest.approx(-tilt_rad)
+        assert env.tcp_tilt_rad() == pytest.approx(tilt_rad, abs=0.02)
+        assert env._observe_task()[3] == pytest.approx(env.tcp_tilt_rad(), abs=1e-6)   # the tilt is observed
+        oracle = ORACLES["rotate"](env)
+        info: dict = {}
+        for _ in range(env.config.max_steps):
+            _, _, terminated, truncated, info = env.step(oracle.act())
+            if terminated or truncated:
+                break
+        assert info["is_success"]   # the object is back within the tolerance of upright (the grip may lag it)
+        assert abs(env.object_angle_rad() + tilt_rad) < env.config.extra["success_tolerance_rad"]
+        assert not env.protective_stopped
+    finally:
+        env.close()
+
+
+def test_tilted_starts_are_a_share_and_the_tilt_observation_adds_one_entry():
+    env = tilted_rotate_env()
+    try:
+        upright = RotateEnv(config=rotate_env("block", "cup").config)
+        assert env.observation_space.shape[0] == upright.observation_space.shape[0] + 1
+        upright.close()
+        tilts = []
+        for seed in range(10):
+            env.reset(seed=seed)
+            tilts.append(env.tcp_tilt_rad())
+            if abs(tilts[-1]) > 0.3:
+                assert env.goal["angle_rad"] == pytest.approx(-tilts[-1], abs=0.05)
+        n_tilted = sum(abs(t) > 0.3 for t in tilts)
+        assert 2 <= n_tilted <= 8, tilts
+    finally:
+        env.close()
