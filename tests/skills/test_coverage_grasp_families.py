@@ -4,6 +4,7 @@ pushed down, and the default block-only env is unchanged."""
 
 import numpy as np
 import pytest
+from skill_configs import without_families
 
 from sim_bridge.config import ConfigError
 from sim_bridge.skill_envs import families
@@ -14,9 +15,7 @@ from sim_bridge.skill_envs.oracles import ORACLES, FamilyGraspOracle, GraspOracl
 
 def family_env(*names: str) -> GraspEnv:
     """A Grasp env with exactly these families (none: the block-only mode), whatever the committed config has."""
-    config = load_skill_config("grasp")
-    for key in [k for k in config.extra if k.startswith(families.FAMILY_KEY_PREFIX)]:
-        del config.extra[key]
+    config = without_families(load_skill_config("grasp"))
     config.extra.update({f"family_weight_{name}": 1.0 for name in names})
     return GraspEnv(config=config)
 

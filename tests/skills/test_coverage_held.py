@@ -3,6 +3,7 @@ its ball (success needs the ball in the cup). Opt-in keys; the scripted solvers 
 
 import numpy as np
 import pytest
+from skill_configs import without_families
 
 from sim_bridge.skill_envs import families
 from sim_bridge.skill_envs.base import load_skill_config
@@ -58,9 +59,7 @@ def test_committed_rotate_covers_block_and_cup_both_ways_and_move_stays_block_on
             seen.add(rotate.object_family)
             signs.add(angle > 0)
         assert seen == {"block", "cup"} and signs == {True, False}
-        block_only = load_skill_config("rotate")
-        for key in [k for k in block_only.extra if k.startswith(families.FAMILY_KEY_PREFIX)]:
-            del block_only.extra[key]
+        block_only = without_families(load_skill_config("rotate"))
         plain = RotateEnv(config=block_only)
         assert plain.family_weights() is None
         assert rotate.observation_space.shape[0] == plain.observation_space.shape[0] + len(families.FAMILIES)

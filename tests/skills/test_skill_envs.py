@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from skill_configs import without_families
 
 from sim_bridge.config import ConfigError
 from sim_bridge.skill_envs import make_skill_env, skill_env_classes
@@ -108,9 +109,7 @@ def test_held_object_starts_seated_between_the_pads_even_when_heavy(skill):
     # A heavy block used to slide down the pads during the set-up lift and start hanging from their edge
     # (still "in contact", but a nearly-dropped start). Every start must be a real, centred grasp.
     # the block set-up (family keys and the 12 cm pour lift off: committed Rotate trains on block + cup lifted 12 cm)
-    config = load_skill_config(skill)
-    for key in [k for k in config.extra if k.startswith("family_weight_") or k == "lift_before_start_m"]:
-        del config.extra[key]
+    config = without_families(load_skill_config(skill), "lift_before_start_m")
     env = skill_env_classes()[skill](config=config)
     try:
         env.config.randomization["object_mass_kg"] = [0.22, 0.25]  # the heaviest end of the training range
@@ -142,9 +141,7 @@ def test_reach_is_learned_start_is_10_to_20_cm_from_the_target(skill):
 
 
 def test_grasp_distance_is_measured_from_the_fingertip_pinch_point():
-    config = load_skill_config("grasp")   # the block-only scene (the committed Grasp draws block or knob)
-    for key in [k for k in config.extra if k.startswith("family_weight_")]:
-        del config.extra[key]
+    config = without_families(load_skill_config("grasp"))   # the block-only scene (the committed Grasp draws families)
     env = skill_env_classes()["grasp"](config=config)
     try:
         env.reset(seed=4)
