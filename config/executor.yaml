@@ -90,6 +90,11 @@ scripted_approach:
 # judge the task with its own success predicate (first step at which it holds ends the wait).
 settle_steps: 40
 
+# After a Rotate that leaves the grip tilted at least min_tilt_rad from top-down (a pour), hold still this many
+# control steps (20 Hz) before the next step: Rotate ends as soon as its angle is reached, and at 1.6 rad the PB
+# ball needs about a second to roll out of the cup. 0: no dwell.
+pour_dwell: {steps: 30, min_tilt_rad: 1.2}
+
 # Transitions between plan steps (vtdp_ros/skills/executor/transitions.py). A learned skill ends on its env's
 # own success / failure condition (the predicate it was trained with) or after timeout_steps control steps
 # (null: the env's training max_steps from config/skill_training.yaml: grasp 80, move/rotate/lateral_move 50,

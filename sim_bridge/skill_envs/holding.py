@@ -236,10 +236,24 @@ class MoveEnv(HeldObjectSkillEnv):
 
 
 class RotateEnv(HeldObjectSkillEnv):
-    """Rotate: turn the held object about the TCP x axis by a goal angle (torque + shear on the pads)."""
+    """Rotate: turn the held object about a tool axis by a goal angle (torque + shear on the pads).
+
+    The axis is the rotation its action_axes name: ``arx`` (tool x, across the pinch: the object tips towards a
+    pad) or ``ary`` (tool y, the pinch axis through both pads: the object turns in the pinch, held by the gel's
+    torsional friction, as a cup is tilted to pour).
+    """
 
     skill_name = "rotate"
     lift_before_start_m = 0.08
+
+    @property
+    def rotation_axis_column(self) -> int:
+        """0 (tool x) or 1 (tool y): the tool axis this env rotates about (from its action_axes)."""
+        axes = self.config.action_axes
+        named = [column for column, name in ((0, "arx"), (1, "ary")) if name in axes]
+        if len(named) != 1:
+            raise ValueError(f"rotate action_axes {axes}: name exactly one of arx, ary (the rotation axis)")
+        return named[0]
 
     setup_rotation_step_rad = 0.03   # the set-up tilt turns at 60% of the per-step rotation bound
 
@@ -263,15 +277,17 @@ class RotateEnv(HeldObjectSkillEnv):
                 goal_rad = float(options.get("angle_rad", -tilt_rad))
         self.goal = {"angle_rad": goal_rad}
         tcp = self.world.robot.tcp_matrix()
-        self.axis_base = tcp[:3, 0].copy()
+        self.axis_base = tcp[:3, self.rotation_axis_column].copy()
         self.object_rotation_start = self.block.pose(self.world)[:3, :3].copy()
         self.tcp_rotation_start = tcp[:3, :3].copy()
 
     def _tilt_held_object(self, tilt_rad: float) -> None:
-        """Set-up helper: turn the TCP about its x axis by tilt_rad, the grip held, then settle."""
+        """Set-up helper: turn the TCP about the rotation axis by tilt_rad, the grip held, then settle."""
         steps = int(np.ceil(abs(tilt_rad) / self.setup_rotation_step_rad))
+        command = np.zeros(7)
+        command[3 + self.rotation_axis_column] = tilt_rad / steps
         for _ in range(steps):
-            self.world.step(np.array([0, 0, 0, tilt_rad / steps, 0, 0, 0]))
+            self.world.step(command)
         for _ in range(3):
             self.world.hold()
         self.read_forces()

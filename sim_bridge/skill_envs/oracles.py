@@ -302,7 +302,8 @@ def _offset(offset_m: np.ndarray) -> np.ndarray:
 
 
 class RotateOracle:
-    """Turn the gripper about the TCP x axis until the held object (block or cup) is at the goal angle.
+    """Turn the gripper about the env's rotation axis (tool x or y) until the held object (block or cup) is at the
+    goal angle.
 
     Servoes on the object's own angle (privileged), so a lag of the object in the pinch is made up; at most
     ``speed`` x the per-step rotation bound, proportional over the last ``slow_rad``. The grip is held."""
@@ -320,7 +321,7 @@ class RotateOracle:
         error_rad = env.goal["angle_rad"] - env.object_angle_rad()
         fraction = float(np.clip(error_rad / self.slow_rad, -1.0, 1.0))
         action = np.zeros(len(env.axis_index))
-        action[env.config.action_axes.index("arx")] = self.speed * fraction
+        action[env.config.action_axes.index(("arx", "ary")[env.rotation_axis_column])] = self.speed * fraction
         return np.clip(action, -1.0, 1.0)
 
 

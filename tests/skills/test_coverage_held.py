@@ -123,7 +123,7 @@ def tilted_rotate_env() -> RotateEnv:
 
 @pytest.mark.parametrize("family,tilt_rad", [("cup", 1.6), ("cup", -1.2), ("block", 1.7)])
 def test_a_tilted_start_asks_to_turn_back_upright_and_the_oracle_does_it(family, tilt_rad):
-    # PB turns the cup back by -1.6 rad after pouring: a start the upright-only training never showed
+    # PB turns the cup back by -1.8 rad after pouring: a start the upright-only training never showed
     env = tilted_rotate_env()
     try:
         env.reset(seed=2, options={"object_family": family, "start_tilt_rad": tilt_rad})
@@ -157,5 +157,44 @@ def test_tilted_starts_are_a_share_and_the_tilt_observation_adds_one_entry():
                 assert env.goal["angle_rad"] == pytest.approx(-tilts[-1], abs=0.05)
         n_tilted = sum(abs(t) > 0.3 for t in tilts)
         assert 2 <= n_tilted <= 8, tilts
+    finally:
+        env.close()
+
+
+def pinch_axis_rotate_env() -> RotateEnv:
+    env = tilted_rotate_env()
+    env.config.action_axes = ["ary", "ac"]
+    env.close()
+    return RotateEnv(config=env.config)
+
+
+def test_the_rotation_axis_is_the_one_the_action_names():
+    across, pinch = tilted_rotate_env(), pinch_axis_rotate_env()
+    try:
+        assert across.rotation_axis_column == 0 and pinch.rotation_axis_column == 1
+        pinch.reset(seed=0, options={"object_family": "cup", "start_tilt_rad": 0.0})
+        tcp = pinch.world.robot.tcp_matrix()
+        assert np.allclose(pinch.axis_base, tcp[:3, 1])   # tool y: the line through both pads
+        pinch.config.action_axes = ["arx", "ary", "ac"]
+        with pytest.raises(ValueError, match="exactly one of arx, ary"):
+            _ = pinch.rotation_axis_column
+    finally:
+        across.close()
+        pinch.close()
+
+
+def test_a_pour_about_the_pinch_axis_empties_the_cup_away_from_the_fingers():
+    # About tool x the cup tips towards a pad and the ball rolled out onto the gripper (PB: it stayed there and
+    # fell back in when the cup turned upright); about the pinch axis it falls clear, down to the table.
+    import pybullet as p
+
+    env = pinch_axis_rotate_env()
+    try:
+        info = run(env, 3, {"object_family": "cup", "start_tilt_rad": 0.0, "angle_rad": -1.8})
+        assert info["is_success"] and not env.protective_stopped
+        for _ in range(30):
+            env.world.hold()
+        ball = np.array(p.getBasePositionAndOrientation(env.block.cup.ball_id, physicsClientId=env.world.client)[0])
+        assert not env.block.ball_in_cup(env.world) and ball[2] < 0.03   # on the table, not on a finger
     finally:
         env.close()

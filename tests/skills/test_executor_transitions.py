@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from msgs_py.semantic import SkillPlan, SkillStep
@@ -206,3 +207,60 @@ def test_bad_transition_config_is_one_clear_error(tmp_path: Path, text, where):
     path.write_text(base + "\n" + text + "\n")
     with pytest.raises(ConfigError, match=where.replace(".", r"\.")):
         load_executor_config(path)
+
+
+@pytest.mark.parametrize(("text", "where"), [
+    ("pour_dwell: {steps: -1, min_tilt_rad: 1.2}", "pour_dwell.steps"),
+    ("pour_dwell: {steps: 30, min_tilt_rad: 4.0}", "pour_dwell.min_tilt_rad"),
+    ("pour_dwell: {step: 30, min_tilt_rad: 1.2}", "step"),
+])
+def test_bad_pour_dwell_config_is_one_clear_error(tmp_path: Path, text, where):
+    import re
+
+    from sim_bridge.config import config_dir
+
+    base = re.sub(r"\npour_dwell:.*\n", "\n", (config_dir() / "executor.yaml").read_text())
+    path = tmp_path / "executor.yaml"
+    path.write_text(base + "\n" + text + "\n")
+    with pytest.raises(ConfigError, match=where.replace(".", r"\.")):
+        load_executor_config(path)
+
+
+def test_a_rotate_that_tilts_past_the_pour_threshold_is_followed_by_a_still_dwell():
+    from vtdp_ros.skills.executor.metering import StepMeter
+
+    world = SimWorld(seed=0)
+    try:
+        world.reset(task="PB", seed=0)
+        config = dataclasses.replace(load_executor_config(), pour_dwell_steps=12, pour_dwell_min_tilt_rad=1.2)
+        executor = PlanExecutor(world, world.task, config)
+        meter = StepMeter(world, 0.05)
+        rotate = StepRecord(2, "rotate", "learned (SAC)", "success", 10)
+        assert executor._pour_dwell(2, rotate, meter) == []          # top-down grip: nothing to pour
+        for _ in range(30):                                          # 1.5 rad about the pinch axis
+            world.step(np.array([0, 0, 0, 0, 0.05, 0, 0]))
+        meter.take()
+        assert executor.tool_tilt_rad() > 1.2
+        tcp_before = world.robot.tcp_matrix()
+        failed = StepRecord(2, "rotate", "learned (SAC)", "dropped", 10)
+        assert executor._pour_dwell(2, failed, meter) == []          # only after a successful turn
+        [dwell] = executor._pour_dwell(2, rotate, meter)
+        assert (dwell.skill, dwell.kind, dwell.outcome, dwell.steps) == ("dwell[hold]", "primitive", "success", 12)
+        assert np.allclose(world.robot.tcp_matrix(), tcp_before, atol=5e-3)   # held still (the arm settles ~2 mrad)
+        meter.close()
+    finally:
+        world.close()
+
+
+def test_the_transition_judge_sees_the_rotate_before_its_dwell():
+    class Judge:
+        def judge(self, step, predicate_success, world):  # noqa: ANN001, ANN201
+            return dataclasses.make_dataclass("Verdict", ["success", "judged_by"])(False, "vlm")
+
+    executor = PlanExecutor.__new__(PlanExecutor)   # _judge needs only the records, the judge and a world
+    executor.world = None
+    records = [StepRecord(2, "rotate", "learned (SAC)", "success", 40),
+               StepRecord(2, "dwell[hold]", "primitive", "success", 30)]
+    executor._judge(SkillStep("rotate", {"angle_rad": -1.8}), records, Judge())
+    assert records[0].outcome == "judge_rejected" and records[0].judged_by == "vlm"
+    assert records[1].outcome == "success"

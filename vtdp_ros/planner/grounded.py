@@ -40,7 +40,9 @@ from vtdp_ros.skills.library import SkillEntry
 KINDS = ("free", "support", "container", "receptacle", "vessel", "content", "handle", "part")
 SUBGOALS = ("pour", "open", "place", "push", "pick", "move", "release")
 HELD_OPENERS = ("open_lid", "rotate")  # handle open_skills that hold the handle and swing it (a lid knob)
-POUR_ANGLE_RAD = 1.6  # the reference PB plan's tilt; inside rotate's [-1.8, 1.8]
+# The pour's tilt: rotate is trained on |angle| <= 1.8. At 1.6 rad the pinched cup's axis lay ~1 deg past horizontal
+# and the PB ball stayed in the cup (17 of 20 episodes); at 1.8 (~103 deg) it rolls out within the pour dwell.
+POUR_ANGLE_RAD = 1.8
 DETERMINERS = {"the", "a", "an", "this", "that", "its", "my", "your", "our", "their", "each", "every"}
 # Heading in the base frame (x forward, away from the robot; y to the robot's left).
 DIRECTIONS = {"left": math.pi / 2, "leftwards": math.pi / 2, "leftward": math.pi / 2,

@@ -45,6 +45,8 @@ class ExecutorConfig:
     transitions: TransitionConfig = DEFAULT_TRANSITIONS
     move_min_leg_m: float | None = None
     box_place_offset_m: float = 0.0
+    pour_dwell_steps: int = 0              # absent: no dwell after a pour (older executor configs)
+    pour_dwell_min_tilt_rad: float = 1.2
 
 
 def load_executor_config(path: Path | None = None) -> ExecutorConfig:
@@ -95,7 +97,21 @@ def load_executor_config(path: Path | None = None) -> ExecutorConfig:
                                         ge=0, allow_none=True),
         approach=approach,
         settle_steps=vd.integer(get(data, "settle_steps", w), f"{w}: settle_steps", ge=0),
-        transitions=_transitions(data.get("transitions"), w))
+        transitions=_transitions(data.get("transitions"), w),
+        **_pour_dwell(data.get("pour_dwell"), w))
+
+
+def _pour_dwell(data: Any, w: str) -> dict[str, Any]:
+    """``pour_dwell``: after a Rotate that leaves the grip tilted at least min_tilt_rad from top-down, hold still
+    this many control steps (the content needs time to roll out). Absent: no dwell."""
+    if data is None:
+        return {}
+    at = f"{w}: pour_dwell"
+    data = vd.mapping(data, at)
+    vd.check_keys(data, ("steps", "min_tilt_rad"), at)
+    return {"pour_dwell_steps": vd.integer(vd.require_key(data, "steps", at), f"{at}.steps", ge=0),
+            "pour_dwell_min_tilt_rad": vd.number(vd.require_key(data, "min_tilt_rad", at), f"{at}.min_tilt_rad",
+                                                 gt=0, le=3.1416)}
 
 
 def _transitions(data: Any, w: str) -> TransitionConfig:

@@ -120,11 +120,12 @@ class SkillRunners:
                 env.no_contact_steps = 0
                 env.goal = {"angle_rad": angle}
                 tcp = env.world.robot.tcp_matrix()
-                env.axis_base = tcp[:3, 0].copy()
+                env.axis_base = tcp[:3, env.rotation_axis_column].copy()
                 env.object_rotation_start = held.pose(env.world)[:3, :3].copy()
                 env.tcp_rotation_start = tcp[:3, :3].copy()
 
-            return [self._run_policy(index, "rotate", bind, meter, None, {"angle_rad": angle})]
+            record = self._run_policy(index, "rotate", bind, meter, None, {"angle_rad": angle})
+            return [record, *self._pour_dwell(index, record, meter)]
         if step.skill == "lateral_move":
             heading, distance = float(params["heading_rad"]), float(params["distance_m"])
 
@@ -165,6 +166,28 @@ class SkillRunners:
         steps, forces = meter.take()
         return StepRecord(index, skill, "learned (SAC)", outcome, steps, target_object, goal, 1, forces,
                           meter.taken_hand)
+
+    def tool_tilt_rad(self) -> float:
+        """The tool z axis's angle from straight down (0: a top-down grip), unsigned."""
+        tool_z = self.world.robot.tcp_matrix()[:3, 2]
+        return float(np.arccos(np.clip(-tool_z[2], -1.0, 1.0)))
+
+    def _pour_dwell(self, index: int, rotate: StepRecord, meter: StepMeter) -> list[StepRecord]:
+        """After a Rotate that tilted the grip past pour_dwell_min_tilt_rad, hold still pour_dwell_steps control
+        steps: a Rotate ends as soon as the angle is reached, and at PB's 1.6 rad the ball needs ~1 s to roll
+        out of the cup (measured: with the back-turn right after, the ball stayed in the cup in 17 of 20 PB
+        episodes). Not the plan's: a zero-command hold, counted as a primitive."""
+        steps = self.config.pour_dwell_steps
+        if rotate.outcome != "success" or steps <= 0 or self.tool_tilt_rad() < self.config.pour_dwell_min_tilt_rad:
+            return []
+        for _ in range(steps):
+            if self.world.protective_stop:
+                break
+            self.world.hold()
+        taken, forces = meter.take()
+        outcome = "protective_stop" if self.world.protective_stop else "success"
+        return [StepRecord(index, "dwell[hold]", "primitive", outcome, taken, None, {"steps": steps}, 1, forces,
+                           meter.taken_hand)]
 
     def _open_lid(self, index: int, params: dict[str, Any], meter: StepMeter, where: str) -> StepRecord:
         """Open lid on the task's box: the env bound to the box in the world (LidOpenEnv.bind_lid: the hinge
