@@ -93,7 +93,7 @@ settle_steps: 40
 # After a Rotate that leaves the grip tilted at least min_tilt_rad from top-down (a pour), hold still this many
 # control steps (20 Hz) before the next step: Rotate ends as soon as its angle is reached, and at 1.6 rad the PB
 # ball needs about a second to roll out of the cup. 0: no dwell.
-pour_dwell: {steps: 30, min_tilt_rad: 1.2}
+pour_dwell: {steps: 0, min_tilt_rad: 1.2}   # off until Rotate pours about the pinch axis (README)
 
 # Transitions between plan steps (vtdp_ros/skills/executor/transitions.py). A learned skill ends on its env's
 # own success / failure condition (the predicate it was trained with) or after timeout_steps control steps

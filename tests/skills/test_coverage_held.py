@@ -123,7 +123,7 @@ def tilted_rotate_env() -> RotateEnv:
 
 @pytest.mark.parametrize("family,tilt_rad", [("cup", 1.6), ("cup", -1.2), ("block", 1.7)])
 def test_a_tilted_start_asks_to_turn_back_upright_and_the_oracle_does_it(family, tilt_rad):
-    # PB turns the cup back by -1.8 rad after pouring: a start the upright-only training never showed
+    # PB turns the cup back by -1.6 rad after pouring: a start the upright-only training never showed
     env = tilted_rotate_env()
     try:
         env.reset(seed=2, options={"object_family": family, "start_tilt_rad": tilt_rad})

@@ -40,9 +40,10 @@ from vtdp_ros.skills.library import SkillEntry
 KINDS = ("free", "support", "container", "receptacle", "vessel", "content", "handle", "part")
 SUBGOALS = ("pour", "open", "place", "push", "pick", "move", "release")
 HELD_OPENERS = ("open_lid", "rotate")  # handle open_skills that hold the handle and swing it (a lid knob)
-# The pour's tilt: rotate is trained on |angle| <= 1.8. At 1.6 rad the pinched cup's axis lay ~1 deg past horizontal
-# and the PB ball stayed in the cup (17 of 20 episodes); at 1.8 (~103 deg) it rolls out within the pour dwell.
-POUR_ANGLE_RAD = 1.8
+# The pour's tilt, for the committed Rotate (about tool x). At 1.6 rad the pinched cup's axis lies ~1 deg past
+# horizontal and the ball stays in; README "A pour (PB)" has what was measured towards a pour about the pinch axis
+# at -1.8 rad (not committed).
+POUR_ANGLE_RAD = 1.6
 DETERMINERS = {"the", "a", "an", "this", "that", "its", "my", "your", "our", "their", "each", "every"}
 # Heading in the base frame (x forward, away from the robot; y to the robot's left).
 DIRECTIONS = {"left": math.pi / 2, "leftwards": math.pi / 2, "leftward": math.pi / 2,
@@ -689,7 +690,8 @@ class GroundedPlanner:
                 return {"skill": "rotate", "params": dict(obj.open_params),
                         "description": f"swing the {obj.opens}'s lid open"}
             angle = POUR_ANGLE_RAD if action[2] == "pour" else -POUR_ANGLE_RAD
-            what = f"tilt the {obj.name} to pour the {obj.contains}" if angle > 0 else f"turn the {obj.name} upright"
+            what = (f"tilt the {obj.name} to pour the {obj.contains}" if action[2] == "pour"
+                    else f"turn the {obj.name} upright")
             return {"skill": "rotate", "params": {"angle_rad": angle}, "description": what}
         if skill == "lateral_move":
             assert push is not None
