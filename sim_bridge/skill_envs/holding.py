@@ -266,7 +266,7 @@ class RotateEnv(HeldObjectSkillEnv):
         goal_rad = float(options.get("angle_rad", drawn_rad))
         if "start_tilt_ranges_rad" in r:
             # Opt-in: a share of the starts is tilted by a scripted set-up turn, with the goal of turning back
-            # upright (PB pours at +1.6 rad, then turns the empty cup back by -1.6). Trained from upright starts
+            # upright (PB tilts the cup by +1.6 rad to pour, then turns it back by -1.6). Trained from upright starts
             # only, the F_p policy loosened its grip at the start of every turn, where an upright object's
             # gravity torque is small, and dropped the tilted cup in 5-9 steps (PB, 17 of 20 episodes).
             tilted = self.rng.uniform() < float(self.config.extra.get("start_tilt_fraction", 0.5))

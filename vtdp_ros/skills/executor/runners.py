@@ -174,9 +174,9 @@ class SkillRunners:
 
     def _pour_dwell(self, index: int, rotate: StepRecord, meter: StepMeter) -> list[StepRecord]:
         """After a Rotate that tilted the grip past pour_dwell_min_tilt_rad, hold still pour_dwell_steps control
-        steps: a Rotate ends as soon as the angle is reached, and at PB's 1.6 rad the ball needs ~1 s to roll
-        out of the cup (measured: with the back-turn right after, the ball stayed in the cup in 17 of 20 PB
-        episodes). Not the plan's: a zero-command hold, counted as a primitive."""
+        steps: a Rotate ends as soon as the angle is reached, and at a pour angle (1.8 rad) the PB ball needs about a
+        second to roll out of the cup (README "A pour (PB)"). Not the plan's: a zero-command hold, counted as a
+        primitive. Off in the committed executor.yaml (steps 0)."""
         steps = self.config.pour_dwell_steps
         if rotate.outcome != "success" or steps <= 0 or self.tool_tilt_rad() < self.config.pour_dwell_min_tilt_rad:
             return []
