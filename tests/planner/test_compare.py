@@ -75,3 +75,20 @@ def test_cli_saves_the_table_and_prints_json(tmp_path):
 def test_cli_bad_arguments_are_one_line(args, says):
     proc = _cli(*args)
     assert proc.returncode == 2 and says in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_plan_that_does_not_bind_to_the_scene_is_an_invalid_plan_not_a_crash(monkeypatch):
+    # SmolLM2 once planned open_lid (no target_object) for OS, which has no lid: the comparison stopped there
+    import types
+
+    from msgs_py.semantic import SkillPlan, SkillStep
+    from vtdp_ros.commands import planners
+    from vtdp_ros.planner import vask
+
+    unbindable = SkillPlan(plan_id="x", instruction="stack", task="OS",
+                           steps=[SkillStep("grasp", {"target_object": "block"}), SkillStep("open_lid", {})])
+    monkeypatch.setattr(vask, "plan_task", lambda *args, **kwargs: types.SimpleNamespace(plan=unbindable))
+    os_ = planners.compare(["OS"], 2, 0, ["keyword"])["backends"]["keyword"]["tasks"]["OS"]
+    assert os_["valid_plan_rate"] == 0.0 and os_["success_rate"] == 0.0
+    assert os_["failures"] == {"plan_unbindable": 2}
+    assert all("lid_handle" in e["error"] for e in os_["episodes"])
