@@ -246,14 +246,21 @@ class RotateEnv(HeldObjectSkillEnv):
     skill_name = "rotate"
     lift_before_start_m = 0.08
 
+    ROTATION_AXES = {"arx": 0, "ary": 1}   # action axis -> tool-frame column it rotates about
+
     @property
-    def rotation_axis_column(self) -> int:
-        """0 (tool x) or 1 (tool y): the tool axis this env rotates about (from its action_axes)."""
+    def rotation_axis_name(self) -> str:
+        """``arx`` or ``ary``: the one rotation among this env's action_axes."""
         axes = self.config.action_axes
-        named = [column for column, name in ((0, "arx"), (1, "ary")) if name in axes]
+        named = [name for name in self.ROTATION_AXES if name in axes]
         if len(named) != 1:
             raise ValueError(f"rotate action_axes {axes}: name exactly one of arx, ary (the rotation axis)")
         return named[0]
+
+    @property
+    def rotation_axis_column(self) -> int:
+        """0 (tool x) or 1 (tool y): the tool axis this env rotates about."""
+        return self.ROTATION_AXES[self.rotation_axis_name]
 
     setup_rotation_step_rad = 0.03   # the set-up tilt turns at 60% of the per-step rotation bound
 

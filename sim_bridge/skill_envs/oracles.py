@@ -321,7 +321,7 @@ class RotateOracle:
         error_rad = env.goal["angle_rad"] - env.object_angle_rad()
         fraction = float(np.clip(error_rad / self.slow_rad, -1.0, 1.0))
         action = np.zeros(len(env.axis_index))
-        action[env.config.action_axes.index(("arx", "ary")[env.rotation_axis_column])] = self.speed * fraction
+        action[env.config.action_axes.index(env.rotation_axis_name)] = self.speed * fraction
         return np.clip(action, -1.0, 1.0)
 
 

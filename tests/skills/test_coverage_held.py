@@ -112,12 +112,13 @@ def test_a_spilled_ball_ends_move_as_a_failure():
         env.close()
 
 
-def tilted_rotate_env() -> RotateEnv:
+def tilted_rotate_env(action_axes: tuple[str, ...] = ("arx", "ac")) -> RotateEnv:
     env_config = load_skill_config("rotate")
     env_config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12,
                              "tilt_observation": 1, "start_tilt_fraction": 0.5})
     env_config.randomization["goal_angle_ranges_rad"] = BOTH_SIGNS
     env_config.randomization["start_tilt_ranges_rad"] = BOTH_SIGNS
+    env_config.action_axes = list(action_axes)
     return RotateEnv(config=env_config)
 
 
@@ -146,7 +147,7 @@ def test_a_tilted_start_asks_to_turn_back_upright_and_the_oracle_does_it(family,
 def test_tilted_starts_are_a_share_and_the_tilt_observation_adds_one_entry():
     env = tilted_rotate_env()
     try:
-        upright = RotateEnv(config=rotate_env("block", "cup").config)
+        upright = rotate_env("block", "cup")
         assert env.observation_space.shape[0] == upright.observation_space.shape[0] + 1
         upright.close()
         tilts = []
@@ -162,10 +163,7 @@ def test_tilted_starts_are_a_share_and_the_tilt_observation_adds_one_entry():
 
 
 def pinch_axis_rotate_env() -> RotateEnv:
-    env = tilted_rotate_env()
-    env.config.action_axes = ["ary", "ac"]
-    env.close()
-    return RotateEnv(config=env.config)
+    return tilted_rotate_env(("ary", "ac"))
 
 
 def test_the_rotation_axis_is_the_one_the_action_names():

@@ -249,11 +249,11 @@ class PlanExecutor(SkillRunners, PrimitiveRunners):
     def _judge(self, step: SkillStep, records: list[StepRecord], judge: TransitionJudge) -> None:
         """The judge's verdict on a learned skill that ended on its predicate or its time-out (a drop, a
         knock-away or a protective stop is a failure whatever an image shows)."""
-        # the step's learned record: the last one but for a primitive after it (the pour dwell after a Rotate)
-        tail = records[:-1] if records and records[-1].skill == "dwell[hold]" else records
-        if not tail or tail[-1].kind != "learned (SAC)" or tail[-1].outcome not in ("success", "timeout"):
+        # the step's learned record: helpers come before it, a primitive may follow it (the pour dwell)
+        learned = [r for r in records if r.kind == "learned (SAC)"]
+        if not learned or learned[-1].outcome not in ("success", "timeout"):
             return
-        record = tail[-1]
+        record = learned[-1]
         verdict = judge.judge(step, record.outcome == "success", self.world)
         record.judged_by = verdict.judged_by
         if verdict.success and record.outcome == "timeout":
