@@ -118,13 +118,26 @@ class HeldObjectSkillEnv(SkillEnv):
             return task
         return np.concatenate([task, families.one_hot(self.object_family)])
 
-    def _spawn_held_cup(self, max_draws: int = 3) -> None:
+    max_cup_slide_m = 0.005   # a light set-up grip that let the cup slide further down the pads is set up firmer
+
+    def cup_slid_m(self) -> float:
+        """How far the held cup has slid down the pads from its pinch height (m, positive: down)."""
+        tcp = self.world.robot.tcp_matrix()
+        below_m = float(tcp[:3, 2] @ (self.block.cup.pose(self.world)[:3, 3] - tcp[:3, 3]))  # tool z points down
+        return below_m - self.block.grasp_height_m()
+
+    def _spawn_held_cup(self, max_draws: int = 3, squeeze_attempts: int = 4) -> None:
         """The PB cup with its ball, pinched at 0.6 of its height (as the PB reference) and lifted gently.
 
         Per-finger force: what holds cup + ball (privileged true masses and friction, GENTLE_GRIP_SAFETY) plus
         PB_GRIP_EXTRA_N against turning in the pinch, at most cup_grip_max_n (default 12 N: both pads stay well
-        below the 40 N crush limit). Lift: ``cup_lift_before_start_m`` (default: the skill's own lift), so a
-        pour-angle rotation keeps the wrist above the table.
+        below the 40 N crush limit). Opt-in ``randomization.cup_grip_n: [low, high]`` draws the per-finger force
+        instead: the F_p Grasp hands the cup over in PB with 3-5 N per pad, where a pour-angle turn slips the cup in the
+        pinch (measured: 22 deg mean at 3.7 N, 3 deg at 5 N and more), so Rotate must see such starts to learn
+        to tighten first. A drawn grip that lets the cup slide more than max_cup_slide_m down the pads while it is
+        lifted is a nearly-dropped start: the same scene is set up again 1.5x firmer (as a heavy block). Lift:
+        ``cup_lift_before_start_m`` (default: the skill's own lift), so a pour-angle rotation keeps the wrist
+        above the table.
         """
         from sim_bridge.tasks.reference import GENTLE_GRIP_SAFETY, PB_GRIP_EXTRA_N, grip_force_n, squeeze_width_m
         from sim_bridge.transforms import wrap_symmetric
@@ -133,29 +146,43 @@ class HeldObjectSkillEnv(SkillEnv):
         max_force_n = float(self.config.extra.get("cup_grip_max_n", 12.0))
         robot_config = self.world.config.robot
         for _ in range(max_draws):
-            self.world.remove_task_bodies()
-            # home and open first: a retry must not drop the new cup (which settles for a few substeps) onto
-            # the fingers of the last attempt
-            self.world.robot.reset(np.asarray(robot_config.ur5.home_joint_positions_rad),
-                                   robot_config.gripper.width_max_m)
-            xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
-            self.block = families.add_cup_scene(self.world, self.rng, xy_m)
-            cup = self.block.cup
-            pose = cup.pose(self.world)
-            yaw = wrap_symmetric(float(np.arctan2(pose[1, 0], pose[0, 0])), families.YAW_SYMMETRY_RAD["cup"])
-            self.place_tcp(pose[:3, 3] + np.array([0.0, 0.0, self.block.grasp_height_m()]), yaw_rad=yaw,
-                           width_m=min(self.block.size_m[1] + 0.012, 0.085))
-            ball_kg = p.getDynamicsInfo(cup.ball_id, -1, physicsClientId=self.world.client)[0]
-            force_n = min(grip_force_n(self.world, cup.cup_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N,
-                          max_force_n)
-            self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, force_n))
-            for _ in range(int(round(lift_m / self.setup_lift_step_m))):
-                self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
-            for _ in range(3):
-                self.world.hold()
-            self.read_forces()
-            if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
-                break
+            xy_m = None
+            if "cup_grip_n" in self.config.randomization:
+                drawn_force_n = uniform(self.rng, self.config.randomization["cup_grip_n"])
+            for attempt in range(squeeze_attempts):
+                self.world.remove_task_bodies()
+                # home and open first: a retry must not drop the new cup (which settles for a few substeps) onto
+                # the fingers of the last attempt
+                self.world.robot.reset(np.asarray(robot_config.ur5.home_joint_positions_rad),
+                                       robot_config.gripper.width_max_m)
+                if xy_m is None:   # a firmer attempt sets up the same scene again (same draws)
+                    xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
+                    scene_state = self.rng.bit_generator.state
+                self.rng.bit_generator.state = scene_state
+                self.block = families.add_cup_scene(self.world, self.rng, xy_m)
+                cup = self.block.cup
+                pose = cup.pose(self.world)
+                yaw = wrap_symmetric(float(np.arctan2(pose[1, 0], pose[0, 0])), families.YAW_SYMMETRY_RAD["cup"])
+                self.place_tcp(pose[:3, 3] + np.array([0.0, 0.0, self.block.grasp_height_m()]), yaw_rad=yaw,
+                               width_m=min(self.block.size_m[1] + 0.012, 0.085))
+                ball_kg = p.getDynamicsInfo(cup.ball_id, -1, physicsClientId=self.world.client)[0]
+                if "cup_grip_n" in self.config.randomization:
+                    force_n = min(drawn_force_n * 1.5 ** attempt, max_force_n)
+                else:
+                    force_n = min(grip_force_n(self.world, cup.cup_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N,
+                                  max_force_n)
+                self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, force_n))
+                for _ in range(int(round(lift_m / self.setup_lift_step_m))):
+                    self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
+                for _ in range(3):
+                    self.world.hold()
+                self.read_forces()
+                if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
+                    if "cup_grip_n" not in self.config.randomization or self.cup_slid_m() <= self.max_cup_slide_m:
+                        self.no_contact_steps = 0
+                        return
+                elif "cup_grip_n" not in self.config.randomization:
+                    break   # the default set-up draws a new scene, not a firmer grip
         self.no_contact_steps = 0
 
     def ball_in_cup(self) -> bool:

@@ -306,22 +306,35 @@ class RotateOracle:
     goal angle.
 
     Servoes on the object's own angle (privileged), so a lag of the object in the pinch is made up; at most
-    ``speed`` x the per-step rotation bound, proportional over the last ``slow_rad``. The grip is held."""
+    ``speed`` x the per-step rotation bound, proportional over the last ``slow_rad``. The grip is held, except
+    for a cup pinched with less than ``cup_min_pad_n`` per pad (``randomization.cup_grip_n`` draws such
+    starts): then the oracle first closes by ``tighten_step_m`` per step without turning, up to that mean force
+    or a squeeze of ``cup_max_squeeze_m`` (a pad that lost the cup must not close the hand to zero width)."""
 
-    def __init__(self, env, speed: float = 1.0, slow_rad: float = 0.25) -> None:
+    def __init__(self, env, speed: float = 1.0, slow_rad: float = 0.25, cup_min_pad_n: float = 5.0,
+                 tighten_step_m: float = 0.002, cup_max_squeeze_m: float = 0.03) -> None:
         self.env = env
         self.speed = speed
         self.slow_rad = slow_rad
+        self.cup_min_pad_n = cup_min_pad_n
+        self.tighten_step_m = tighten_step_m
+        self.cup_max_squeeze_m = cup_max_squeeze_m   # 30 mm: ~9 N per finger through the compliant drive
 
     def reset(self) -> None:
         pass
 
     def act(self) -> np.ndarray:
         env = self.env
+        action = np.zeros(len(env.axis_index))
+        axes = env.config.action_axes
+        squeeze_m = env.block.size_m[1] - env.world.robot.target_gripper_width_m()
+        if (_family(env) == "cup" and "ac" in axes and float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n
+                and squeeze_m < self.cup_max_squeeze_m):
+            action[axes.index("ac")] = -self.tighten_step_m / env.action_scale[axes.index("ac")]
+            return np.clip(action, -1.0, 1.0)
         error_rad = env.goal["angle_rad"] - env.object_angle_rad()
         fraction = float(np.clip(error_rad / self.slow_rad, -1.0, 1.0))
-        action = np.zeros(len(env.axis_index))
-        action[env.config.action_axes.index(env.rotation_axis_name)] = self.speed * fraction
+        action[axes.index(env.rotation_axis_name)] = self.speed * fraction
         return np.clip(action, -1.0, 1.0)
 
 

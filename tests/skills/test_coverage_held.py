@@ -196,3 +196,47 @@ def test_a_pour_about_the_pinch_axis_empties_the_cup_away_from_the_fingers():
         assert not env.block.ball_in_cup(env.world) and ball[2] < 0.03   # on the table, not on a finger
     finally:
         env.close()
+
+
+def light_grip_rotate_env(grip_n: list[float]) -> RotateEnv:
+    env = pinch_axis_rotate_env()
+    env.config.randomization["cup_grip_n"] = grip_n
+    return env
+
+
+def test_a_light_cup_grip_start_is_seated_and_the_oracle_tightens_before_it_pours():
+    # The F_p Grasp hands the PB cup over with 3-5 N per pad; at 3.7 N a pour-angle turn slipped the cup 22 deg in
+    # the pinch. The set-up draws such grips (firmer only where the cup slid down the pads while lifted) and the
+    # solver closes first, so the demos show Rotate tightening a light grip before it turns.
+    env = light_grip_rotate_env([3.8, 4.2])
+    try:
+        env.reset(seed=2, options={"object_family": "cup", "start_tilt_rad": 0.0, "angle_rad": -1.8})
+        assert env.grasped() and env.block.ball_in_cup(env.world)
+        assert abs(env.cup_slid_m()) <= env.max_cup_slide_m   # seated at its pinch height, not hanging by the rim
+        start_n = float(np.mean(env.pad_normal_forces()))
+        assert start_n < 5.0   # lighter than the default set-up's grip (5-7 N)
+        oracle = ORACLES["rotate"](env)
+        first = oracle.act()
+        axes = env.config.action_axes
+        assert first[axes.index("ac")] < 0 and first[axes.index("ary")] == 0   # closes, does not turn yet
+        info: dict = {}
+        for _ in range(env.config.max_steps):
+            _, _, terminated, truncated, info = env.step(oracle.act())
+            if terminated or truncated:
+                break
+        assert info["is_success"] and not env.protective_stopped
+        assert float(np.mean(env.pad_normal_forces())) > start_n
+    finally:
+        env.close()
+
+
+def test_the_default_cup_set_up_is_unchanged_by_the_light_grip_key():
+    # the committed Rotate (no cup_grip_n) keeps its set-up: the PB grip force rule, one scene per draw
+    plain, light = pinch_axis_rotate_env(), light_grip_rotate_env([3.8, 4.2])
+    try:
+        plain.reset(seed=2, options={"object_family": "cup", "start_tilt_rad": 0.0})
+        light.reset(seed=2, options={"object_family": "cup", "start_tilt_rad": 0.0})
+        assert np.mean(plain.pad_normal_forces()) > np.mean(light.pad_normal_forces()) + 0.5
+    finally:
+        plain.close()
+        light.close()
