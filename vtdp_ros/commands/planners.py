@@ -139,7 +139,7 @@ def _task_figures(world: Any, backend: Any, task: str, instruction: str, seed: i
                   executor_config: Any, models_dir: Path | None, shared: dict, counts: dict[str, int],
                   render: Any) -> dict[str, Any]:
     from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
-    from vtdp_ros.skills.executor import PlanBindingError, PlanExecutor
+    from vtdp_ros.skills.executor import PlanExecutor
     from vtdp_ros.skills.executor.transitions import transition_hooks
 
     plans: dict[tuple[str, str | None], Any] = {}  # (instruction, scene) -> PlanResult or the error text
@@ -174,13 +174,10 @@ def _task_figures(world: Any, backend: Any, task: str, instruction: str, seed: i
             counts["shared_executions"] += 1
         else:
             executor = PlanExecutor(world, world.task, executor_config, models_dir)
-            try:
-                # a schema-valid plan may still not bind to this scene (SmolLM2: open_lid in OS, no lid there):
-                # not a valid plan for the table, and no reason to stop the comparison
-                executor.check_plan(planned.plan)
-            except PlanBindingError as error:
+            problem = executor.binding_problem(planned.plan)   # not a valid plan for the table; the run goes on
+            if problem is not None:
                 outcomes.append({"seed": episode_seed, "valid_plan": False, "task_success": False,
-                                 "failure": "plan_unbindable", "error": f"PlanBindingError: {error}"})
+                                 "failure": "plan_unbindable", "error": problem})
                 continue
             replanner, judge = transition_hooks(backend, instruction, library, task, executor_config.transitions,
                                                 render)

@@ -214,7 +214,7 @@ def _run(args: argparse.Namespace) -> int:
     from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import PlanningFailedError, UnplannableInstructionError, plan_task
     from vtdp_ros.planner.vlm_client import VLMConnectionError
-    from vtdp_ros.skills.executor import PlanBindingError, PlanExecutor, load_executor_config, summarize
+    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config, summarize
     from vtdp_ros.skills.executor.transitions import transition_hooks
     from vtdp_ros.skills.library import load_skill_library
 
@@ -256,11 +256,10 @@ def _run(args: argparse.Namespace) -> int:
                 for key, count in result.infrastructure.items():
                     infrastructure[key] = infrastructure.get(key, 0) + count
                 executor = PlanExecutor(world, world.task, executor_config, args.models_dir)
-                try:
-                    executor.check_plan(result.plan)   # schema-valid, but does it bind to this scene's objects?
-                except PlanBindingError as error:
+                problem = executor.binding_problem(result.plan)   # schema-valid, but does it bind to this scene?
+                if problem is not None:
                     episodes.append({"seed": seed, "planned": False, "result": None, "failure": "plan_unbindable",
-                                     "plan_error": f"PlanBindingError: {error}",
+                                     "plan_error": problem,
                                      "plan": [{"skill": s.skill, "params": s.params} for s in result.plan.steps]})
                     continue
                 # transitions: replanning after a failed step through the same backend, the judge (config/executor.yaml)

@@ -87,6 +87,16 @@ class PlanExecutor(SkillRunners, PrimitiveRunners):
                                    f"{kind!r}")
         return names[0]
 
+    def binding_problem(self, plan: SkillPlan) -> str | None:
+        """None when ``plan`` binds to this scene, else the PlanBindingError's message. A schema-valid plan may
+        still not bind (SmolLM2 planned open_lid in OS, which has no lid): the callers count it as an invalid
+        plan (failure ``plan_unbindable``) instead of ending their run."""
+        try:
+            self.check_plan(plan)
+        except PlanBindingError as error:
+            return f"PlanBindingError: {error}"
+        return None
+
     def check_plan(self, plan: SkillPlan) -> None:
         """Bind every step's objects and parameters without moving: PlanBindingError on the first problem."""
         for index, step in enumerate(plan.steps):
