@@ -131,13 +131,18 @@ class HeldObjectSkillEnv(SkillEnv):
 
         Per-finger force: what holds cup + ball (privileged true masses and friction, GENTLE_GRIP_SAFETY) plus
         PB_GRIP_EXTRA_N against turning in the pinch, at most cup_grip_max_n (default 12 N: both pads stay well
-        below the 40 N crush limit). Opt-in ``randomization.cup_grip_n: [low, high]`` draws the per-finger force
-        instead: the F_p Grasp hands the cup over in PB with 3-5 N per pad, where a pour-angle turn slips the cup in the
-        pinch (measured: 22 deg mean at 3.7 N, 3 deg at 5 N and more), so Rotate must see such starts to learn
-        to tighten first. A drawn grip that lets the cup slide more than max_cup_slide_m down the pads while it is
-        lifted is a nearly-dropped start: the same scene is set up again 1.5x firmer (as a heavy block). Lift:
-        ``cup_lift_before_start_m`` (default: the skill's own lift), so a pour-angle rotation keeps the wrist
-        above the table.
+        below the 40 N crush limit). Lift: ``cup_lift_before_start_m`` (default: the skill's own lift), so a
+        pour-angle rotation keeps the wrist above the table.
+
+        Opt-in randomization keys, for a Rotate that takes the cup over from the F_p Grasp and Move in PB:
+          cup_grip_n: [low, high]        the per-finger force instead: the F_p Grasp hands the cup over with 3-5 N
+                                         per pad, where a pour-angle turn slipped it in the pinch (22 deg mean at
+                                         3.7 N, 3 deg at 5 N and more), so Rotate must learn to tighten first
+          cup_xy_m: [[x0, x1], [y0, y1]] where the cup stands (default 0.40-0.50 x -0.06..0.06 m); PB hands over
+                                         above the bowl, at y 0.12-0.13 m
+          cup_lift_m: [low, high]        the lift instead of the fixed one (PB: the TCP 15-16 cm high)
+        With cup_grip_n, a grip that lets the cup slide more than max_cup_slide_m down the pads while it is lifted
+        is a nearly-dropped start: the same scene is set up again 1.5x firmer (as a heavy block).
         """
         from sim_bridge.tasks.reference import GENTLE_GRIP_SAFETY, PB_GRIP_EXTRA_N, grip_force_n, squeeze_width_m
         from sim_bridge.transforms import wrap_symmetric
@@ -145,6 +150,7 @@ class HeldObjectSkillEnv(SkillEnv):
         lift_m = float(self.config.extra.get("cup_lift_before_start_m", self.lift_before_start_m))
         max_force_n = float(self.config.extra.get("cup_grip_max_n", 12.0))
         robot_config = self.world.config.robot
+        r = self.config.randomization
         for _ in range(max_draws):
             xy_m = None
             if "cup_grip_n" in self.config.randomization:
@@ -156,7 +162,10 @@ class HeldObjectSkillEnv(SkillEnv):
                 self.world.robot.reset(np.asarray(robot_config.ur5.home_joint_positions_rad),
                                        robot_config.gripper.width_max_m)
                 if xy_m is None:   # a firmer attempt sets up the same scene again (same draws)
-                    xy_m = (uniform(self.rng, [0.40, 0.50]), uniform(self.rng, [-0.06, 0.06]))
+                    x_range, y_range = r.get("cup_xy_m", [[0.40, 0.50], [-0.06, 0.06]])
+                    xy_m = (uniform(self.rng, x_range), uniform(self.rng, y_range))
+                    if "cup_lift_m" in r:
+                        lift_m = uniform(self.rng, r["cup_lift_m"])
                     scene_state = self.rng.bit_generator.state
                 self.rng.bit_generator.state = scene_state
                 self.block = families.add_cup_scene(self.world, self.rng, xy_m)

@@ -240,3 +240,20 @@ def test_the_default_cup_set_up_is_unchanged_by_the_light_grip_key():
     finally:
         plain.close()
         light.close()
+
+
+def test_the_held_cup_place_and_lift_can_be_widened_to_where_pb_hands_over():
+    # PB's Move hands the cup to Rotate above the bowl (y 0.12-0.13 m, TCP 15-16 cm high), outside the default
+    # set-up's y -0.06..0.06 m at a fixed 12 cm lift: the policy saw a start it was never trained on and barely turned
+    env = light_grip_rotate_env([4.0, 4.5])
+    env.config.randomization["cup_xy_m"] = [[0.44, 0.45], [0.12, 0.13]]
+    env.config.randomization["cup_lift_m"] = [0.10, 0.10]
+    try:
+        env.reset(seed=0, options={"object_family": "cup", "start_tilt_rad": 0.0})
+        tcp_m = env.world.robot.tcp_matrix()[:3, 3]
+        assert 0.115 <= tcp_m[1] <= 0.135 and 0.435 <= tcp_m[0] <= 0.455
+        lifted_m = tcp_m[2] - env.block.grasp_height_m()   # the cup stood on the table (z 0) before the lift
+        assert lifted_m == pytest.approx(0.10, abs=0.01)
+        assert env.grasped() and env.block.ball_in_cup(env.world)
+    finally:
+        env.close()
