@@ -1,7 +1,15 @@
-"""Test helper: a loaded skill config reduced to the block-only set-up its test was written for."""
+"""Test helpers for skill configs: a loaded config reduced to the block-only set-up its test was written for, and
+a copy of config/ with one skill's entry changed (selected through VTDP_CONFIG_DIR)."""
+
+from pathlib import Path
+from typing import Any
+
+import yaml
 
 from sim_bridge.skill_envs import families
 from sim_bridge.skill_envs.base import SkillConfig
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def without_families(config: SkillConfig, *also: str) -> SkillConfig:
@@ -12,3 +20,22 @@ def without_families(config: SkillConfig, *also: str) -> SkillConfig:
     for key in [k for k in config.extra if k.startswith(families.FAMILY_KEY_PREFIX) or k in also]:
         del config.extra[key]
     return config
+
+
+def config_copy_with(tmp_path: Path, monkeypatch: Any, skill: str, randomization: dict | None = None,
+                     **entries: Any) -> Path:
+    """Copy config/ to ``tmp_path``/config, update ``skills.<skill>`` with ``entries`` (and merge
+    ``randomization`` into its randomization), and point VTDP_CONFIG_DIR at the copy; returns the copy."""
+    import shutil
+
+    copy = tmp_path / "config"
+    shutil.copytree(REPO / "config", copy)
+    path = copy / "skill_training.yaml"
+    training = yaml.safe_load(path.read_text())
+    entry = training["skills"][skill]
+    entry.update(entries)
+    if randomization:
+        entry.setdefault("randomization", {}).update(randomization)
+    path.write_text(yaml.safe_dump(training))
+    monkeypatch.setenv("VTDP_CONFIG_DIR", str(copy))
+    return copy

@@ -4,18 +4,16 @@ a copy of config/ (VTDP_CONFIG_DIR), as the lead will switch them on in config/s
 real training: these only show that the envs, solvers and evaluation run end to end through train_skill."""
 
 import json
-import shutil
 from pathlib import Path
 
 import pytest
-import yaml
+from skill_configs import config_copy_with
 
 from vtdp_ros.skills.evaluate import evaluate_skill
 from vtdp_ros.skills.train import train_skill
 
 # 300 SAC steps + 1 demo + 2 eval episodes take ~1 min alone; on the shared 2-core machine up to 5x that
 pytestmark = pytest.mark.timeout(900)
-REPO = Path(__file__).resolve().parents[2]
 SMOKE = {"learning_starts": 100, "batch_size": 32}
 OPT_IN = {
     "grasp": ({"family_weight_block": 1.0, "family_weight_knob": 1.0, "family_weight_handle": 1.0,
@@ -44,14 +42,8 @@ def test_open_lid_trains_and_evaluates(tmp_path):
 
 @pytest.mark.parametrize("skill", sorted(OPT_IN))
 def test_family_variants_train_and_report_success_by_family(skill, tmp_path, monkeypatch):
-    config_dir = tmp_path / "config"
-    shutil.copytree(REPO / "config", config_dir)
-    training = yaml.safe_load((config_dir / "skill_training.yaml").read_text())
     extra, randomization = OPT_IN[skill]
-    training["skills"][skill].update(extra)
-    training["skills"][skill].setdefault("randomization", {}).update(randomization)
-    (config_dir / "skill_training.yaml").write_text(yaml.safe_dump(training))
-    monkeypatch.setenv("VTDP_CONFIG_DIR", str(config_dir))
+    config_copy_with(tmp_path, monkeypatch, skill, randomization, **extra)
     result = smoke(skill, tmp_path / "models")
     families = {key.removeprefix("family_weight_") for key in extra if key.startswith("family_weight_")}
     assert result["config"]["skill_config"]["extra"]["family_weight_block"] == 1.0

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from skill_configs import without_families
+from skill_configs import config_copy_with, without_families
 
 from sim_bridge.config import ConfigError
 from sim_bridge.skill_envs import make_skill_env, skill_env_classes
@@ -180,36 +180,20 @@ def test_pushing_into_the_table_ends_the_episode_as_a_protective_stop():
         env.close()
 
 
-def _config_copy_with(tmp_path, monkeypatch, skill: str, lines: str):
-    """A copy of config/ whose skill entry gets ``lines`` (YAML, 4-space indented) after its first line."""
-    import shutil
-
-    from sim_bridge.config import config_dir
-
-    copy = tmp_path / "config"
-    shutil.copytree(config_dir(), copy)
-    path = copy / "skill_training.yaml"
-    text = path.read_text()
-    head = f"\n  {skill}:\n"
-    assert head in text
-    path.write_text(text.replace(head, head + lines, 1))
-    monkeypatch.setenv("VTDP_CONFIG_DIR", str(copy))
-
-
 def test_a_skill_can_override_sac_settings_key_by_key(tmp_path, monkeypatch):
     defaults = load_skill_config("horizontal_pull").sac
-    _config_copy_with(tmp_path, monkeypatch, "horizontal_pull", "    sac: {gamma: 0.98}\n")
+    config_copy_with(tmp_path, monkeypatch, "horizontal_pull", sac={"gamma": 0.98})
     sac = load_skill_config("horizontal_pull").sac
     assert sac["gamma"] == 0.98 and defaults["gamma"] == 0.95
     assert {k: v for k, v in sac.items() if k != "gamma"} == {k: v for k, v in defaults.items() if k != "gamma"}
     assert load_skill_config("grasp").sac == defaults   # other skills keep the defaults
 
 
-@pytest.mark.parametrize(("lines", "message"), [
-    ("    sac: {gama: 0.98}\n", r"skills.horizontal_pull.sac: unknown SAC settings \['gama'\]"),
-    ("    sac: {gamma: 1.5}\n", r"skills.horizontal_pull.sac.gamma: expected a number in \(0, 1\), got 1.5"),
+@pytest.mark.parametrize(("sac", "message"), [
+    ({"gama": 0.98}, r"skills.horizontal_pull.sac: unknown SAC settings \['gama'\]"),
+    ({"gamma": 1.5}, r"skills.horizontal_pull.sac.gamma: expected a number in \(0, 1\), got 1.5"),
 ])
-def test_bad_sac_overrides_name_the_key(tmp_path, monkeypatch, lines, message):
-    _config_copy_with(tmp_path, monkeypatch, "horizontal_pull", lines)
+def test_bad_sac_overrides_name_the_key(tmp_path, monkeypatch, sac, message):
+    config_copy_with(tmp_path, monkeypatch, "horizontal_pull", sac=sac)
     with pytest.raises(ConfigError, match=message):
         load_skill_config("horizontal_pull")
