@@ -141,8 +141,9 @@ class HeldObjectSkillEnv(SkillEnv):
           cup_xy_m: [[x0, x1], [y0, y1]] where the cup stands (default 0.40-0.50 x -0.06..0.06 m); PB hands over
                                          above the bowl, at y 0.12-0.13 m
           cup_lift_m: [low, high]        the lift instead of the fixed one (PB: the TCP 15-16 cm high)
-        With cup_grip_n, a grip that lets the cup slide more than max_cup_slide_m down the pads while it is lifted
-        is a nearly-dropped start: the same scene is set up again 1.5x firmer (as a heavy block).
+        With cup_grip_n, a grip that lets the cup slide more than max_cup_slide_m (skill key ``cup_max_slide_m``)
+        down the pads while it is lifted is a nearly-dropped start: the same scene is set up again 1.5x firmer (as
+        a heavy block). PB's Grasp and Move hand the cup over pinched up to 12 mm above the set-up's pinch height.
         """
         from sim_bridge.tasks.reference import GENTLE_GRIP_SAFETY, PB_GRIP_EXTRA_N, grip_force_n, squeeze_width_m
         from sim_bridge.transforms import wrap_symmetric
@@ -187,7 +188,8 @@ class HeldObjectSkillEnv(SkillEnv):
                     self.world.hold()
                 self.read_forces()
                 if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
-                    if "cup_grip_n" not in self.config.randomization or self.cup_slid_m() <= self.max_cup_slide_m:
+                    max_slide_m = float(self.config.extra.get("cup_max_slide_m", self.max_cup_slide_m))
+                    if "cup_grip_n" not in self.config.randomization or self.cup_slid_m() <= max_slide_m:
                         self.no_contact_steps = 0
                         return
                 elif "cup_grip_n" not in self.config.randomization:

@@ -257,3 +257,19 @@ def test_the_held_cup_place_and_lift_can_be_widened_to_where_pb_hands_over():
         assert env.grasped() and env.block.ball_in_cup(env.world)
     finally:
         env.close()
+
+
+def test_a_looser_slide_bound_keeps_lighter_cup_grips():
+    # PB hands the cup over pinched up to 12 mm above the set-up's pinch height: cup_max_slide_m lets such
+    # starts stand instead of setting them up firmer
+    strict, loose = light_grip_rotate_env([2.5, 3.0]), light_grip_rotate_env([2.5, 3.0])
+    loose.config.extra["cup_max_slide_m"] = 0.015
+    try:
+        for env in (strict, loose):
+            env.reset(seed=1, options={"object_family": "cup", "start_tilt_rad": 0.0})
+            assert env.grasped() and env.block.ball_in_cup(env.world)
+        assert strict.cup_slid_m() <= strict.max_cup_slide_m < loose.cup_slid_m() <= 0.015
+        assert np.mean(loose.pad_normal_forces()) < np.mean(strict.pad_normal_forces())
+    finally:
+        strict.close()
+        loose.close()
