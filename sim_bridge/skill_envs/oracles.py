@@ -307,8 +307,8 @@ class RotateOracle:
 
     Servoes on the object's own angle (privileged), so a lag of the object in the pinch is made up; at most
     ``speed`` x the per-step rotation bound, proportional over the last ``slow_rad``. The grip is held, except
-    for a cup pinched with less than ``cup_min_pad_n`` per pad (``randomization.cup_grip_n`` draws such
-    starts): then the oracle first closes by ``tighten_step_m`` per step without turning, up to that mean force
+    for a cup pinched with less than ``cup_min_pad_n`` per pad where ``randomization.cup_grip_n`` draws such
+    starts: then the oracle first closes by ``tighten_step_m`` per step without turning, up to that mean force
     or a squeeze of ``cup_max_squeeze_m`` (a pad that lost the cup must not close the hand to zero width)."""
 
     def __init__(self, env, speed: float = 1.0, slow_rad: float = 0.25, cup_min_pad_n: float = 5.0,
@@ -328,8 +328,11 @@ class RotateOracle:
         action = np.zeros(len(env.axis_index))
         axes = env.config.action_axes
         squeeze_m = env.block.size_m[1] - env.world.robot.target_gripper_width_m()
-        if (_family(env) == "cup" and "ac" in axes and float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n
-                and squeeze_m < self.cup_max_squeeze_m):
+        # only where the set-up draws light cup grips: the committed recipe's demos stay as they were
+        light_grips = "cup_grip_n" in env.config.randomization
+        light_pinch = (float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n
+                       and squeeze_m < self.cup_max_squeeze_m)
+        if light_grips and _family(env) == "cup" and "ac" in axes and light_pinch:
             action[axes.index("ac")] = -self.tighten_step_m / env.action_scale[axes.index("ac")]
             return np.clip(action, -1.0, 1.0)
         error_rad = env.goal["angle_rad"] - env.object_angle_rad()
