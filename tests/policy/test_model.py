@@ -186,3 +186,26 @@ def test_tcp_cloud_frame_centres_clouds_on_the_tcp_for_encoders_and_normalizer(t
     assert torch.equal(loaded.cond_tokens(obs), a)
     with pytest.raises(PolicyConfigError, match="encoder.cloud_frame"):
         config_from_dict({"encoder": {"cloud_frame": "camera"}})
+
+
+def test_a_constant_action_dimension_maps_back_to_its_constant_whatever_the_network_outputs():
+    """The scripted reference's demos never roll or pitch (span 4e-7 rad): scaled with 1 (centred only), the
+    network's output passed through in raw units and the policy rolled the hand into the table. Now any output
+    in [-1, 1] maps back to within MIN_SPAN of the constant; a varying dimension keeps its min-max scaling."""
+    torch.manual_seed(0)
+    policy = make_policy(TINY, SHAPES).eval()
+    rng = np.random.default_rng(0)
+    action = rng.uniform(-0.01, 0.01, (50, 7))
+    action[:, 3] = 2e-7 * rng.standard_normal(50)   # roll: numerically constant
+    action[:, 4] = 0.0                                # pitch: exactly constant
+    policy.fit_normalizer({"action": action, "state": rng.uniform(-0.3, 0.3, (50, STATE_DIM)),
+                           "point_cloud": rng.uniform(0, 1, (50, 256, 3)),
+                           "tactile_point_cloud": rng.uniform(0, 1, (50, 128, 3))})
+    extremes = torch.tensor([[-1.0] * 7, [1.0] * 7])
+    back = policy.normalizer.unnormalize("action", extremes).numpy()
+    min_span = policy.normalizer.MIN_SPAN
+    assert np.all(np.abs(back[:, 3:5]) <= 2 * min_span)
+    assert np.allclose(back[0, [0, 1, 2, 5, 6]], action.min(0)[[0, 1, 2, 5, 6]], atol=1e-7)
+    assert np.allclose(back[1, [0, 1, 2, 5, 6]], action.max(0)[[0, 1, 2, 5, 6]], atol=1e-7)
+    normalized = policy.normalizer.normalize("action", torch.as_tensor(action, dtype=torch.float32))
+    assert float(normalized.abs().max()) <= 1.0 + 1e-4   # the training targets stay in the diffusion range

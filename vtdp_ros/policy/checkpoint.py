@@ -34,7 +34,8 @@ def save_checkpoint(path: Path, policy: DiffusionPolicy, ema: DiffusionPolicy | 
             continue
         for name, tensor in module.state_dict().items():
             tensor = tensor.detach().cpu()
-            half = fp16 and tensor.is_floating_point()
+            # the normalizer's stats stay fp32: a (nearly) constant dimension's scale (2 / MIN_SPAN) overflows fp16
+            half = fp16 and tensor.is_floating_point() and not name.startswith("normalizer.")
             tensors[f"{prefix}.{name}"] = (tensor.half() if half else tensor).contiguous().clone()
     meta = {"format": FORMAT, "config": policy.config.to_dict(), "shapes": policy.shapes, "fp16": fp16,
             "info": info or {}}

@@ -25,7 +25,15 @@ CLOUD_KEYS = ("point_cloud", "tactile_point_cloud")
 
 class Normalizer(nn.Module):
     """Per-dimension min-max to [-1, 1] (clouds: per coordinate over all points); stats live in buffers so they
-    travel inside the checkpoint. A dimension with (almost) no range is only centred."""
+    travel inside the checkpoint.
+
+    A dimension with (almost) no range (under MIN_SPAN) is scaled as if its range were MIN_SPAN, so that whatever
+    the network outputs in [-1, 1] maps back to within MIN_SPAN of the constant. Centring it with scale 1 (as
+    diffusion_policy does) passed the network's output through in raw units: with the scripted reference's demos,
+    whose roll and pitch commands span 4e-7 rad, the policy commanded ~0.002 rad a step of roll and pitch and
+    tipped the fingers into the table (30 protective stops in 30 OS episodes)."""
+
+    MIN_SPAN = 1e-6
 
     def __init__(self, dims: dict[str, int]) -> None:
         super().__init__()
@@ -39,10 +47,8 @@ class Normalizer(nn.Module):
             array = np.asarray(data[key], np.float64)
             flat = array.reshape(-1, array.shape[-1])
             low, high = flat.min(0), flat.max(0)
-            span = high - low
-            small = span < 1e-6
-            scale = np.where(small, 1.0, 2.0 / np.where(small, 1.0, span))
-            offset = np.where(small, -(low + high) / 2.0, -1.0 - low * scale)
+            scale = 2.0 / np.maximum(high - low, self.MIN_SPAN)
+            offset = -1.0 - low * scale
             getattr(self, f"{key}_scale").copy_(torch.as_tensor(scale, dtype=torch.float32))
             getattr(self, f"{key}_offset").copy_(torch.as_tensor(offset, dtype=torch.float32))
 
