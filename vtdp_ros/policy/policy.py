@@ -28,8 +28,8 @@ class Normalizer(nn.Module):
     travel inside the checkpoint.
 
     A dimension with (almost) no range (under MIN_SPAN) is scaled as if its range were MIN_SPAN, so that whatever
-    the network outputs in [-1, 1] maps back to within MIN_SPAN of the constant. Centring it with scale 1 (as
-    diffusion_policy does) passed the network's output through in raw units: with the scripted reference's demos,
+    the network outputs in [-1, 1] maps back to within MIN_SPAN of the constant. Centring it with scale 1 (this
+    normalizer's first rule) passed the network's output through in raw units: with the scripted reference's demos,
     whose roll and pitch commands span 4e-7 rad, the policy commanded ~0.002 rad a step of roll and pitch and
     tipped the fingers into the table (30 protective stops in 30 OS episodes)."""
 
