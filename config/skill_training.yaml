@@ -2,7 +2,8 @@
 # Reward weights: see sim_bridge/skill_envs/rewards.py for the meaning of each term.
 defaults:
   sac: {learning_rate: 0.0003, buffer_size: 100000, batch_size: 128, net_arch: [128, 128], gamma: 0.95,
-        tau: 0.01, learning_starts: 1000, train_freq: 1, gradient_steps: 1, ent_coef: auto}
+        tau: 0.01, learning_starts: 1000, train_freq: 1, gradient_steps: 1, ent_coef: auto,
+        target_entropy: auto}   # SB3's default (-action dims); a skill may set a lower one (README, Grasp cup family)
   total_steps: 50000
   checkpoint_every_steps: 10000
   eval_episodes: 100

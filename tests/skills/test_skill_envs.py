@@ -197,3 +197,11 @@ def test_bad_sac_overrides_name_the_key(tmp_path, monkeypatch, sac, message):
     config_copy_with(tmp_path, monkeypatch, "horizontal_pull", sac=sac)
     with pytest.raises(ConfigError, match=message):
         load_skill_config("horizontal_pull")
+
+
+def test_a_skill_can_lower_the_target_entropy_of_the_automatic_temperature(tmp_path, monkeypatch):
+    # the Grasp cup family diverged with SB3's default target (-5 for 5 action dims); -10 kept it stable
+    assert load_skill_config("grasp").sac["target_entropy"] == "auto"
+    config_copy_with(tmp_path, monkeypatch, "grasp", sac={"target_entropy": -10.0})
+    assert load_skill_config("grasp").sac["target_entropy"] == -10.0
+    assert load_skill_config("move").sac["target_entropy"] == "auto"
