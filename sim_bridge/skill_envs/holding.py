@@ -152,10 +152,12 @@ class HeldObjectSkillEnv(SkillEnv):
         max_force_n = float(self.config.extra.get("cup_grip_max_n", 12.0))
         robot_config = self.world.config.robot
         r = self.config.randomization
+        light_grips = "cup_grip_n" in r   # opt-in: drawn light grips, set up firmer only where the cup slid
+        max_slide_m = float(self.config.extra.get("cup_max_slide_m", self.max_cup_slide_m))
         for _ in range(max_draws):
             xy_m = None
-            if "cup_grip_n" in self.config.randomization:
-                drawn_force_n = uniform(self.rng, self.config.randomization["cup_grip_n"])
+            if light_grips:
+                drawn_force_n = uniform(self.rng, r["cup_grip_n"])
             for attempt in range(squeeze_attempts):
                 self.world.remove_task_bodies()
                 # home and open first: a retry must not drop the new cup (which settles for a few substeps) onto
@@ -176,7 +178,7 @@ class HeldObjectSkillEnv(SkillEnv):
                 self.place_tcp(pose[:3, 3] + np.array([0.0, 0.0, self.block.grasp_height_m()]), yaw_rad=yaw,
                                width_m=min(self.block.size_m[1] + 0.012, 0.085))
                 ball_kg = p.getDynamicsInfo(cup.ball_id, -1, physicsClientId=self.world.client)[0]
-                if "cup_grip_n" in self.config.randomization:
+                if light_grips:
                     force_n = min(drawn_force_n * 1.5 ** attempt, max_force_n)
                 else:
                     force_n = min(grip_force_n(self.world, cup.cup_id, ball_kg, GENTLE_GRIP_SAFETY) + PB_GRIP_EXTRA_N,
@@ -188,11 +190,10 @@ class HeldObjectSkillEnv(SkillEnv):
                     self.world.hold()
                 self.read_forces()
                 if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
-                    max_slide_m = float(self.config.extra.get("cup_max_slide_m", self.max_cup_slide_m))
-                    if "cup_grip_n" not in self.config.randomization or self.cup_slid_m() <= max_slide_m:
+                    if not light_grips or self.cup_slid_m() <= max_slide_m:
                         self.no_contact_steps = 0
                         return
-                elif "cup_grip_n" not in self.config.randomization:
+                elif not light_grips:
                     break   # the default set-up draws a new scene, not a firmer grip
         self.no_contact_steps = 0
 
