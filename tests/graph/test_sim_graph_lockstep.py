@@ -216,7 +216,11 @@ def test_cell_client_drives_gripper_and_tcp(lockstep: tuple[Launcher, Probe, Pat
         assert client.step(np.array([0.002, 0, 0, 0, 0, 0, -0.004]))
     for _ in range(8):
         assert client.step(np.zeros(7))
-    assert client.state.gripper_width_m == pytest.approx(width0 - 8 * 0.004, abs=0.003)
+    # step() waits for the step's TCP pose; the gripper state is another topic and may still be queued
+    # behind it on a loaded machine (CI once read the width of step 6 of 16 here), so drain it first
+    target_m = width0 - 8 * 0.004
+    client.spin_until(lambda: abs(client.state.gripper_width_m - target_m) < 0.003, 5.0)
+    assert client.state.gripper_width_m == pytest.approx(target_m, abs=0.003)
     moved = client.state.tcp_position_m - p0
     expected = Rotation.from_quat(client.state.tcp_quat_xyzw).as_matrix() @ np.array([0.016, 0.0, 0.0])
     assert np.linalg.norm(moved - expected) < 0.003
