@@ -1,7 +1,10 @@
-# VT-DP, paper-sized (vtdp_ros/policy/config.py validates every key). 13,267,751 parameters in all
-# (`vtdp bench policy --json` prints params_m): observation encoders 0.62 M, the transformer's observation
-# encoder 7.90 M (runs once per prediction; its output and the decoder's cross-attention K/V are cached) and
-# the noise-prediction decoder 4.75 M (runs at each of the 10 DDIM steps).
+# VT-DP, paper-sized (vtdp_ros/policy/config.py validates every key). 13,266,471 parameters in all (the
+# paper's 13.27 M; `vtdp bench policy --json` prints params_m): observation encoders 0.62 M, the transformer's
+# observation encoder 11.06 M (14 layers, run once per prediction; its output and the decoder's cross-attention
+# K/V are cached) and the noise-prediction decoder 1.59 M (1 layer, run at each of the 10 DDIM steps).
+# Deep encoder, shallow decoder (as Kasai et al. 2021 for translation): at batch 1 a CPU is bound by reading
+# weights, and the decoder's are read 10 times a prediction. The earlier 10 + 4 split (same total) ran at
+# 11 Hz on this 2-core CPU, this one at 38 Hz (README, "Benchmark").
 method: vtdp                 # vtdp | dp3 | rgb_tactile | rgb (oracle_demos = vtdp on reference demos)
 horizon: 8
 n_obs_steps: 2
@@ -20,8 +23,8 @@ encoder:
 transformer:
   n_emb: 256
   n_heads: 4
-  n_cond_layers: 10
-  n_layers: 4
+  n_cond_layers: 14
+  n_layers: 1
   ffn_mult: 4
   dropout: 0.1
 diffusion:

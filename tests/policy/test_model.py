@@ -23,7 +23,7 @@ from vtdp_ros.policy.config import (
     load_policy_config,
 )
 from vtdp_ros.policy.dataset import STATE_DIM, Episode, write_zarr
-from vtdp_ros.policy.policy import make_policy, model_method, parameter_count
+from vtdp_ros.policy.policy import make_policy, model_method, parameter_breakdown, parameter_count
 from vtdp_ros.policy.train import train
 
 SHAPES = {"point_cloud": [256, 3], "tactile_point_cloud": [128, 3], "state": [STATE_DIM], "action": [7],
@@ -49,7 +49,10 @@ def _obs(config: PolicyConfig, batch: int = 1) -> dict[str, torch.Tensor]:
 def test_paper_sized_parameter_count():
     config = load_policy_config(config_dir() / "policy" / "vtdp.yaml")
     policy = make_policy(config, SHAPES)
-    assert parameter_count(policy) == 13_267_751  # ~13.27 M, the paper's size
+    assert parameter_count(policy) == 13_266_471  # 13.27 M, the paper's size
+    # deep encoder, shallow decoder: most weights run once per prediction, not at every DDIM step
+    breakdown = parameter_breakdown(policy)
+    assert breakdown["decoder"] < 0.15 * breakdown["total"] < breakdown["cond_encoder"]
     assert config.horizon == 8 and config.n_obs_steps == 2 and config.n_action_steps == 2
     assert config.n_pred_actions == 5 and config.diffusion.num_train_timesteps == 100
     assert config.diffusion.num_inference_steps == 10
