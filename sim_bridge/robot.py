@@ -152,6 +152,20 @@ class UR5TactileGripper:
         self.clear_protective_hold()
         self._drive(np.asarray(joint_positions, float), width_m)
 
+    def finger_positions(self) -> np.ndarray:
+        """Each finger joint's position (m), in finger_joints order (the width is their sum)."""
+        states = p.getJointStates(self.body_id, self.finger_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def restore(self, joint_positions: np.ndarray, finger_positions: np.ndarray, target_width_m: float) -> None:
+        """Put the robot in a recorded state (a hand-over): the arm and each finger where they were, at rest,
+        with the recorded commanded width, which lies inside a held object's width (the compliant grip)."""
+        self.reset(joint_positions, float(np.sum(finger_positions)))
+        for joint, value in zip(self.finger_joints, finger_positions, strict=True):
+            p.resetJointState(self.body_id, joint, float(value), 0.0, physicsClientId=self.client)
+        self._target_width_m = float(target_width_m)
+        self._drive(np.asarray(joint_positions, float), float(target_width_m))
+
     def protective_hold(self) -> None:
         """Protective stop: hold the arm where it is and cap each finger's force at its present value.
 

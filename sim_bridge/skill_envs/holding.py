@@ -108,9 +108,31 @@ class HeldObjectSkillEnv(SkillEnv):
             raise ValueError(f"object_family {family!r} is not one of this env's families {sorted(weights)}")
         self.object_family = family
         if family == "cup":
-            self._spawn_held_cup()
+            if not (self._from_start_bank() and self._restore_bank_start()):
+                self._spawn_held_cup()
         else:
             self._spawn_held_block()
+
+    def _from_start_bank(self) -> bool:
+        """Opt-in (skill keys ``start_bank``, ``start_bank_share``): whether this cup start is a recorded hand-over
+        (sim_bridge/skill_envs/handovers.py). Drawn only when the key is set (the random stream is unchanged)."""
+        if "start_bank" not in self.config.extra:
+            return False
+        return bool(self.rng.uniform() < float(self.config.extra.get("start_bank_share", 1.0)))
+
+    def _restore_bank_start(self) -> bool:
+        """A recorded hand-over drawn from the start bank, settled; False (the caller sets up instead) when the
+        restored grip no longer holds the cup with its ball."""
+        from sim_bridge.skill_envs.handovers import load_bank, restore_cup_handover
+
+        entries = load_bank(self.config.extra["start_bank"])
+        entry = entries[int(self.rng.integers(len(entries)))]
+        self.block = families.CupTarget(restore_cup_handover(self.world, entry))
+        for _ in range(3):
+            self.world.hold()
+        self.read_forces()
+        self.no_contact_steps = 0
+        return bool(self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop)
 
     def _with_family(self, task: np.ndarray) -> np.ndarray:
         """Family mode: the family (one-hot) is part of the observation."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from vtdp_ros import arguments
 
@@ -41,6 +42,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="folder of `vtdp vask run --episodes-out` files named <TASK>_force_penalty.json and "
                              "<TASK>_no_force_penalty.json: adds the long-horizon force figure")
     report.set_defaults(func=_report)
+    handovers = sub.add_parser("handovers", help="record the states in which a task's plan hands the cup to a skill "
+                                                 "(a start bank for training: skill key start_bank)")
+    handovers.add_argument("--task", required=True, choices=["PB"])
+    handovers.add_argument("--before", default="rotate", choices=["rotate", "move"],
+                           help="record the state at the start of this plan step")
+    handovers.add_argument("--episodes", type=arguments.positive_int, default=50)
+    handovers.add_argument("--seed", type=arguments.seed, default=0)
+    handovers.add_argument("--out", type=Path, required=True, help="the bank file (JSON)")
+    handovers.add_argument("--models-dir", type=arguments.existing_dir, default=None,
+                           help="the skills that run before the hand-over (default: the committed ones)")
+    handovers.add_argument("--json", action="store_true")
+    from vtdp_ros.commands.vask import add_endpoint_arguments
+
+    add_endpoint_arguments(handovers)
+    handovers.set_defaults(func=_handovers)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -64,6 +80,18 @@ def _eval(args: argparse.Namespace) -> int:
         for key, value in figures.items():
             print(f"{key:<22} {value}")
     return 0
+
+
+def _handovers(args: argparse.Namespace) -> int:
+    from vtdp_ros.commands.vask import planner_backend
+    from vtdp_ros.planner.knowledge_base import load_vask_config
+    from vtdp_ros.skills.handovers import collect_handovers
+
+    with planner_backend(args, load_vask_config()) as backend:
+        figures = collect_handovers(args.task, args.before, args.episodes, args.seed, args.out, backend,
+                                    args.models_dir)
+    print(json.dumps(figures) if args.json else "\n".join(f"{k:<10} {v}" for k, v in figures.items()))
+    return 0 if figures["recorded"] else 1
 
 
 def _report(args: argparse.Namespace) -> int:

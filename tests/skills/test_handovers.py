@@ -1,0 +1,112 @@
+"""Hand-over starts (skill keys start_bank, start_bank_share): a recorded robot + cup + ball state restored as a
+held skill's start, its bank file checked at load, and `vtdp skills handovers` recording PB's hand-over to
+Rotate through the planner and the committed Grasp and Move."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from skill_configs import REPO
+
+from sim_bridge.skill_envs import handovers
+from sim_bridge.skill_envs.base import load_skill_config
+from sim_bridge.skill_envs.holding import RotateEnv
+from sim_bridge.validation import ConfigError
+
+
+def cup_rotate_env(**extra) -> RotateEnv:
+    config = load_skill_config("rotate")
+    config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12, **extra})
+    return RotateEnv(config=config)
+
+
+def test_a_captured_handover_restores_the_same_grip(tmp_path):
+    source = cup_rotate_env()
+    source.reset(seed=3, options={"object_family": "cup"})
+    entry = handovers.capture_cup_handover(source.world, source.block.cup, seed=3)
+    tcp = source.world.robot.tcp_matrix()
+    cup_in_tool = tcp[:3, :3].T @ (source.block.cup.pose(source.world)[:3, 3] - tcp[:3, 3])
+    forces = source.pad_normal_forces().copy()
+    bank = handovers.write_bank(tmp_path / "bank.json", [entry], {"test": True})
+    assert json.loads(bank.read_text())["kind"] == handovers.BANK_KIND
+
+    env = cup_rotate_env(start_bank=str(bank))
+    env.reset(seed=11, options={"object_family": "cup"})  # another seed: the scene comes from the bank
+    robot = env.world.robot
+    assert env.grasped() and env.ball_in_cup()
+    assert robot.target_gripper_width_m() == pytest.approx(entry["target_gripper_width_m"])
+    np.testing.assert_allclose(robot.joint_positions(), entry["arm_joints_rad"], atol=2e-3)
+    tcp = robot.tcp_matrix()
+    restored_in_tool = tcp[:3, :3].T @ (env.block.cup.pose(env.world)[:3, 3] - tcp[:3, 3])
+    np.testing.assert_allclose(restored_in_tool, cup_in_tool, atol=1.5e-3)   # the pinch did not slip
+    np.testing.assert_allclose(env.pad_normal_forces(), forces, rtol=0.25, atol=0.5)
+    assert env.block.cup.spec.mass_kg == pytest.approx(entry["cup_spec"]["mass_kg"])
+
+
+def test_share_zero_point_five_mixes_bank_and_set_up_starts(tmp_path):
+    source = cup_rotate_env()
+    source.reset(seed=3, options={"object_family": "cup"})
+    bank = handovers.write_bank(tmp_path / "bank.json",
+                                [handovers.capture_cup_handover(source.world, source.block.cup)], {})
+    env = cup_rotate_env(start_bank=str(bank), start_bank_share=0.5)
+    from_bank = []
+    for seed in range(8):
+        env.reset(seed=seed, options={"object_family": "cup"})
+        recorded = handovers.load_bank(bank)[0]["cup_spec"]   # the set-up draws its own masses per scene
+        from_bank.append(env.block.cup.spec.mass_kg == recorded["mass_kg"]
+                         and env.block.cup.spec.ball_mass_kg == recorded["ball_mass_kg"])
+    assert 0 < sum(from_bank) < 8
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "does not exist"),
+    ("{not json", "not valid JSON"),
+    (json.dumps({"kind": "something_else", "entries": []}), "not a hand-over bank"),
+    (json.dumps({"kind": handovers.BANK_KIND, "entries": []}), "no entries"),
+    (json.dumps({"kind": handovers.BANK_KIND, "entries": [{"arm_joints_rad": [0.0]}]}), "lacks"),
+])
+def test_a_bad_bank_fails_naming_the_problem(tmp_path, content, message):
+    path = tmp_path / "bank.json"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(handovers.HandoverBankError, match=message):
+        handovers.load_bank(path)
+
+
+def test_a_non_finite_entry_is_refused(tmp_path):
+    source = cup_rotate_env()
+    source.reset(seed=3, options={"object_family": "cup"})
+    entry = handovers.capture_cup_handover(source.world, source.block.cup)
+    entry["cup_pose"][0] = float("nan")
+    path = tmp_path / "bank.json"
+    path.write_text(json.dumps({"kind": handovers.BANK_KIND, "entries": [entry]}))  # NaN is written as NaN
+    with pytest.raises(handovers.HandoverBankError, match="non-finite"):
+        handovers.load_bank(path)
+
+
+@pytest.mark.parametrize("entries, message", [({"start_bank": 3}, "start_bank: expected a file path"),
+                                              ({"start_bank": "b.json", "start_bank_share": 1.5}, "(0, 1]")])
+def test_bank_keys_are_validated(tmp_path, monkeypatch, entries, message):
+    from skill_configs import config_copy_with
+
+    config_copy_with(tmp_path, monkeypatch, "rotate", **entries)
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace("]", r"\]")):
+        load_skill_config("rotate")
+
+
+def test_cli_records_pb_handovers_to_rotate(tmp_path):
+    out = tmp_path / "PB_rotate.json"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    done = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "skills", "handovers", "--task", "PB", "--episodes",
+                           "2", "--seed", "5000", "--out", str(out), "--planner", "keyword", "--json"],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert figures["episodes"] == 2 and sum(figures["outcomes"].values()) == 2
+    assert done.returncode == (0 if figures["recorded"] else 1)
+    if figures["recorded"]:
+        entries = handovers.load_bank(out)
+        assert len(entries) == figures["recorded"]
+        assert {e["seed"] for e in entries} <= {5000, 5001} and all(e["before"] == "rotate" for e in entries)

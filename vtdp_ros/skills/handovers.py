@@ -1,0 +1,63 @@
+"""`vtdp skills handovers`: record the states in which a task's plan hands the held cup to a skill.
+
+Per seeded episode: plan the task (the chosen planner), execute the plan's steps before the first ``before``
+skill (e.g. PB: Grasp cup, Move to the bowl, before Rotate) with the committed policies, and, when every one of
+them succeeded and the cup with its ball is still held, record the hand-over (sim_bridge/skill_envs/handovers.py).
+The bank is a training input (skill key ``start_bank``); it regenerates from the seeds and is not committed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from sim_bridge.skill_envs.handovers import capture_cup_handover, write_bank
+
+
+def collect_handovers(task: str, before: str, episodes: int, seed: int, out: Path, backend: Any,
+                      models_dir: Path | None = None) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    from sim_bridge.world import SimWorld
+    from vtdp_ros.commands.vask import world_rgb
+    from vtdp_ros.planner.service import task_instruction
+    from vtdp_ros.planner.vask import plan_task
+    from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+    from vtdp_ros.skills.library import load_skill_library
+
+    library = load_skill_library()
+    config = load_executor_config()
+    instruction = task_instruction(task, "")
+    entries: list[dict[str, Any]] = []
+    outcomes: dict[str, int] = {}
+    with SimWorld(seed=seed) as world:
+        for episode in tqdm(range(episodes), desc=f"hand-overs {task} before {before}", unit="ep", file=sys.stderr):
+            episode_seed = seed + episode
+            world.reset(task=task, seed=episode_seed)
+            plan = plan_task(instruction, world_rgb(world), backend.client, library, backend.config, task=task).plan
+            skills = [s.skill for s in plan.steps]
+            if before not in skills:
+                raise ValueError(f"the {task} plan has no {before!r} step: {skills}")
+            k = skills.index(before)
+            cup = getattr(world.task, "cup", None)
+            if cup is None or k == 0:
+                raise ValueError(f"{task}: nothing is handed to {before!r} (no cup in the task, or the first step)")
+            executor = PlanExecutor(world, world.task, config, models_dir)
+            result = executor.execute(dataclasses.replace(plan, steps=plan.steps[:k]))
+            if not all(r.outcome == "success" for r in result.records) or executor.held is None:
+                outcome = result.step_failure or "not_held"
+            elif not cup.ball_in_cup(world):
+                outcome = "ball_spilled"
+            else:
+                outcome = "recorded"
+                entries.append(capture_cup_handover(world, cup, task=task, seed=episode_seed, before=before,
+                                                    planned_goal=dict(plan.steps[k].params or {})))
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    source = {"task": task, "before": before, "seeds": [seed, seed + episodes - 1], "planner": backend.info(),
+              "models_dir": str(models_dir) if models_dir else None}
+    if entries:
+        write_bank(out, entries, source)
+    return {"task": task, "before": before, "episodes": episodes, "recorded": len(entries), "outcomes": outcomes,
+            "out": str(out) if entries else None}
