@@ -183,6 +183,11 @@ class SkillEnv(gym.Env):
         if self._slow_zone_m is not None and self.hand_near_other_body(self._slow_zone_m):
             scale = scale * self._slow_scale
         full[self.axis_index] = np.clip(action, -1.0, 1.0) * scale
+        if self.config.extra.get("gripper_close_only"):
+            # Opt-in (skill key): the grip may tighten, never open. A held skill that opens lowers its force
+            # penalty until the object drops (a PB Rotate from light hand-over grips opened to 64 mm of a
+            # 60 mm cup); releasing is the Open primitive's job.
+            full[6] = min(full[6], 0.0)
         return full
 
     def hand_near_other_body(self, distance_m: float) -> bool:

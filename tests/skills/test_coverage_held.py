@@ -273,3 +273,22 @@ def test_a_looser_slide_bound_keeps_lighter_cup_grips():
     finally:
         strict.close()
         loose.close()
+
+
+def test_gripper_close_only_lets_the_grip_tighten_but_never_open():
+    env = rotate_env("cup")
+    env.config.extra["gripper_close_only"] = 1
+    env.reset(seed=0, options={"object_family": "cup", "angle_rad": -1.0})
+    ac = env.config.action_axes.index("ac")
+    width_m = env.world.robot.target_gripper_width_m()
+    opening = np.zeros(len(env.config.action_axes))
+    opening[ac] = 1.0
+    assert env.command(opening)[6] == 0.0
+    env.step(opening)
+    assert env.world.robot.target_gripper_width_m() == pytest.approx(width_m)
+    closing = -opening
+    assert env.command(closing)[6] < 0.0
+    env.step(closing)
+    assert env.world.robot.target_gripper_width_m() < width_m
+    del env.config.extra["gripper_close_only"]
+    assert env.command(opening)[6] > 0.0   # without the key the policy may open (the committed Rotate)
