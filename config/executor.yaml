@@ -53,8 +53,9 @@ binding:
   # reference aims behind the centre too. The inner depth is 14.4 cm, the object 3.6-4.4 cm.
   box_place_offset_m: 0.03
   # Drawer: aim at the middle of the part of the cavity pulled out in front of the carcass.
-  # Bowl: the cup bottom this much above the rim (PB's cup_above_bowl needs 0.01).
-  bowl_clearance_m: 0.025
+  # Bowl: the cup bottom this much above the rim (PB's cup_above_bowl needs 0.01). A -1.8 rad pour about the
+  # pinch axis swings the wrist ~5 cm below the TCP: at 0.025 it met the bowl (3 stops in 3 episodes).
+  bowl_clearance_m: 0.07
   # Move goals longer than this are split into waypoints, each run by the learned Move policy until its
   # own success condition (the policy was trained on goals within +-12 cm in x, y and 0..10 cm up).
   # null: one goal, however far (the untransformed skill; for the ablation in the report).
@@ -91,9 +92,9 @@ scripted_approach:
 settle_steps: 40
 
 # After a Rotate that leaves the grip tilted at least min_tilt_rad from top-down (a pour), hold still this many
-# control steps (20 Hz) before the next step: Rotate ends as soon as its angle is reached, and at 1.6 rad the PB
+# control steps (20 Hz) before the next step: Rotate ends as soon as its angle is reached, and at 1.8 rad the PB
 # ball needs about a second to roll out of the cup. 0: no dwell.
-pour_dwell: {steps: 0, min_tilt_rad: 1.2}   # off until Rotate pours about the pinch axis (README)
+pour_dwell: {steps: 30, min_tilt_rad: 1.2}
 
 # Transitions between plan steps (vtdp_ros/skills/executor/transitions.py). A learned skill ends on its env's
 # own success / failure condition (the predicate it was trained with) or after timeout_steps control steps

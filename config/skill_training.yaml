@@ -89,21 +89,31 @@ skills:
       goal_offset_xy_m: [-0.12, 0.12]
       goal_offset_z_m: [0.0, 0.10]
   rotate:
-    max_steps: 50
-    action_axes: [arx, ac]
+    max_steps: 70                     # a light hand-over grip is tightened first (the solver: 43-47 steps)
+    # About the pinch axis (tool y, through both pads), as the scripted PB reference pours: about tool x the cup
+    # tips towards a pad and the ball lands on the gripper. PB pours at -1.8 rad and turns back by +1.8.
+    action_axes: [ary, ac]
     # Rotating loads the grip with torque; dropping the object must cost more than any force saved by
     # loosening the grip, or F_p teaches the policy to let go.
     reward: {failure: 20.0, success: 20.0}
     success_tolerance_rad: 0.1
     hold_steps: 3
     # Skills v2 coverage: the held block or the PB cup with its ball (one-hot family in the observation), goal
-    # angles of both signs up to a pour (PB tilts by 1.6 rad and back), lifted 12 cm first so that a pour-angle
-    # turn keeps wrist_2_link above the table. SAC from 50 RotateOracle demos with BC + critic pretraining and
-    # a BC term in the actor updates (the open_lid recipe). 100 eval episodes: F_p 0.97 (block 1.00, cup 0.93),
-    # no-F_p 0.99 (1.00, 0.98), 0 stops; F_p 40% gentler for the hand, 39% for the pads.
+    # angles of both signs up to a pour, lifted 12 cm first so that a pour-angle turn keeps wrist_2_link above
+    # the table (set-up starts). SAC from 50 RotateOracle demos with BC + critic pretraining and a BC term in the
+    # actor updates (the open_lid recipe). README "A pour (PB)" has the runs and figures.
     family_weight_block: 1.0
-    family_weight_cup: 1.0
+    family_weight_cup: 2.0
     lift_before_start_m: 0.12
+    # 3 of 4 cup starts are hand-overs recorded in PB (the committed Grasp and Move, executor.yaml as committed):
+    # `vtdp skills handovers --task PB --episodes 150 --seed 5000 --out config/handovers/PB_rotate.json
+    # --planner keyword`. Every hand-made set-up missed them (lighter, lower, elsewhere, fingers less far in).
+    start_bank: config/handovers/PB_rotate.json
+    start_bank_share: 0.75
+    gripper_close_only: 1             # may tighten a light grip, never open it (opening dropped the cup)
+    cup_max_slide_m: 0.015
+    tilt_observation: 1               # the grip's tilt from top-down: a tilted start turns back upright
+    start_tilt_fraction: 0.5
     demo_episodes: 50
     demo_batch_fraction: 0.5
     bc_pretrain_steps: 3000
@@ -112,7 +122,12 @@ skills:
     randomization:
       object_size_m: [0.03, 0.045]
       initial_squeeze_m: [0.012, 0.020]
-      goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.8]]
+      # positive turns past 1.2 rad swing the wrist into the table about the pinch axis
+      goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
+      start_tilt_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
+      cup_grip_n: [2.5, 6.0]          # set-up cup starts: light grips as handed over (the solver tightens them)
+      cup_xy_m: [[0.38, 0.52], [-0.15, 0.15]]
+      cup_lift_m: [0.10, 0.13]
   lateral_move:
     max_steps: 50
     action_axes: [ax, ay, az, ac]

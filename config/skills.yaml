@@ -33,11 +33,12 @@ skills:
     id: rotate
     learned: true
     description: >-
-      Rotate the grasped object about the gripper's horizontal axis by a given angle (e.g. to pour),
-      considering the torque and shear forces on the tactile pads so the object does not slip.
+      Rotate the grasped object about the axis through both pads by a given angle (negative tips it to
+      pour, about -1.8 rad; positive turns up to about 1.2 rad), considering the torque and shear forces on
+      the tactile pads so the object does not slip.
     contact_forces: [normal, shear, torque]
     parameters:
-      angle_rad: {type: number, minimum: -1.8, maximum: 1.8, description: "signed rotation about the TCP x axis"}
+      angle_rad: {type: number, minimum: -1.8, maximum: 1.8, description: "signed rotation about the TCP y axis (the pinch axis)"}
     preconditions: ["an object is held by both pads", "enough free space around the object to rotate"]
     postconditions: ["object rotated by angle_rad", "object still held"]
     gripper_before: [holding]

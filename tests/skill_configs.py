@@ -39,3 +39,26 @@ def config_copy_with(tmp_path: Path, monkeypatch: Any, skill: str, randomization
     path.write_text(yaml.safe_dump(training))
     monkeypatch.setenv("VTDP_CONFIG_DIR", str(copy))
     return copy
+
+
+# The committed Rotate (about the pinch axis, 3 of 4 cup starts from recorded PB hand-overs, light set-up grips,
+# tilted starts, close-only gripper) adds these keys to the hand-made set-up about tool x that the Rotate coverage
+# tests were written for; those tests start from the set-up without them (each key has its own tests).
+ROTATE_HANDOVER_KEYS = ("start_bank", "start_bank_share", "gripper_close_only", "cup_max_slide_m", "tilt_observation",
+                        "start_tilt_fraction")
+ROTATE_HANDOVER_RANDOMIZATION = ("cup_grip_n", "cup_xy_m", "cup_lift_m", "start_tilt_ranges_rad")
+
+
+def rotate_setup_config() -> SkillConfig:
+    """The committed Rotate config reduced to the hand-made set-up about tool x (block + cup, 1:1, 50 steps)."""
+    from sim_bridge.skill_envs.base import load_skill_config
+
+    config = load_skill_config("rotate")
+    for key in ROTATE_HANDOVER_KEYS:
+        config.extra.pop(key, None)
+    for key in ROTATE_HANDOVER_RANDOMIZATION:
+        config.randomization.pop(key, None)
+    config.extra["family_weight_cup"] = 1.0
+    config.action_axes = ["arx", "ac"]
+    config.max_steps = 50
+    return config

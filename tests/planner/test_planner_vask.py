@@ -112,7 +112,7 @@ def test_keyword_planner_opens_the_lid_with_open_lid(config, library):
 def test_keyword_planner_pours_with_a_large_tilt(config, library):
     messages = build_messages(config, library, "Pour the ball from the cup into the bowl", RGB, task="PB")
     plan = parse_plan(keyword_planner(messages), library, "pour", scene_objects=config.objects_for("PB"))
-    assert plan.steps[2].skill == "rotate" and plan.steps[2].params["angle_rad"] == pytest.approx(1.6)
+    assert plan.steps[2].skill == "rotate" and plan.steps[2].params["angle_rad"] == pytest.approx(-1.8)
 
 
 def test_an_instruction_the_keyword_planner_does_not_understand_fails_planning(config, library):

@@ -3,9 +3,9 @@ its ball (success needs the ball in the cup). Opt-in keys; the scripted solvers 
 
 import numpy as np
 import pytest
-from skill_configs import without_families
+from skill_configs import rotate_setup_config, without_families
 
-from sim_bridge.skill_envs import families
+from sim_bridge.skill_envs import families, handovers
 from sim_bridge.skill_envs.base import load_skill_config
 from sim_bridge.skill_envs.holding import MoveEnv, RotateEnv, uniform_union
 from sim_bridge.skill_envs.oracles import ORACLES
@@ -14,7 +14,7 @@ BOTH_SIGNS = [[-1.8, -0.6], [0.6, 1.8]]
 
 
 def rotate_env(*names: str) -> RotateEnv:
-    config = load_skill_config("rotate")
+    config = rotate_setup_config()
     config.extra.update({f"family_weight_{name}": 1.0 for name in names})
     config.extra["lift_before_start_m"] = 0.12   # a pour angle needs the wrist clear of the table
     config.randomization["goal_angle_ranges_rad"] = BOTH_SIGNS
@@ -50,7 +50,10 @@ def test_committed_rotate_covers_block_and_cup_both_ways_and_move_stays_block_on
     # config/skill_training.yaml switches the rotate families on (the committed checkpoints were trained so)
     rotate, move = RotateEnv(), MoveEnv()
     try:
-        assert rotate.family_weights() == {"block": 0.5, "cup": 0.5} and move.family_weights() is None
+        assert rotate.family_weights() == pytest.approx({"block": 1 / 3, "cup": 2 / 3})
+        assert move.family_weights() is None
+        assert rotate.config.action_axes == ["ary", "ac"] and rotate.config.extra["gripper_close_only"]
+        assert handovers.load_bank(rotate.config.extra["start_bank"])   # the committed bank loads
         seen, signs = set(), set()
         for seed in range(8):
             rotate.reset(seed=seed)
@@ -113,7 +116,7 @@ def test_a_spilled_ball_ends_move_as_a_failure():
 
 
 def tilted_rotate_env(action_axes: tuple[str, ...] = ("arx", "ac")) -> RotateEnv:
-    env_config = load_skill_config("rotate")
+    env_config = rotate_setup_config()
     env_config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12,
                              "tilt_observation": 1, "start_tilt_fraction": 0.5})
     env_config.randomization["goal_angle_ranges_rad"] = BOTH_SIGNS

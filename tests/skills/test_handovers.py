@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from skill_configs import REPO
+from skill_configs import REPO, rotate_setup_config
 
 from sim_bridge.skill_envs import handovers
 from sim_bridge.skill_envs.base import load_skill_config
@@ -18,7 +18,7 @@ from sim_bridge.validation import ConfigError
 
 
 def cup_rotate_env(**extra) -> RotateEnv:
-    config = load_skill_config("rotate")
+    config = rotate_setup_config()   # hand-made set-up starts unless the test names a bank
     config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12, **extra})
     return RotateEnv(config=config)
 

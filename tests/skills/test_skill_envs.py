@@ -110,6 +110,7 @@ def test_held_object_starts_seated_between_the_pads_even_when_heavy(skill):
     # (still "in contact", but a nearly-dropped start). Every start must be a real, centred grasp.
     # the block set-up (family keys and the 12 cm pour lift off: committed Rotate trains on block + cup lifted 12 cm)
     config = without_families(load_skill_config(skill), "lift_before_start_m")
+    config.randomization.pop("start_tilt_ranges_rad", None)   # the set-up's own seat, before any tilted start
     env = skill_env_classes()[skill](config=config)
     try:
         env.config.randomization["object_mass_kg"] = [0.22, 0.25]  # the heaviest end of the training range

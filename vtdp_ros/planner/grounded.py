@@ -40,10 +40,10 @@ from vtdp_ros.skills.library import SkillEntry
 KINDS = ("free", "support", "container", "receptacle", "vessel", "content", "handle", "part")
 SUBGOALS = ("pour", "open", "place", "push", "pick", "move", "release")
 HELD_OPENERS = ("open_lid", "rotate")  # handle open_skills that hold the handle and swing it (a lid knob)
-# The pour's tilt, for the committed Rotate (about tool x). At 1.6 rad the pinched cup's axis lies ~1 deg past
-# horizontal and the ball stays in; README "A pour (PB)" has what was measured towards a pour about the pinch axis
-# at -1.8 rad (not committed).
-POUR_ANGLE_RAD = 1.6
+# The pour's tilt, for the committed Rotate (about the pinch axis, tool y): at -1.8 rad (~103 deg) the ball rolls
+# out (at 1.6 the cup's axis lay ~1 deg past horizontal and it stayed in); the positive side swings the wrist into
+# the table at pour angles. The turn back upright is the opposite sign. README "A pour (PB)".
+POUR_ANGLE_RAD = -1.8
 DETERMINERS = {"the", "a", "an", "this", "that", "its", "my", "your", "our", "their", "each", "every"}
 # Heading in the base frame (x forward, away from the robot; y to the robot's left).
 DIRECTIONS = {"left": math.pi / 2, "leftwards": math.pi / 2, "leftward": math.pi / 2,

@@ -67,8 +67,8 @@ _PLANS: dict[str, tuple[str, list[dict[str, Any]]]] = {
              "out while the pads resist the growing torque and shear (Rotate), and turned upright again.",
              [{"skill": "grasp", "params": {"target_object": "cup"}, "description": "grasp the cup by its side"},
               {"skill": "move", "params": {"target_object": "bowl"}, "description": "carry the cup above the bowl"},
-              {"skill": "rotate", "params": {"angle_rad": 1.6}, "description": "tilt the cup to pour the ball"},
-              {"skill": "rotate", "params": {"angle_rad": -1.6}, "description": "turn the cup upright again"}]),
+              {"skill": "rotate", "params": {"angle_rad": -1.8}, "description": "tilt the cup to pour the ball"},
+              {"skill": "rotate", "params": {"angle_rad": 1.8}, "description": "turn the cup upright again"}]),
     "drawer": ("Opening the drawer means clamping its handle and pulling it horizontally: a clamping normal "
                "force and horizontal friction, which is Horizontal pull. Then release the handle (Open), grasp "
                "the object with a gentle normal force (Grasp), carry it above the drawer (Move) and release it.",
