@@ -3,7 +3,8 @@
 Per seeded episode: plan the task (the chosen planner), execute the plan's steps before the first ``before``
 skill (e.g. PB: Grasp cup, Move to the bowl, before Rotate) with the committed policies, and, when every one of
 them succeeded and the cup with its ball is still held, record the hand-over (sim_bridge/skill_envs/handovers.py).
-The bank is a training input (skill key ``start_bank``); it regenerates from the seeds and is not committed.
+The bank is a training input (skill key ``start_bank``); it regenerates from the seeds. The committed Rotate's bank
+is config/handovers/PB_rotate.json (small, and the committed checkpoints train and evaluate on it).
 """
 
 from __future__ import annotations
