@@ -23,6 +23,16 @@ class HeldObjectSkillEnv(SkillEnv):
     # (the TCP). Opt-in randomization keys hold_offset_x_m / hold_offset_z_m draw it per episode (_draw_hold).
     hold_offset_tool_m = np.zeros(3)
 
+    def _settle(self) -> None:
+        """Let a set-up (or restored) grip come to rest: a few hold steps, then read the pads."""
+        for _ in range(3):
+            self.world.hold()
+        self.read_forces()
+
+    def _holds_cup_with_ball(self) -> bool:
+        """A cup start stands: both pads hold it, its ball is in, and nothing tripped the protective stop."""
+        return bool(self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop)
+
     def _draw_hold(self, size_m: float) -> tuple[float, np.ndarray]:
         """(TCP yaw in rad, the block centre's hold offset in the tool frame in m) of a held-block start.
 
@@ -71,9 +81,7 @@ class HeldObjectSkillEnv(SkillEnv):
                 self.squeeze_to(max(size_m - max(squeeze_m, min_squeeze_m), 0.0))
                 for _ in range(int(round(self.lift_before_start_m / self.setup_lift_step_m))):
                     self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
-                for _ in range(3):
-                    self.world.hold()
-                self.read_forces()
+                self._settle()
                 # a set-up squeeze that tripped the protective stop (crush limit) is not a start either
                 if (self.grasped() and self.seated_offset_m() <= self.max_setup_offset_m
                         and not self.world.protective_stop):
@@ -128,11 +136,9 @@ class HeldObjectSkillEnv(SkillEnv):
         entries = load_bank(self.config.extra["start_bank"])
         entry = entries[int(self.rng.integers(len(entries)))]
         self.block = families.CupTarget(restore_cup_handover(self.world, entry))
-        for _ in range(3):
-            self.world.hold()
-        self.read_forces()
+        self._settle()
         self.no_contact_steps = 0
-        return bool(self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop)
+        return self._holds_cup_with_ball()
 
     def _with_family(self, task: np.ndarray) -> np.ndarray:
         """Family mode: the family (one-hot) is part of the observation."""
@@ -208,10 +214,8 @@ class HeldObjectSkillEnv(SkillEnv):
                 self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, force_n))
                 for _ in range(int(round(lift_m / self.setup_lift_step_m))):
                     self.world.step(np.array([0, 0, -self.setup_lift_step_m, 0, 0, 0, 0]))  # tool z down: -az lifts
-                for _ in range(3):
-                    self.world.hold()
-                self.read_forces()
-                if self.grasped() and self.block.ball_in_cup(self.world) and not self.world.protective_stop:
+                self._settle()
+                if self._holds_cup_with_ball():
                     if not light_grips or self.cup_slid_m() <= max_slide_m:
                         self.no_contact_steps = 0
                         return
@@ -356,9 +360,7 @@ class RotateEnv(HeldObjectSkillEnv):
         command[3 + self.rotation_axis_column] = tilt_rad / steps
         for _ in range(steps):
             self.world.step(command)
-        for _ in range(3):
-            self.world.hold()
-        self.read_forces()
+        self._settle()
         self.no_contact_steps = 0
 
     def tcp_tilt_rad(self) -> float:

@@ -18,8 +18,8 @@ from sim_bridge.validation import ConfigError
 
 
 def cup_rotate_env(**extra) -> RotateEnv:
-    config = rotate_setup_config()   # hand-made set-up starts unless the test names a bank
-    config.extra.update({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12, **extra})
+    config = rotate_setup_config()   # block + cup 1:1, lifted 12 cm; hand-made set-up starts unless a bank is named
+    config.extra.update(extra)
     return RotateEnv(config=config)
 
 

@@ -108,6 +108,10 @@ def _measure_in_child(wait_policy: str, paper: Path, cpu: Path, threads: int, se
     return json.loads(lines[-1])
 
 
+def _rates(figures: dict[str, Any]) -> dict[str, float]:
+    return {key: figures[key] for key in ("inference_hz", "reference_hz", "speedup")}
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     device = getattr(args, "device", "cpu")
     threads = int(getattr(args, "threads", 2))
@@ -121,10 +125,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     figures = dict(by_policy[best])
     figures.update({"threads": threads, "device": device, "batch": 1, "dtype": "float32",
                     "omp_wait_policy": best,
-                    "by_omp_wait_policy": {p: {k: f[k] for k in ("inference_hz", "reference_hz", "speedup")}
-                                           | {"cpu": {k: f["cpu"][k] for k in ("inference_hz", "reference_hz",
-                                                                                "speedup")}}
-                                           for p, f in by_policy.items()},
+                    "by_omp_wait_policy": {p: {**_rates(f), "cpu": _rates(f["cpu"])} for p, f in by_policy.items()},
                     "load_average_1min": round(os.getloadavg()[0], 2), "cpu_count": os.cpu_count()})
     return figures
 
