@@ -109,10 +109,25 @@ class Probe:
         self.spin_for(0.5)
         return done
 
-    def publisher(self, spec: TopicSpec, wait_for_subscribers_s: float = 10.0) -> Any:
-        """Publisher; waits until a subscriber has matched, so the first message is not lost."""
+    def publisher(self, spec: TopicSpec, wait_for_subscribers_s: float = 10.0,
+                  subscriber_nodes: tuple[str, ...] = ()) -> Any:
+        """Publisher; waits until a subscriber has matched, so the first message is not lost.
+
+        With subscriber_nodes it waits for those nodes' subscriptions: when this probe also listens to
+        the topic, its own subscription matches at once and "any subscriber" says nothing.
+        """
         pub = self.node.create_publisher(spec.msg_class, spec.name, qos_profile(spec.qos))
-        self.spin_until(lambda: pub.get_subscription_count() > 0, wait_for_subscribers_s)
+
+        def matched() -> bool:
+            if not subscriber_nodes:
+                return pub.get_subscription_count() > 0
+            infos = self.node.get_subscriptions_info_by_topic(spec.name)
+            others = [info for info in infos if info.node_name != self.node.get_name()]
+            own = len(infos) - len(others)
+            # graph discovery and the publisher's own matching are separate; require both
+            return (set(subscriber_nodes) <= {info.node_name for info in others}
+                    and pub.get_subscription_count() >= len(others) + own)
+        self.spin_until(matched, wait_for_subscribers_s)
         self.spin_for(0.2)  # matching is seen on this side first; give the other side a moment
         return pub
 

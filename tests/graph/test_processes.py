@@ -148,7 +148,8 @@ def test_sigterm_to_a_node_is_a_clean_exit(ros_processes: ProcessGroup, tmp_path
             stdout=handles["recorder"], stderr=subprocess.STDOUT)
         merger = ros_processes.start([sys.executable, "-m", "vtdp_ros.nodes.twin_merger_node"],
                                      stdout=handles["merger"], stderr=subprocess.STDOUT)
-        events = probe.publisher(T.EPISODE_EVENTS, wait_for_subscribers_s=60)
+        # the probe listens to the events too, so wait for the recorder's own subscription
+        events = probe.publisher(T.EPISODE_EVENTS, wait_for_subscribers_s=60, subscriber_nodes=("recorder",))
         assert probe.spin_until(lambda: "twin_merger" in probe.node.get_node_names(), 60)
         events.publish(semantic.encode(semantic.EpisodeEvent("start", "episode_sigterm", task="none", seed=0)))
         assert probe.spin_until(lambda: _episode_events(probe, "recorder_opened"), 20)
