@@ -78,15 +78,13 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     if unknown_sac:
         raise validation.ConfigError(f"{where}.sac: unknown SAC settings {unknown_sac} "
                                      f"(known: {sorted(defaults['sac'])})")
-    gamma = entry.get("sac", {}).get("gamma")
-    if gamma is not None and not (isinstance(gamma, (int, float)) and not isinstance(gamma, bool) and 0 < gamma < 1):
-        raise validation.ConfigError(f"{where}.sac.gamma: expected a number in (0, 1), got {gamma!r}")
+    if entry.get("sac", {}).get("gamma") is not None:
+        validation.number(entry["sac"]["gamma"], f"{where}.sac.gamma", gt=0, lt=1)
     if "start_bank" in entry:   # a recorded hand-over bank (sim_bridge/skill_envs/handovers.py): a file path
         if not isinstance(entry["start_bank"], str) or not entry["start_bank"].strip():
             raise validation.ConfigError(f"{where}.start_bank: expected a file path, got {entry['start_bank']!r}")
-    share = entry.get("start_bank_share")
-    if share is not None and not (isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share <= 1):
-        raise validation.ConfigError(f"{where}.start_bank_share: expected a number in (0, 1], got {share!r}")
+    if entry.get("start_bank_share") is not None:   # a share of the held starts drawn from the bank
+        validation.number(entry["start_bank_share"], f"{where}.start_bank_share", gt=0, le=1)
     for key, value in entry.items():
         if key not in ("max_steps", "action_axes", "reward", "randomization", "sac", "start_bank"):
             # the skill's own settings (target_lift_m, hold_steps, success_radius_m, ...): positive numbers

@@ -30,6 +30,17 @@ def render_view(world: SimWorld, view: str = "overview", width: int = 960, heigh
     return np.asarray(image[2], dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
 
 
+PLANNER_RENDER_SCALE = 2  # the D415 profile (424x240) doubled: the VLM gets more pixels than the depth stream has
+
+
+def world_rgb(world: SimWorld) -> np.ndarray:
+    """The world's current scene through the simulated D415 (textured TinyRenderer view), RGB uint8: the
+    planner's image."""
+    intrinsics = world.camera.intrinsics
+    return render_view(world, "d415", intrinsics.width * PLANNER_RENDER_SCALE,
+                       intrinsics.height * PLANNER_RENDER_SCALE)
+
+
 def render_task(task_name: str, out_path: Path, seed: int = 0, view: str = "overview", width: int = 960,
                 height: int = 640, caption: bool = True, solved: bool = False) -> Path:
     """Reset a fresh world to (task, seed) and write the scene as a PNG (with the instruction as caption).

@@ -88,7 +88,8 @@ def test_a_non_finite_entry_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("entries, message", [({"start_bank": 3}, "start_bank: expected a file path"),
-                                              ({"start_bank": "b.json", "start_bank_share": 1.5}, "(0, 1]")])
+                                              ({"start_bank": "b.json", "start_bank_share": 1.5},
+                                               "start_bank_share: expected a finite number > 0 <= 1, got 1.5")])
 def test_bank_keys_are_validated(tmp_path, monkeypatch, entries, message):
     from skill_configs import config_copy_with
 

@@ -192,7 +192,7 @@ def test_a_skill_can_override_sac_settings_key_by_key(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize(("sac", "message"), [
     ({"gama": 0.98}, r"skills.horizontal_pull.sac: unknown SAC settings \['gama'\]"),
-    ({"gamma": 1.5}, r"skills.horizontal_pull.sac.gamma: expected a number in \(0, 1\), got 1.5"),
+    ({"gamma": 1.5}, r"skills.horizontal_pull.sac.gamma: expected a finite number > 0 < 1, got 1.5"),
 ])
 def test_bad_sac_overrides_name_the_key(tmp_path, monkeypatch, sac, message):
     config_copy_with(tmp_path, monkeypatch, "horizontal_pull", sac=sac)

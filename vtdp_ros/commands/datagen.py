@@ -58,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _datagen(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from vtdp_ros.commands.vask import world_rgb
+    from sim_bridge.tasks.render import world_rgb
     from vtdp_ros.datagen.generate import PlanExecutorFactory, PlanFailed, generate
     from vtdp_ros.datagen.interrupts import Interrupted
     from vtdp_ros.datagen.recording import load_datagen_config

@@ -51,8 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
-    from vtdp_ros.commands.vask import world_rgb
     from vtdp_ros.datagen.filtering import judge
     from vtdp_ros.datagen.recording import EpisodeInterrupted, load_datagen_config, record_episode
     from vtdp_ros.planner.backends import open_planner

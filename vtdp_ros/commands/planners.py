@@ -99,8 +99,8 @@ def compare(tasks: list[str], episodes: int, seed: int, backends: list[str], mod
     """Per backend and task: trajectory-generation success over ``episodes`` seeds (seed..seed+episodes-1)."""
     from tqdm import tqdm
 
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
-    from vtdp_ros.commands.vask import world_rgb
     from vtdp_ros.planner.backends import open_planner
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction

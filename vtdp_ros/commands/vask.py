@@ -21,7 +21,6 @@ from typing import Any
 from vtdp_ros import arguments
 
 TASKS = ["OS", "OP", "CP", "PB"]
-RENDER_SCALE = 2  # the D415 profile (424x240) doubled: the VLM gets more pixels than the depth stream has
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -131,19 +130,12 @@ def unplannable_message(command: str, task: str, error: BaseException) -> str:
 
 def scene_rgb(task: str, seed: int):  # noqa: ANN201 - numpy array
     """The task's initial scene through the simulated D415 (textured TinyRenderer view), RGB uint8."""
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
 
     with SimWorld(seed=seed) as world:
         world.reset(task=task, seed=seed)
         return world_rgb(world)
-
-
-def world_rgb(world):  # noqa: ANN001, ANN201 - SimWorld -> numpy array
-    """The world's current scene through the simulated D415 (textured TinyRenderer view), RGB uint8."""
-    from sim_bridge.tasks.render import render_view
-
-    intrinsics = world.camera.intrinsics
-    return render_view(world, "d415", intrinsics.width * RENDER_SCALE, intrinsics.height * RENDER_SCALE)
 
 
 def read_rgb(path: Path):  # noqa: ANN201 - numpy array
@@ -209,6 +201,7 @@ def _run(args: argparse.Namespace) -> int:
     """Per episode: reset the scene (task, seed + i), render it, plan with VASK, execute, judge; print figures."""
     from tqdm import tqdm
 
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction
@@ -287,6 +280,7 @@ def _run_waypoints(args: argparse.Namespace) -> int:
     with the Cartesian controller; the same figures as the skills mode."""
     from tqdm import tqdm
 
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
     from vtdp_ros.planner.knowledge_base import load_vask_config
     from vtdp_ros.planner.service import task_instruction

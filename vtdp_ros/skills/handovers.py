@@ -21,8 +21,8 @@ def collect_handovers(task: str, before: str, episodes: int, seed: int, out: Pat
                       models_dir: Path | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
+    from sim_bridge.tasks.render import world_rgb
     from sim_bridge.world import SimWorld
-    from vtdp_ros.commands.vask import world_rgb
     from vtdp_ros.planner.service import task_instruction
     from vtdp_ros.planner.vask import plan_task
     from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
