@@ -205,14 +205,14 @@ class SkillEnv(gym.Env):
                     return True
         return False
 
-    def place_reach_start(self, target: np.ndarray, heading_rad: float = 0.0) -> None:
-        """A learned-reach start pose; with the skill key ``start_clearance_m`` set, poses whose arm or hand is
-        closer than that to any body are drawn again (up to 20 draws): a start touching the block is a
-        protective stop at the first substep, not a reach."""
+    def place_reach_start(self, target: np.ndarray, heading_rad: float = 0.0, yaw_rad: float = 0.0) -> None:
+        """A learned-reach start pose (TCP down, rotated by ``yaw_rad`` about base z); with the skill key
+        ``start_clearance_m`` set, poses whose arm or hand is closer than that to any body are drawn again (up to
+        20 draws): a start touching the block is a protective stop at the first substep, not a reach."""
         r = self.config.randomization
         clearance_m = self.config.extra.get("start_clearance_m")
         for _ in range(20 if clearance_m else 1):
-            self.place_tcp(target + start_offset(self.rng, r, heading_rad))
+            self.place_tcp(target + start_offset(self.rng, r, heading_rad), yaw_rad)
             if not clearance_m or not self.hand_near_other_body(float(clearance_m)):
                 return
         raise RuntimeError(f"no start pose {r['start_distance_m']} m from {target} keeps {clearance_m} m clear")

@@ -23,21 +23,34 @@ class HorizontalPullEnv(SkillEnv):
                                    slide_friction_n=uniform(self.rng, r["slide_friction_n"]))
         if "drawer_mass_kg" in r:
             spec = dataclasses.replace(spec, drawer_mass_kg=uniform(self.rng, r["drawer_mass_kg"]))
+        # Optional cabinet yaw (randomization key cabinet_yaw_rad): CP places its cabinet at up to +-0.12 rad, and
+        # a pull trained at yaw 0 pulled across the runners there (1 of 29 CP pulls succeeded against 4 of 10 here).
+        yaw_rad = uniform(self.rng, r["cabinet_yaw_rad"]) if "cabinet_yaw_rad" in r else 0.0
         self.cabinet = objects.add_drawer_cabinet(self.world, spec, (uniform(self.rng, r["cabinet_x_m"]),
-                                                                    uniform(self.rng, r["cabinet_y_m"])))
+                                                                    uniform(self.rng, r["cabinet_y_m"])), yaw_rad)
         handle = self.cabinet.handle_pose(self.world)[:3, 3]
         base = self.cabinet.base_pose(self.world)
         front_rad = float(np.arctan2(-base[1, 0], -base[0, 0]))  # the cabinet front faces its -x
-        # Learned reach: the TCP starts 10-20 cm from the handle, in front of and above it.
-        self.place_reach_start(handle, front_rad)
+        # Learned reach: the TCP starts 10-20 cm from the handle, in front of and above it; with
+        # tool_frame_observation its yaw is the cabinet's, as the executor's approach aligns it (align_yaw_to_handle).
+        self.place_reach_start(handle, front_rad, yaw_rad if self._tool_frame_observation else 0.0)
         self.goal = {"opening_m": float(options.get("opening_m", uniform(self.rng, r["goal_opening_m"])))}
         self.last_opening_m = self.cabinet.opening_m(self.world)
 
+    @property
+    def _tool_frame_observation(self) -> bool:
+        return bool(self.config.extra.get("tool_frame_observation", 0))
+
     def _observe_task(self) -> np.ndarray:
         handle = self.cabinet.handle_pose(self.world)[:3, 3]
+        tcp = self.world.robot.tcp_matrix()
+        to_handle_m = handle - tcp[:3, 3]
+        if self._tool_frame_observation:
+            # The actions are TCP-frame steps, so the handle seen from the TCP makes the policy the same at any
+            # cabinet yaw (skill key tool_frame_observation).
+            to_handle_m = tcp[:3, :3].T @ to_handle_m
         opening_m = self.cabinet.opening_m(self.world)
-        return np.concatenate([(handle - self.world.robot.tcp_matrix()[:3, 3]) * 10,
-                               [opening_m * 10, (self.goal["opening_m"] - opening_m) * 10]])
+        return np.concatenate([to_handle_m * 10, [opening_m * 10, (self.goal["opening_m"] - opening_m) * 10]])
 
     def _evaluate(self) -> tuple[float, bool, bool]:
         weights = self.config.reward

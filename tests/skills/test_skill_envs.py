@@ -141,6 +141,31 @@ def test_reach_is_learned_start_is_10_to_20_cm_from_the_target(skill):
         env.close()
 
 
+def test_pull_at_a_yawed_cabinet_sees_the_handle_from_the_tcp(tmp_path, monkeypatch):
+    """cabinet_yaw_rad draws CP's cabinet yaws; with tool_frame_observation the start TCP is yawed with the
+    cabinet (as the executor's approach aligns it) and the handle is observed in the TCP frame, so the same
+    relative scene gives the same observation at any yaw."""
+    config_copy_with(tmp_path, monkeypatch, "horizontal_pull", tool_frame_observation=1,
+                     randomization={"cabinet_yaw_rad": [-0.12, 0.12]})
+    env = make_skill_env("horizontal_pull")
+    try:
+        yaws = []
+        for seed in range(6):
+            observation, _ = env.reset(seed=seed)
+            base = env.cabinet.base_pose(env.world)
+            tcp = env.world.robot.tcp_matrix()
+            cabinet_yaw, tcp_yaw = np.arctan2(base[1, 0], base[0, 0]), np.arctan2(tcp[1, 0], tcp[0, 0])
+            assert tcp_yaw == pytest.approx(cabinet_yaw, abs=2e-3)
+            yaws.append(cabinet_yaw)
+            to_handle_m = tcp[:3, :3].T @ (env.cabinet.handle_pose(env.world)[:3, 3] - tcp[:3, 3])
+            task = env._observe_task()
+            assert np.allclose(task[:3], to_handle_m * 10, atol=1e-6)
+            assert np.allclose(observation[-6:-3], task[:3], atol=1e-4)   # the task part, before the time feature
+        assert max(yaws) - min(yaws) > 0.05 and max(np.abs(yaws)) <= 0.12 + 1e-6
+    finally:
+        env.close()
+
+
 def test_grasp_distance_is_measured_from_the_fingertip_pinch_point():
     config = without_families(load_skill_config("grasp"))   # the block-only scene (the committed Grasp draws families)
     env = skill_env_classes()["grasp"](config=config)
