@@ -1,4 +1,4 @@
-"""`vtdp skills {train,eval,report}`: SAC-trained force-aware atomic skills."""
+"""`vtdp skills {train,eval,select,report,handovers}`: SAC-trained force-aware atomic skills."""
 
 from __future__ import annotations
 
@@ -34,6 +34,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--save", action="store_true",
                           help="write eval.json (+ force arrays) into the run folder; default: print only")
     evaluate.set_defaults(func=_eval)
+    select = sub.add_parser("select", help="evaluate a run's checkpoints on validation seeds and keep the best as "
+                                           "policy.zip (the final one stays as policy_final.zip)")
+    select.add_argument("--skill", required=True, choices=LEARNED_SKILLS)
+    select.add_argument("--no-force-penalty", action="store_true", help="the ablation without F_p")
+    select.add_argument("--models-dir", type=arguments.existing_dir, default=None)
+    select.add_argument("--episodes", type=arguments.positive_int, default=20, help="validation episodes each")
+    select.add_argument("--seed", type=arguments.seed, default=50,
+                        help="validation seed (must not overlap the committed evaluation's seed 0 x 100 episodes)")
+    select.add_argument("--json", action="store_true")
+    select.set_defaults(func=_select)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
     report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
     report.add_argument("--out", type=arguments.output_dir, default="docs/skills")
@@ -79,6 +89,22 @@ def _eval(args: argparse.Namespace) -> int:
     else:
         for key, value in figures.items():
             print(f"{key:<22} {value}")
+    return 0
+
+
+def _select(args: argparse.Namespace) -> int:
+    from vtdp_ros.skills.select import select_checkpoint
+
+    # a SelectionError (a ValueError) is an expected failure: one line, exit 2 (vtdp_ros.cli)
+    selection = select_checkpoint(args.skill, force_penalty=not args.no_force_penalty, models_dir=args.models_dir,
+                                  episodes=args.episodes, seed=args.seed)
+    if args.json:
+        print(json.dumps(selection))
+    else:
+        for candidate in selection["candidates"]:
+            mark = "*" if candidate["steps"] == selection["selected_steps"] else " "
+            print(f"{mark} {candidate['steps']:>8} steps  success {candidate['success_rate']:.2f}  "
+                  f"stops {candidate['protective_stops']}  hand {candidate['mean_hand_force_n']:.2f} N")
     return 0
 
 

@@ -72,7 +72,7 @@ _PLANS: dict[str, tuple[str, list[dict[str, Any]]]] = {
     "drawer": ("Opening the drawer means clamping its handle and pulling it horizontally: a clamping normal "
                "force and horizontal friction, which is Horizontal pull. Then release the handle (Open), grasp "
                "the object with a gentle normal force (Grasp), carry it above the drawer (Move) and release it.",
-               [{"skill": "horizontal_pull", "params": {"target_object": "drawer_handle", "opening_m": 0.14},
+               [{"skill": "horizontal_pull", "params": {"target_object": "drawer_handle", "opening_m": 0.12},
                  "description": "pull the drawer open by its handle"},
                 {"skill": "open", "params": {}, "description": "release the handle"},
                 {"skill": "grasp", "params": {"target_object": "object"}, "description": "grasp the object"},

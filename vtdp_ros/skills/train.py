@@ -211,6 +211,21 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         model = SAC.load(str(policy_path), env=monitored, device="cpu")
         if buffer_path.exists():
             model.load_replay_buffer(str(buffer_path))
+        warm_up = int(sac.get("learning_starts", 100))
+        if model.replay_buffer.size() < warm_up:
+            # a committed checkpoint travels without its replay buffer (not committed), or a run stopped in its
+            # first steps saved a near-empty one: collect learning_starts fresh steps before the first update,
+            # which would otherwise sample an empty buffer
+            model.learning_starts = model.num_timesteps + warm_up
+            print(f"{skill}: {model.replay_buffer.size()} transitions in the replay buffer; collecting {warm_up} "
+                  "steps before training")
+        demo_side = getattr(model.replay_buffer, "demo", None)
+        if demo_side is not None and demo_side.size() == 0 and n_demos > 0:
+            # the demo half of every batch (and the BC term) samples the demo buffer: refill it from the solver
+            # on the same seeds (no pretraining: the actor and critics are trained already)
+            refilled = seed_replay_buffer(model, env, skill, n_demos, seed)
+            print(f"{skill}: demo buffer refilled with {refilled['demo_transitions']} transitions of {n_demos} "
+                  "scripted oracle episodes")
         print(f"resuming {skill} ({out.name}) from {model.num_timesteps} steps")
     else:
         demo_fraction = float(config.extra.get("demo_batch_fraction", 0.0))
