@@ -41,7 +41,9 @@ tasks:
       kind: handle
       opens: drawer
       open_skill: horizontal_pull
-      open_params: {opening_m: 0.14}
+      # 12 cm: CP needs 10 (config/tasks/CP.yaml drawer_open_m) and the pull's tolerance is 1.5 cm; the pull's
+      # success falls with length (the pinch creeps toward the cap): 0.65 at 0.12 vs 0.20 at 0.14 (20 seeds)
+      open_params: {opening_m: 0.12}
       aliases: [drawer handle, handle, pull, knob]
     object: {kind: free, aliases: [object, item, block, cube, thing, piece, small block]}
   PB:

@@ -149,12 +149,14 @@ skills:
     # faster than ~3 mm/step and the rigid finger then meets the cap (> 40 N): the scripted solver needed
     # 118-172 steps (8 seeds) at 0.5-1.4 mm/step on the 36 mm stem (125-161 on the 60 mm stem with the slow
     # zone below), so 70 steps could not be solved gently.
-    max_steps: 200
+    # 260: the pull itself takes ~60-100 steps at <= 3 mm/step after a 40-50 step reach and pinch; at 200 the
+    # learned pulls timed out 6-7 cm out (runs/skills_hpA, 2026-12-21).
+    max_steps: 260
     demo_episodes: 50                 # SAC from demonstrations, as grasp
     demo_batch_fraction: 0.5
     bc_pretrain_steps: 3000
     critic_pretrain_steps: 3000
-    bc_weight: 10.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
+    bc_weight: 20.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
     start_clearance_m: 0.02
     # Proximity speed scaling (base.SkillEnv.command): within 3 cm of the cabinet (stem and cap included) the
     # translation bound is 3 mm/step. The solver pulled through a finger resting on the cap at 3 mm/step
@@ -164,18 +166,22 @@ skills:
     action_axes: [ax, ay, az, ac]
     success_tolerance_m: 0.015
     hold_steps: 3
+    # CP's cabinet stands at yaw +-0.12 rad and y 0.10-0.16 m: the start TCP is yawed with the cabinet (as the
+    # executor's approach aligns it) and the handle is observed from the TCP (horizontal_pull.py).
+    tool_frame_observation: 1
     # As grasp: a failure (protective stop) must cost more than the rest of a far-away episode (-20 at gamma
     # 0.95), and the bonus must still be visible after a ~30-step reach + clamp + pull (50 x 0.95^30 = 11).
     # PC_p as grasp (premature_closure, near_m): the BC clone of the solver closed 4-6 cm above the stem.
     # opening_progress_per_cm: paid per cm of opening gained in a step, taken back per cm lost (horizontal_pull.py).
     reward: {success: 50.0, failure: 25.0, protective_stop: 10.0, premature_closure: 0.3, near_m: 0.02,
-             opening_progress_per_cm: 1.0}
+             opening_progress_per_cm: 4.0}
     randomization:
       goal_opening_m: [0.08, 0.14]
       drawer_mass_kg: [0.4, 0.7]      # as CP.yaml
       slide_friction_n: [2.0, 4.0]
-      cabinet_x_m: [0.62, 0.68]
-      cabinet_y_m: [-0.05, 0.05]
+      cabinet_x_m: [0.60, 0.68]
+      cabinet_y_m: [-0.05, 0.16]
+      cabinet_yaw_rad: [-0.12, 0.12]
       # Learned reach: TCP start 10-20 cm from the handle, in front of (azimuth about the cabinet's front
       # normal) and above it.
       start_distance_m: [0.10, 0.20]
