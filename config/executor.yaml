@@ -99,7 +99,7 @@ pour_dwell: {steps: 30, min_tilt_rad: 1.2}
 # Transitions between plan steps (vtdp_ros/skills/executor/transitions.py). A learned skill ends on its env's
 # own success / failure condition (the predicate it was trained with) or after timeout_steps control steps
 # (null: the env's training max_steps from config/skill_training.yaml: grasp 80, rotate 70, move/lateral_move 50,
-# horizontal_pull 200; a longer time-out runs the policy past the time feature it saw in training).
+# horizontal_pull 260; a longer time-out runs the policy past the time feature it saw in training).
 transitions:
   timeout_steps: {grasp: null, move: null, rotate: null, lateral_move: null, horizontal_pull: null}
   # true: when a learned skill ends (predicate or time-out), an endpoint VLM judges the transition from the
