@@ -83,3 +83,20 @@ def test_report_writes_table_box_plots_and_curves(tmp_path):
     assert "| grasp | force_penalty | 5 (ax, ay, az, arz, ac) | 2 |" in text
     assert "| grasp | no_force_penalty | 5 (ax, ay, az, arz, ac) | 2 |" in text
     assert boxes.stat().st_size > 10_000 and curves.stat().st_size > 10_000
+
+
+def test_resume_without_the_replay_buffer_collects_and_refills_demos_first(tmp_path, capsys):
+    """A committed checkpoint travels without replay_buffer.pkl: resuming it must not sample an empty buffer
+    (SB3: 'high <= 0'); it collects learning_starts steps and refills the demo side from the solver."""
+    train_skill("grasp", steps=120, models_dir=tmp_path, progress_bar=False, demo_episodes=1, pretrain_steps=10,
+                sac_overrides={"learning_starts": 60, "batch_size": 32})
+    run = checkpoint_path("grasp", True, tmp_path).parent
+    (run / "replay_buffer.pkl").unlink()
+    capsys.readouterr()
+    train_skill("grasp", steps=200, models_dir=tmp_path, progress_bar=False, demo_episodes=1,
+                sac_overrides={"learning_starts": 60, "batch_size": 32})
+    printed = capsys.readouterr().out
+    assert "0 transitions in the replay buffer; collecting 60 steps before training" in printed
+    assert "demo buffer refilled with" in printed
+    model = load_policy("grasp", True, tmp_path)
+    assert model.num_timesteps == 200 and model.learning_starts == 180  # 120 + 60: updates ran from step 180
