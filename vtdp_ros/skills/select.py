@@ -5,7 +5,7 @@ SAC on a long skill can peak and fall back (Horizontal pull, 2026-12-21: 0.55 va
 its final policy on validation seeds, keeps the best as ``policy.zip`` (the final one stays as
 ``policy_final.zip``) and writes every candidate's figures to ``selection.json``. The validation seeds must not
 overlap the seeds of the committed evaluation (``vtdp skills eval``: seed 0, 100 episodes), so the reported
-success stays a held-out figure.
+success stays a held-out figure. A later ``vtdp skills train`` resumes from the selected policy.
 """
 
 from __future__ import annotations
