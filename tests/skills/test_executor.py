@@ -267,34 +267,3 @@ def test_a_move_into_the_op_box_travels_above_the_opened_lid_and_aims_behind_the
         assert max(point[2] for point in points) == pytest.approx(open_top + executor.config.place_clearance_m + hang)
         assert np.allclose(points[0][:2], start[:2]) and np.allclose(points[-1], goal)
         assert np.allclose(executor.move_waypoints(start, goal), executor.move_waypoints(start, goal, None))
-
-
-def test_the_approach_rises_before_it_turns(os_world):
-    """The scripted approach keeps the TCP's orientation while it rises to the safe height and turns to the skill's
-    yaw only there: turning open fingers beside a just-released drawer handle swept a finger into it (CP)."""
-    from sim_bridge.transforms import tcp_down_rotation
-    from vtdp_ros.skills.executor.metering import StepMeter
-
-    executor = PlanExecutor(os_world)
-    robot = os_world.robot
-    safe_m = float(executor.config.approach["safe_height_m"])
-    for _ in range(40):   # down from the home pose (above the safe height) to below it: the approach must rise
-        if robot.tcp_matrix()[2, 3] < safe_m - 0.06:
-            break
-        os_world.step(np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.0]))   # tool z points down
-    start = robot.tcp_matrix()
-    assert start[2, 3] < safe_m - 0.05 and not os_world.protective_stop
-    samples = []
-    meter = StepMeter(os_world, 0.05, before_step=lambda _a: samples.append(robot.tcp_matrix()))
-    try:
-        target = start[:3, 3] + np.array([0.05, 0.05, -0.02])
-        record = executor._approach(0, "block", target, 0.6, meter)
-    finally:
-        meter.close()
-    assert record.outcome == "success"
-    top = next(i for i, m in enumerate(samples) if m[2, 3] >= safe_m - 0.005)   # the rise ends here
-    rising = samples[:top]
-    turned = [abs(np.degrees(np.arctan2(m[1, 0], m[0, 0]) - np.arctan2(start[1, 0], start[0, 0]))) for m in rising]
-    assert len(rising) > 3 and max(turned) < 1.0, max(turned)   # no turn on the way up
-    end = robot.tcp_matrix()
-    assert np.allclose(end[:3, :3], tcp_down_rotation(0.6), atol=0.03)   # turned by the end

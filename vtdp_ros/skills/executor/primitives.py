@@ -34,8 +34,8 @@ class PrimitiveRunners:
                   meter: StepMeter) -> StepRecord | None:
         """Scripted helper (NOT a learned skill): Cartesian P-control of the TCP to a learned skill's start pose.
 
-        Rise to safe_height_m keeping the current orientation, then turn to ``yaw_rad`` (TCP pointing down) while
-        travelling across, descend; gripper opened. Every command goes through world.step and its clipping.
+        Rise to safe_height_m, travel across, descend; TCP pointing down at ``yaw_rad``; gripper opened.
+        Every command goes through world.step and its clipping.
         """
         cfg = self.config.approach
         meter.take()
@@ -46,12 +46,10 @@ class PrimitiveRunners:
         safe = max(float(cfg["safe_height_m"]), float(current[2]))
         waypoints = [np.array([current[0], current[1], safe]), np.array([position[0], position[1], safe]),
                      np.asarray(position, float)]
-        # The rise keeps the current orientation: turning the open fingers beside a just-released drawer handle
-        # swept a finger into its stem or cap (CP: 2 of 20 episodes ended in a crush stop, 56-70 N).
-        rotations = [robot.tcp_matrix()[:3, :3].copy(), tcp_down_rotation(yaw_rad), tcp_down_rotation(yaw_rad)]
+        rotation = tcp_down_rotation(yaw_rad)
         control = self.world.config.robot.control
         outcome = "success"
-        for waypoint, rotation in zip(waypoints, rotations, strict=True):
+        for waypoint in waypoints:
             reached = False
             for _ in range(int(cfg["max_steps_per_waypoint"])):
                 tcp = robot.tcp_matrix()
