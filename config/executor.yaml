@@ -81,7 +81,7 @@ scripted_approach:
   # TCP offset from the drawer handle's centre in the cabinet frame (front = -x): 15 cm away at 45 deg
   # elevation in front (horizontal_pull trains from 10-20 cm, elevation 0.3-1.3 rad, azimuth +-0.8 rad).
   handle_offset_m: [-0.106, 0.0, 0.106]
-  align_yaw_to_handle: true     # TCP x along the cabinet's x (the pull skill was trained with both at yaw 0)
+  align_yaw_to_handle: true     # TCP x along the cabinet's x (the pull trains with its start TCP yawed with the cabinet)
   gain: 0.5                     # fraction of the remaining error commanded per step (clipped by the world)
   tolerance_m: 0.002
   tolerance_rad: 0.02
