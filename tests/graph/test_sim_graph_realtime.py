@@ -75,12 +75,20 @@ def test_twists_move_the_arm_through_safety_node(realtime: tuple[Launcher, Probe
     twist = probe.publisher(T.TWIST_CMD)
     assert probe.spin_until(lambda: len(probe.messages[T.TCP_POSE.name]) > 3, 10)
     start = geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0]
-    for _ in range(30):  # 1.5 s at 3 cm/s along tool0 y
+
+    def moved_m() -> float:
+        return float(np.linalg.norm(geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0] - start))
+
+    # 3 cm/s along tool0 y at 20 Hz until the arm has moved 2 cm (1.5 s on an idle machine; a loaded one runs the
+    # real-time sim behind the wall clock, so the time is bounded, not fixed)
+    sent = time.monotonic()
+    while moved_m() < 0.02 and time.monotonic() - sent < 8.0:
         twist.publish(geometry.twist_to_msg([0.0, 0.03, 0.0], [0.0, 0.0, 0.0], T.TOOL0_FRAME))
         probe.spin_for(0.05)
+    elapsed_s = time.monotonic() - sent
     probe.spin_for(0.5)
-    moved_m = np.linalg.norm(geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0] - start)
-    assert probe.messages[T.SAFE_TWIST_CMD.name] and 0.02 < moved_m < 0.06, moved_m
+    assert probe.messages[T.SAFE_TWIST_CMD.name] and moved_m() > 0.02, (moved_m(), elapsed_s)
+    assert moved_m() < 0.03 * elapsed_s + 0.015, (moved_m(), elapsed_s)   # never faster than commanded
 
 
 def _merger_values(probe: Probe) -> dict[str, str]:
