@@ -158,13 +158,18 @@ def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, 
         def readers(topic: str) -> set[str]:
             return {info.node_name for info in probe.node.get_subscriptions_info_by_topic(topic)}
 
-        def ready() -> bool:
-            writers = {i.node_name for i in probe.node.get_publishers_info_by_topic(T.TWIST_CMD.name)}
-            return ({"safety", "recorder"} <= readers(T.TWIST_CMD.name) and "recorder" in readers(T.EPISODE_EVENTS.name)
-                    and "teleop_demo" in writers)
+        def writers(topic: str) -> set[str]:
+            return {info.node_name for info in probe.node.get_publishers_info_by_topic(topic)}
 
-        assert probe.spin_until(ready, 40)
-        probe.spin_for(1.0)
+        def ready() -> bool:
+            # teleop's episode events must reach the recorder and the recorder's reach this probe: both ends of
+            # both links are in the graph (a CI run on a loaded machine pressed "n" before the recorder matched)
+            return ({"safety", "recorder"} <= readers(T.TWIST_CMD.name) and "recorder" in readers(T.EPISODE_EVENTS.name)
+                    and "teleop_demo" in writers(T.TWIST_CMD.name)
+                    and {"teleop_demo", "recorder"} <= writers(T.EPISODE_EVENTS.name))
+
+        assert probe.spin_until(ready, 60)
+        probe.spin_for(2.0)   # graph discovery is seen before the publishers have matched their subscribers
 
         def event(kind: str) -> semantic.EpisodeEvent | None:
             for msg in probe.messages[T.EPISODE_EVENTS.name]:
@@ -174,7 +179,7 @@ def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, 
             return None
 
         _keys(teleop, "n")
-        assert probe.spin_until(lambda: event("recorder_opened") is not None, 20)
+        assert probe.spin_until(lambda: event("recorder_opened") is not None, 40)
         _keys(teleop, "w")
         probe.spin_for(0.6)
         _keys(teleop, "c")
