@@ -253,24 +253,3 @@ class ForceStatistics:
     @property
     def mean_hand_force_n(self) -> float:
         return float(np.mean(self.contact_step_means_n)) if self.contact_step_means_n else 0.0
-
-
-def hand_links(client: int, robot_id: int) -> list[int]:
-    """The robot's links from the wrist out (wrists, flange, gripper body, fingers, pads)."""
-    names = [p.getJointInfo(robot_id, j, physicsClientId=client)[12].decode()
-             for j in range(p.getNumJoints(robot_id, physicsClientId=client))]
-    return list(range(names.index("wrist_1_link"), len(names)))
-
-
-def hand_near_other_body(client: int, robot_id: int, distance_m: float, links: list[int] | None = None) -> bool:
-    """Any link from the wrist out within ``distance_m`` of any other body (table, objects, fixtures); the base
-    and upper arm stand on the table by design."""
-    links = hand_links(client, robot_id) if links is None else links
-    for body in range(p.getNumBodies(physicsClientId=client)):
-        body_id = p.getBodyUniqueId(body, physicsClientId=client)
-        if body_id == robot_id:
-            continue
-        for link in links:
-            if p.getClosestPoints(robot_id, body_id, distance_m, linkIndexA=link, physicsClientId=client):
-                return True
-    return False

@@ -13,10 +13,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pybullet as p
 
 from sim_bridge import validation
 from sim_bridge.config import config_dir, load_yaml
-from sim_bridge.contacts import ContactAccounting, ForceStatistics, hand_links, hand_near_other_body
+from sim_bridge.contacts import ContactAccounting, ForceStatistics
 from sim_bridge.robot import ACTION_NAMES
 from sim_bridge.skill_envs import rewards
 from sim_bridge.transforms import tcp_down_rotation
@@ -188,11 +189,21 @@ class SkillEnv(gym.Env):
         return full
 
     def hand_near_other_body(self, distance_m: float) -> bool:
-        """Any link from the wrist out within ``distance_m`` of any other body (sim_bridge.contacts)."""
+        """Any link from the wrist out (wrists, flange, gripper body, fingers, pads) within ``distance_m`` of
+        any other body (table, objects, fixtures); the base and upper arm stand on the table by design."""
         client, robot_id = self.world.client, self.world.robot.body_id
         if self._hand_links is None:
-            self._hand_links = hand_links(client, robot_id)
-        return hand_near_other_body(client, robot_id, distance_m, self._hand_links)
+            names = [p.getJointInfo(robot_id, j, physicsClientId=client)[12].decode()
+                     for j in range(p.getNumJoints(robot_id, physicsClientId=client))]
+            self._hand_links = list(range(names.index("wrist_1_link"), len(names)))
+        for body in range(p.getNumBodies(physicsClientId=client)):
+            body_id = p.getBodyUniqueId(body, physicsClientId=client)
+            if body_id == robot_id:
+                continue
+            for link in self._hand_links:
+                if p.getClosestPoints(robot_id, body_id, distance_m, linkIndexA=link, physicsClientId=client):
+                    return True
+        return False
 
     def place_reach_start(self, target: np.ndarray, heading_rad: float = 0.0, yaw_rad: float = 0.0) -> None:
         """A learned-reach start pose (TCP down, rotated by ``yaw_rad`` about base z); with the skill key

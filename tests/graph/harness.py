@@ -122,11 +122,9 @@ class Probe:
             if not subscriber_nodes:
                 return pub.get_subscription_count() > 0
             infos = self.node.get_subscriptions_info_by_topic(spec.name)
-            others = [info for info in infos if info.node_name != self.node.get_name()]
-            own = len(infos) - len(others)
             # graph discovery and the publisher's own matching are separate; require both
-            return (set(subscriber_nodes) <= {info.node_name for info in others}
-                    and pub.get_subscription_count() >= len(others) + own)
+            return (set(subscriber_nodes) <= {info.node_name for info in infos}
+                    and pub.get_subscription_count() >= len(infos))
         self.spin_until(matched, wait_for_subscribers_s)
         self.spin_for(0.2)  # matching is seen on this side first; give the other side a moment
         return pub
