@@ -49,6 +49,6 @@ parameters:
              gelsight_left_points, gelsight_left_contact, gelsight_left_pose,
              gelsight_right_points, gelsight_right_contact, gelsight_right_pose]
   vlm_planner: {planner: "", image_timeout_s: 10.0}
-  # replan: false, as the in-process datagen (whose worker processes have no planner), so both paths record
-  # the same demos; the node's own default is true (replanning through vlm_planner, transitions.max_replans)
+  # replan: false here; `vtdp datagen --via graph` sets it from --replan/--no-replan (default on, replanning
+  # through vlm_planner, transitions.max_replans, as the in-process path replans through its own backend)
   skill_executor: {models_dir: "", executor_config: "", step_timeout_s: 30.0, replan: false}

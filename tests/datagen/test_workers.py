@@ -5,6 +5,7 @@ clear error."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -17,7 +18,7 @@ import pytest
 
 from msgs_py.semantic import SkillPlan, SkillStep
 from vtdp_ros.datagen.filtering import MANIFEST
-from vtdp_ros.datagen.generate import INTERRUPTED, PlanExecutorFactory, generate
+from vtdp_ros.datagen.generate import INTERRUPTED, PlanExecutorFactory, ReplanSpec, generate, sharing_replan_backend
 from vtdp_ros.datagen.recording import load_datagen_config
 
 OS_PLAN = SkillPlan("test-os", "stack the block", [SkillStep("grasp", {"target_object": "block"}),
@@ -27,7 +28,7 @@ REPO = Path(__file__).resolve().parents[2]
 SEEDS = (1, 2)  # measured: seed 1 stacks the block (180 steps), seed 2 ends in a protective stop
 FIGURES = ("kept", "reject_reason", "task_success", "path_length_steps", "recorded_steps", "mean_contact_force_n",
            "peak_contact_force_n", "mean_hand_force_n", "peak_hand_force_n", "protective_stop", "plan_skills", "bag",
-           "failure")
+           "failure", "replans")
 
 
 def _fixed_plan(_world, _seed):
@@ -55,12 +56,14 @@ def reference(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("k1")
     library = load_skill_library()
-    with open_planner("keyword", load_vask_config(), library) as backend:
+    replan = ReplanSpec("keyword", task_instruction("OS"), "OS")  # the CLI replans by default (--replan)
+    with open_planner("keyword", load_vask_config(), library) as backend, sharing_replan_backend(replan, backend):
         def planner(_world, _seed):  # the keyword fixture reads no image
             return plan_task(task_instruction("OS"), np.zeros((24, 32, 3), np.uint8), backend.client, library,
                              backend.config, task="OS").plan
 
-        figures = generate("OS", len(SEEDS), SEEDS[0], out, planner, load_datagen_config(), PlanExecutorFactory())
+        figures = generate("OS", len(SEEDS), SEEDS[0], out, planner, load_datagen_config(),
+                           PlanExecutorFactory(replan=replan))
     return out, figures
 
 
@@ -68,21 +71,22 @@ def reference(tmp_path_factory):
 def test_two_workers_interrupted_then_resumed_equal_one_worker(reference, tmp_path):
     ref_out, ref_figures = reference
     out = tmp_path / "k2"
+    # its own session, so that a failure can end the workers too (they hold its pipes)
     run = subprocess.Popen(_cli(out, "--workers", "2"), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
+                           text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 500  # two workers' start-up: seconds idle, minutes on a loaded machine
         while not ((out / ".partial").is_dir() and len(list((out / ".partial").iterdir())) >= 2):
             if run.poll() is not None or time.monotonic() > deadline:
-                run.kill()
-                pytest.fail(f"no two episodes started (exit {run.poll()}): {run.communicate()[1][-2000:]}")
+                os.killpg(run.pid, signal.SIGKILL)
+                pytest.fail(f"no two episodes started (exit {run.poll()}): {run.communicate(timeout=30)[1][-2000:]}")
             time.sleep(0.02)
         run.send_signal(signal.SIGTERM)  # to the parent only: it stops both workers
         _, err = run.communicate(timeout=60)
     finally:
         if run.poll() is None:
-            run.kill()
-            run.communicate()
+            os.killpg(run.pid, signal.SIGKILL)
+            run.communicate(timeout=30)
     assert run.returncode == 128 + signal.SIGTERM and "interrupted by SIGTERM" in err, err[-2000:]
     assert "Traceback" not in err and not (out / ".partial").exists()
     stopped = json.loads((out / MANIFEST).read_text())["episodes"]

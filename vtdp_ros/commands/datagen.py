@@ -51,6 +51,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="inprocess (default, fast): the skills run in this process; graph: through the lockstep "
                              "sim graph (config/graphs/sim_datagen.yaml: vlm_planner_node plans, skill_executor_node "
                              "executes, recorder_node records)")
+    parser.add_argument("--replan", action=argparse.BooleanOptionalAction, default=True,
+                        help="after a failed skill, ask the planner again (transitions.max_replans in "
+                             "config/executor.yaml), as vtdp vask run does; each worker replans through its own "
+                             "backend (default: on; --no-replan: a failed step ends the episode)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=_datagen)
 
@@ -59,7 +63,8 @@ def _datagen(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from sim_bridge.tasks.render import world_rgb
-    from vtdp_ros.datagen.generate import PlanExecutorFactory, PlanFailed, generate
+    from vtdp_ros.commands.vask import planner_name
+    from vtdp_ros.datagen.generate import PlanExecutorFactory, PlanFailed, ReplanSpec, generate, sharing_replan_backend
     from vtdp_ros.datagen.interrupts import Interrupted
     from vtdp_ros.datagen.recording import load_datagen_config
     from vtdp_ros.datagen.workers import WorkerDied
@@ -82,7 +87,14 @@ def _datagen(args: argparse.Namespace) -> int:
     if getattr(args, "via", "inprocess") == "graph":
         return _datagen_via_graph(args, config, out, instruction)
     library = load_skill_library()
-    with planner_backend(args, load_vask_config(), library) as backend:
+    vask_config = load_vask_config()
+    replan = None
+    if getattr(args, "replan", True):
+        endpoint = tuple((key, value) for key, value in (("base_url", args.base_url), ("model", args.model),
+                                                          ("api_key_env", args.api_key_env),
+                                                          ("timeout_s", args.timeout_s)) if value is not None)
+        replan = ReplanSpec(planner_name(args, vask_config), instruction, args.task, endpoint)
+    with planner_backend(args, vask_config, library) as backend, sharing_replan_backend(replan, backend):
         vask, client = backend.config, backend.client
 
         def planner(world: Any, seed: int) -> Any:
@@ -98,7 +110,7 @@ def _datagen(args: argparse.Namespace) -> int:
 
         try:
             figures = generate(args.task, args.episodes, args.seed, out, planner, config,
-                               PlanExecutorFactory(None, args.models_dir), progress, workers=args.workers,
+                               PlanExecutorFactory(None, args.models_dir, replan), progress, workers=args.workers,
                                resume=args.resume, ros_domains=getattr(args, "via", None) == "graph")
         except FileExistsError as error:  # an existing bag, or another live run holds the folder's lock
             print(f"vtdp datagen: error: {error}", file=sys.stderr)
@@ -135,7 +147,8 @@ def _datagen_via_graph(args: argparse.Namespace, config: Any, out: Path, instruc
                "api_key_env": args.api_key_env, "timeout_s": args.timeout_s}
     try:
         figures = generate_via_graph(args.task, args.episodes, args.seed, out, config, instruction, planner,
-                                     args.models_dir, progress=lambda items: tqdm(
+                                     args.models_dir, replan=getattr(args, "replan", True),
+                                     progress=lambda items: tqdm(
                                          items, desc=f"datagen {args.task} (graph)", unit="ep", file=sys.stderr))
     except FileExistsError as error:
         print(f"vtdp datagen: error: {error}", file=sys.stderr)

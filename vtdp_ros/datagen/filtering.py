@@ -73,6 +73,7 @@ class ManifestEntry:
     mean_hand_force_n: float | None = None  # whole hand, control steps with hand-object contact
     peak_hand_force_n: float | None = None  # whole hand, largest physics substep
     protective_stop: bool = False
+    replans: int = 0                   # plans asked for after failed steps (the demo shows the recovery)
 
     def to_dict(self) -> dict[str, Any]:
         data = dataclasses.asdict(self)

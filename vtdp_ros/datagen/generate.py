@@ -263,16 +263,84 @@ def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: P
 
 
 @dataclasses.dataclass(frozen=True)
+class ReplanSpec:
+    """What a process needs to replan an episode after a failed step, as ``vtdp vask run`` does: the planner
+    backend (vtdp_ros.planner.backends.open_planner's name), the endpoint changes, the instruction and the
+    task. Picklable, so the worker processes build their own backend (once per process)."""
+
+    planner: str
+    instruction: str
+    task: str
+    endpoint: tuple[tuple[str, Any], ...] = ()   # base_url / model / api_key_env / timeout_s changes, as pairs
+
+
+_REPLAN_BACKENDS: dict[ReplanSpec, Any] = {}     # open backends of this process, by spec
+_REPLAN_EXIT = contextlib.ExitStack()             # closes the backends this process opened, at exit
+
+
+def _replan_backend(spec: ReplanSpec) -> Any:
+    backend = _REPLAN_BACKENDS.get(spec)
+    if backend is None:
+        import threading
+
+        from vtdp_ros.planner.backends import open_planner
+        from vtdp_ros.planner.knowledge_base import load_vask_config
+        from vtdp_ros.skills.library import load_skill_library
+
+        if not _REPLAN_BACKENDS:
+            # Closed before the interpreter joins non-daemon threads (the keyword fixture serves HTTP from one):
+            # a plain atexit handler runs after that join, so a worker process would never exit.
+            register = getattr(threading, "_register_atexit", None)
+            if register is not None:
+                register(_REPLAN_EXIT.close)
+            else:  # pragma: no cover - CPython < 3.9; worker processes run their finalizers before the join
+                from multiprocessing import util
+
+                util.Finalize(None, _REPLAN_EXIT.close, exitpriority=10)
+        backend = _REPLAN_EXIT.enter_context(open_planner(spec.planner, load_vask_config(), load_skill_library(),
+                                                          **dict(spec.endpoint)))
+        _REPLAN_BACKENDS[spec] = backend
+    return backend
+
+
+@contextlib.contextmanager
+def sharing_replan_backend(spec: ReplanSpec | None, backend: Any) -> Iterator[None]:
+    """Replan with ``backend`` (already open in this process) for ``spec`` during the block, instead of
+    opening a second one (the in-process path plans and replans through the same backend)."""
+    if spec is None or spec in _REPLAN_BACKENDS:
+        yield
+        return
+    _REPLAN_BACKENDS[spec] = backend
+    try:
+        yield
+    finally:
+        _REPLAN_BACKENDS.pop(spec, None)
+
+
+@dataclasses.dataclass(frozen=True)
 class PlanExecutorFactory:
-    """world -> PlanExecutor with the trained skills; a picklable factory for the worker processes."""
+    """world -> PlanExecutor with the trained skills; a picklable factory for the worker processes.
+
+    ``replan``: after a failed step the executor asks the planner again (``transitions.max_replans`` times at
+    most, config/executor.yaml), through a backend of its own process; None: a failed step ends the episode."""
 
     executor_config: Path | None = None
     models_dir: Path | None = None
+    replan: ReplanSpec | None = None
 
     def __call__(self, world: Any) -> Any:
+        from sim_bridge.tasks.render import world_rgb
         from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
+        from vtdp_ros.skills.executor.transitions import transition_hooks
+        from vtdp_ros.skills.library import load_skill_library
 
-        return PlanExecutor(world, world.task, load_executor_config(self.executor_config), self.models_dir)
+        config = load_executor_config(self.executor_config)
+        executor = PlanExecutor(world, world.task, config, self.models_dir)
+        if self.replan is not None and config.transitions.max_replans > 0:
+            executor.replanner, _ = transition_hooks(_replan_backend(self.replan), self.replan.instruction,
+                                                     load_skill_library(), self.replan.task, config.transitions,
+                                                     world_rgb)
+        return executor
 
 
 def _plan(world: Any, task: str, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
@@ -347,7 +415,8 @@ def run_planned(world: Any, task: str, seed: int, plan: SkillPlan, out_dir: Path
             recording.peak_contact_force_n, skills,
             failure=recording.error if recording.error else (result.failure if result is not None else None),
             seconds=time.perf_counter() - started, mean_hand_force_n=hand_mean, peak_hand_force_n=hand_peak,
-            protective_stop=bool(result is not None and result.protective_stop is not None))
+            protective_stop=bool(result is not None and result.protective_stop is not None),
+            replans=result.replans if result is not None else 0)
         add(entry)
     return entry
 

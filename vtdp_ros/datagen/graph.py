@@ -58,11 +58,13 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
                        planner: dict[str, Any] | None = None, models_dir: Path | None = None,
                        fixed_plan: FixedPlan | None = None, graph: str = GRAPH,
                        progress: Callable[[Iterable[int]], Iterable[int]] = iter,
-                       episode_timeout_s: float = 600.0, executor_config: Path | None = None) -> dict[str, Any]:
+                       episode_timeout_s: float = 600.0, executor_config: Path | None = None,
+                       replan: bool | None = None) -> dict[str, Any]:
     """Record ``episodes`` episodes through the graph; the run's figures (the in-process keys, plus ``via``).
 
     ``planner``: vlm_planner parameters (planner, base_url, model, api_key_env, timeout_s); ``fixed_plan``:
-    publish this plan instead (no planner process; for tests and reproductions)."""
+    publish this plan instead (no planner process; for tests and reproductions). ``replan``: the
+    skill_executor node's ``replan`` (after a failed step, ask vlm_planner again); None: the graph config's."""
     from vtdp_ros.datagen.generate import episode_id
     from vtdp_ros.datagen.lock import FolderLock
     from vtdp_ros.graph.config import load_graph, ros_params_yaml
@@ -88,6 +90,8 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
         parameters["skill_executor"]["executor_config"] = str(Path(executor_config).resolve())
     parameters.setdefault("vlm_planner", {}).update({k: v for k, v in (planner or {}).items() if v is not None})
     skip = {"vlm_planner"} if fixed_plan is not None else set()
+    if replan is not None:
+        parameters["skill_executor"]["replan"] = bool(replan)
     if fixed_plan is not None:  # no planner to ask again: a failed step ends the episode, as in-process
         parameters["skill_executor"]["replan"] = False
     started = time.perf_counter()

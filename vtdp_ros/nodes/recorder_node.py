@@ -12,6 +12,11 @@ holds the messages published between its start and end events (publisher source 
 EpisodeWindow). The recorder acknowledges with ``recorder_opened`` / ``recorder_closed`` events
 (closed carries the path and per-topic counts). Messages are recorded raw (CDR bytes, not
 decoded); the log time is the message's header stamp (sim time in lockstep), else the node clock.
+On the sensor and state topics a message is written once the next one of its topic arrives: a later message
+with the same (non-zero) header stamp replaces it (a sensor publishes one message per stamp; in the lockstep
+graph an earlier reset of the same scene gives the same stamps, and its message can still be in flight when
+the episode starts); ``recorder_closed`` counts those replaced under ``dropped.replaced_same_stamp``. Commands
+are written as they come (a commander may leave the stamps at zero).
 """
 
 from __future__ import annotations
@@ -61,6 +66,9 @@ class RecorderNode(Node):
         self._close_timer = None
         self._latched_names = {s.name for s in self.specs if s.qos == "latched"}
         self._latched: dict[str, bytes] = {}
+        self._one_per_stamp = {s.name for s in self.specs if s.qos in ("sensor", "state")}
+        self._held: dict[str, tuple[int, bytes]] = {}      # per sensor/state topic: the newest message, not written
+        self._replaced: dict[str, int] = {}
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
         subscription(self, T.EPISODE_EVENTS, self._on_event)
         for spec in self.specs:
@@ -84,7 +92,7 @@ class RecorderNode(Node):
         log_ns = now_ns(self) if topic in self._headerless else header_from_cdr(data)[0]
         sequence = info.get("publication_sequence_number")
         if self.window.offer(topic, int(info["source_timestamp"]), log_ns, data, sequence) and self.bag is not None:
-            self.bag.write(topic, log_ns, data)
+            self._write(topic, log_ns, data)
         if self.window.end_ns is None or int(info["source_timestamp"]) <= self.window.end_ns:
             self._last_relevant_s = time.monotonic()  # still working through messages up to the end
 
@@ -118,6 +126,8 @@ class RecorderNode(Node):
             self._finalize_now()
 
     def _open(self, event: semantic.EpisodeEvent, start_ns: int) -> None:
+        self._held.clear()
+        self._replaced.clear()
         try:
             self.bag = EpisodeBag(self.out_dir, event.episode_id, {s.name: s.msg_type for s in self.specs})
         except (ValueError, FileExistsError) as error:
@@ -128,11 +138,34 @@ class RecorderNode(Node):
             # it may be an earlier episode's, and it has no header to parse (the episode's executor publishes the
             # plan it runs after the start event)
             if topic not in self._headerless:
-                self.bag.write(topic, header_from_cdr(data)[0], data)
+                self._write(topic, header_from_cdr(data)[0], data)
         for topic, log_ns, data in self.window.start(start_ns):
-            self.bag.write(topic, log_ns, data)
+            self._write(topic, log_ns, data)
         info = {"path": str(self.bag.partial_path)}
         self._announce("recorder_opened", event, info)
+
+    def _write(self, topic: str, log_ns: int, data: bytes) -> None:
+        """Into the open bag; a sensor/state message waits for the next of its topic (same stamp: replaced)."""
+        assert self.bag is not None
+        if topic not in self._one_per_stamp or log_ns == 0:
+            self.bag.write(topic, log_ns, data)
+            return
+        held = self._held.get(topic)
+        if held is not None:
+            if held[0] == log_ns:
+                self._replaced[topic] = self._replaced.get(topic, 0) + 1
+            else:
+                self.bag.write(topic, *held)
+        self._held[topic] = (log_ns, data)
+
+    def _flush_held(self) -> dict[str, int]:
+        assert self.bag is not None
+        for topic, (log_ns, data) in self._held.items():
+            self.bag.write(topic, log_ns, data)
+        replaced = dict(self._replaced)
+        self._held.clear()
+        self._replaced.clear()
+        return replaced
 
     def _finalize_now(self) -> None:
         if self._close_timer is not None:
@@ -140,11 +173,13 @@ class RecorderNode(Node):
             self._close_timer = None
         if self.bag is None:
             return
+        replaced = self._flush_held()
         bag, self.bag = self.bag, None
         dropped = {
             "before_start": dict(self.window.dropped_before),
             "after_end": dict(self.window.dropped_after),
             "never_delivered": self.window.missing(),
+            "replaced_same_stamp": replaced,
         }
         self.window.close()
         kind, event = self._pending or ("abort", semantic.EpisodeEvent("abort", bag.episode_id))
@@ -165,6 +200,7 @@ class RecorderNode(Node):
         """On shutdown (no publishing: the context may be gone) an open episode is closed into rejected/,
         one that has ended and is still draining is finished; then the folder lock is released."""
         if self.bag is not None:
+            self._flush_held()
             bag, self.bag = self.bag, None
             ended = self._pending is not None and self._pending[0] == "end"
             path = bag.finish() if ended else bag.finish(self.out_dir / REJECTED_DIR / bag.episode_id)
