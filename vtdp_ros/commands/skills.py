@@ -33,6 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--checkpoint", type=arguments.existing_file, default=None, help="evaluate this file instead")
     evaluate.add_argument("--save", action="store_true",
                           help="write eval.json (+ force arrays) into the run folder; default: print only")
+    evaluate.add_argument("--reset-option", action="append", default=[], metavar="KEY=VALUE",
+                          help="pass to every env reset, e.g. a task's goal: --reset-option angle_rad=-1.8 "
+                               "--reset-option object_family=cup --reset-option start_tilt_rad=0 (Rotate at PB's "
+                               "pour); a number or a word; the JSON gets \"reset_options\"; not with --save")
     evaluate.set_defaults(func=_eval)
     select = sub.add_parser("select", help="evaluate a run's checkpoints on validation seeds and keep the best as "
                                            "policy.zip (the final one stays as policy_final.zip)")
@@ -81,15 +85,39 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     from vtdp_ros.skills.evaluate import evaluate_skill
 
+    options = _reset_options(args.reset_option)
+    if options and args.save:
+        raise arguments.usage_error("--reset-option evaluates one goal: eval.json holds the randomized "
+                                    "evaluation, so it is not written (drop --save)")
     figures = evaluate_skill(args.skill, force_penalty=not args.no_force_penalty, episodes=args.episodes,
                              models_dir=args.models_dir, checkpoint=args.checkpoint, seed=args.seed,
-                             save=args.save)
+                             save=args.save, reset_options=options)
     if args.json:
         print(json.dumps(figures))
     else:
         for key, value in figures.items():
             print(f"{key:<22} {value}")
     return 0
+
+
+def _reset_options(items: list[str]) -> dict[str, float | str]:
+    """KEY=VALUE pairs: a finite number where the value parses as one, else the word."""
+    import math
+
+    options: dict[str, float | str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier() or not value:
+            raise arguments.usage_error(f"--reset-option {item!r}: expected KEY=VALUE, e.g. angle_rad=-1.8")
+        try:
+            number = float(value)
+        except ValueError:
+            options[key] = value
+            continue
+        if not math.isfinite(number):
+            raise arguments.usage_error(f"--reset-option {item!r}: the value must be finite")
+        options[key] = number
+    return options
 
 
 def _select(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -25,7 +26,11 @@ EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the training rese
 
 def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, models_dir: Path | None = None,
                    checkpoint: Path | None = None, seed: int = 0, save: bool = False,
-                   progress_bar: bool = True) -> dict:
+                   progress_bar: bool = True, reset_options: dict[str, Any] | None = None) -> dict:
+    """``reset_options``: passed to every ``env.reset`` (a fixed goal, family or start, e.g. Rotate at PB's pour
+    angle); the figures then say so under "reset_options" and are never saved as the run's eval.json."""
+    if reset_options and save:
+        raise ValueError("an evaluation with reset_options is not the run's eval.json: save must be False")
     model = load_policy(skill, force_penalty, models_dir, checkpoint)
     env = make_skill_env(skill, force_penalty=force_penalty)
     successes, lengths, forces = [], [], []
@@ -34,7 +39,8 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
     by_family: dict[str, list[bool]] = {}
     try:
         for episode in tqdm(range(episodes), desc=f"eval {skill}", unit="ep", disable=not progress_bar):
-            observation, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes + episode)
+            observation, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes + episode,
+                                       options=dict(reset_options) if reset_options else None)
             done, info = False, {}
             while not done:
                 action, _ = model.predict(observation, deterministic=True)
@@ -66,6 +72,8 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
         "action_axes": action_axes,
         "success_by_family": {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())},
     }
+    if reset_options:
+        figures["reset_options"] = dict(reset_options)
     if save and checkpoint is None:
         out = run_dir(skill, force_penalty, models_dir)
         (out / "eval.json").write_text(json.dumps(figures, indent=2))
