@@ -142,3 +142,28 @@ def test_vlm_writes_waypoints_and_gets_its_problems_back(world, setup):
     retry = responder.requests[1][-1]["content"]
     assert "outside the workspace" in retry
     assert not math.isnan(plan.waypoints[0].position_m[2])
+
+
+def test_open_lid_places_the_knob_arc_about_the_hinge(world, setup):
+    """OP's plan names open_lid (the learned lid skill): its waypoints follow the knob's circle about the hinge
+    to lid_angle_rad; without the knob held it is a clear plan error."""
+    config, vask = setup
+    world.reset(task="OP", seed=0)
+    estimates = estimate_objects(world.capture_camera(), "OP", config)
+    start = world.robot.tcp_pose()[0]
+    grasp = SkillStep("grasp", {"target_object": "lid_handle", "target_lift_m": 0.0})
+    plan = SkillPlan("op", "open", [grasp, SkillStep("open_lid", {"target_object": "lid_handle",
+                                                                  "lid_angle_rad": 1.2})], task="OP")
+    placed = place_waypoints(plan, estimates, config, vask.limits, start)
+    arc = [np.asarray(w.position_m) for w in placed.waypoints if w.description.startswith("lid arc")]
+    assert len(arc) == 6
+    box = estimates["box"]
+    hinge_xz = np.array([box.min_x_m, box.top_z_m - 0.045])
+    knob = np.asarray([w.position_m for w in placed.waypoints if w.description.startswith("close on")][0])
+    radius = np.hypot(*(knob[[0, 2]] - hinge_xz))
+    swept = [math.atan2(p[2] - hinge_xz[1], p[0] - hinge_xz[0]) for p in [knob, *arc]]
+    assert all(abs(np.hypot(*(p[[0, 2]] - hinge_xz)) - radius) < 1e-6 for p in arc)  # on the knob's circle
+    assert swept[-1] - swept[0] == pytest.approx(1.2, abs=1e-6)  # to the plan's lid angle
+    alone = SkillPlan("op", "open", [SkillStep("open_lid", {"target_object": "lid_handle"})], task="OP")
+    with pytest.raises(WaypointPlanError, match="open_lid needs the lid's knob held"):
+        place_waypoints(alone, estimates, config, vask.limits, start)

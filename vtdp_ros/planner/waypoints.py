@@ -345,8 +345,9 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
 
     grasp: above, down to ``grasp_depth_m`` below the top, close, lift; move: across at the safe height, down
     onto the target's top (into a box / the pulled-out drawer); open: open, up; horizontal_pull: down at the pull,
-    close, back along -x by the opening, open, up; rotate: with a lid's knob held, an arc about the lid's hinge
-    (the box's -x edge), else a roll about the TCP x axis; lateral_move: a horizontal shift."""
+    close, back along -x by the opening, open, up; open_lid (and rotate with a lid's knob held): an arc about the
+    lid's hinge (the box's -x edge); rotate otherwise: a roll about the TCP x axis; lateral_move: a horizontal
+    shift."""
     c = config.controller
     safe = c["safe_height_m"]
     points: list[Waypoint] = []
@@ -366,6 +367,16 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
             raise PerceptionError(f"{where}: object {name!r} was not estimated from the camera cloud "
                                   f"(found: {', '.join(sorted(estimates))})")
         return estimates[name]
+
+    def lid_arc(angle: float, where: str) -> None:
+        """Six waypoints on the knob's circle about the hinge (the box's -x edge, 4.5 cm below its top)."""
+        box = need("box", where)
+        hinge = np.array([box.min_x_m, position[1], box.top_z_m - 0.045])
+        radius = float(np.hypot(position[0] - hinge[0], position[2] - hinge[2]))
+        start = math.atan2(position[2] - hinge[2], position[0] - hinge[0])
+        for k in range(1, 7):
+            theta = start + angle * k / 6
+            add(hinge + radius * np.array([math.cos(theta), 0.0, math.sin(theta)]), f"lid arc {k}/6")
 
     for index, step in enumerate(plan.steps):
         params = step.params or {}
@@ -421,16 +432,14 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
             add(position - [opening, 0.0, 0.0], f"pull {opening:.2f} m along -x")
             pulled[target.name] = opening
             held = target.name
+        elif step.skill == "open_lid":  # the knob held: the lid's arc about its hinge, to lid_angle_rad
+            if held != "lid_handle":
+                raise WaypointPlanError([f"{where}: open_lid needs the lid's knob held (a grasp on lid_handle first)"])
+            lid_arc(float(params.get("lid_angle_rad", LID_ANGLE_DEFAULT_RAD)), where)
         elif step.skill == "rotate":
             angle = float(params.get("angle_rad", 0.0))
             if held == "lid_handle":  # the lid swings about its hinge at the box's -x edge
-                box = need("box", where)
-                hinge = np.array([box.min_x_m, position[1], box.top_z_m - 0.045])
-                radius = float(np.hypot(position[0] - hinge[0], position[2] - hinge[2]))
-                start = math.atan2(position[2] - hinge[2], position[0] - hinge[0])
-                for k in range(1, 7):
-                    theta = start + angle * k / 6
-                    add(hinge + radius * np.array([math.cos(theta), 0.0, math.sin(theta)]), f"lid arc {k}/6")
+                lid_arc(angle, where)
             else:
                 roll = float(np.clip(roll + angle, -math.pi, math.pi))
                 add(position, f"roll by {angle:+.2f} rad")
@@ -442,6 +451,9 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
     if len(points) > config.max_waypoints:
         raise WaypointPlanError([f"waypoints: {len(points)} placed, over the limit of {config.max_waypoints}"])
     return WaypointPlan(getattr(plan, "task", ""), plan.instruction, points, "", source)
+
+
+LID_ANGLE_DEFAULT_RAD = 1.35  # open_lid's lid_angle_rad default in config/skills.yaml
 
 
 def _wrap_quarter(angle_rad: float) -> float:
