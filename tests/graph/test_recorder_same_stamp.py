@@ -3,7 +3,8 @@
 In the lockstep graph a second reset of the same scene repeats the first one's stamps, and under load a message
 of the first reset can still reach the recorder after the episode's start (tests/datagen/test_via_graph.py saw
 two policy clouds stamped 0.5 s once). A sensor publishes one message per stamp, so the newer one is the
-episode's; the replacement is counted in recorder_closed's ``dropped.replaced_same_stamp``."""
+episode's; the replacement is counted in recorder_closed's ``dropped.replaced_same_stamp``. Latched state that
+reaches the recorder only after an episode's start is written into it, once."""
 
 from __future__ import annotations
 
@@ -54,3 +55,35 @@ def test_a_repeated_stamp_keeps_the_newer_message(ros_processes: ProcessGroup, t
                 for c, stamp, raw in reader.messages(connections=conns)]
     assert [stamp for stamp, _ in read] == [500_000_000, 550_000_000]
     assert np.all(read[0][1] == 2.0) and np.all(read[1][1] == 3.0)  # the newer of the two stamped 0.5 s
+
+
+def test_latched_state_that_arrives_after_the_start_is_written_once(ros_domain: int, tmp_path: Path) -> None:
+    """The camera extrinsic is latched and published once, long before an episode: when it reaches the recorder
+    only after the start event (a loaded CI run: the graph bag had none), it is still the episode's state."""
+    import rclpy
+    from rclpy.serialization import serialize_message
+
+    from msgs_py import geometry
+    from vtdp_ros.nodes.recorder_node import RecorderNode
+
+    rclpy.init(args=["--ros-args", "-p", f"out_dir:={tmp_path}"])
+    try:
+        node = RecorderNode()
+        try:
+            start = semantic.encode(semantic.EpisodeEvent("start", "late_latched", task="none", seed=0))
+            node._on_event(start, {"source_timestamp": 2_000_000_000})
+            pose = geometry.pose_to_msg([0.1, 0.2, 0.3], [0.0, 0.0, 0.0, 1.0], T.BASE_FRAME, 400_000_000)
+            extrinsic = serialize_message(pose)
+            for _ in range(2):  # published at 1 s, before the start; delivered (twice) after it
+                node._on_raw(T.CAMERA_EXTRINSICS.name, extrinsic, {"source_timestamp": 1_000_000_000})
+            end = semantic.encode(semantic.EpisodeEvent("end", "late_latched", task="none", seed=0))
+            node._on_event(end, {"source_timestamp": 3_000_000_000})
+            node._finalize_now()
+        finally:
+            node.close()
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    with AnyReader([tmp_path / "late_latched"]) as reader:
+        stamps = [stamp for c, stamp, _ in reader.messages() if c.topic == T.CAMERA_EXTRINSICS.name]
+    assert stamps == [400_000_000]

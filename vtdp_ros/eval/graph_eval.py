@@ -96,7 +96,7 @@ def _run(task: str, method: str, episodes: int, seed: int, max_steps: int | None
     try:
         with SimWorld(seed=seed) as world:
             robot, nodes, client, diag = _build(world, context, executor, load_datagen_config().contact_threshold_n)
-            _wait_ready(robot, client, diag, supervisor, executor)
+            _wait_ready(robot, client, diag, supervisor, executor, nodes=nodes)
             results, started, steps = [], time.perf_counter(), 0
             for i in range(episodes):
                 robot.begin(max_steps or None, trace)
@@ -232,9 +232,13 @@ def _check_alive(supervisor: Any) -> None:
 
 
 def _wait_ready(robot: Any, client: Any, diag: dict[str, Any], supervisor: Any, executor: Any,
-                timeout_s: float = 180.0) -> None:
+                timeout_s: float = 180.0, nodes: Any = ()) -> None:
     """Until the policy commands the robot, hears its state and events, and the merger is up (a process that dies
-    ends the wait at once; the time-out only bounds a slow start: 90 s was too short on a crowded 2-core host)."""
+    ends the wait at once; the time-out only bounds a slow start: 90 s was too short on a crowded 2-core host).
+
+    The sim nodes here (``nodes``) publish the observations: their publishers must have matched those subscribers
+    too. Graph discovery is seen before the publisher side matches, and in lockstep an observation lost to a late
+    match is never sent again (a loaded CI run waited 60 s for the first policy command)."""
     from msgs_py import topics as T
 
     deadline = time.monotonic() + timeout_s
@@ -246,9 +250,13 @@ def _wait_ready(robot: Any, client: Any, diag: dict[str, Any], supervisor: Any, 
     for pad in pads:
         needs.update({pad.points.name: 1, pad.pose.name: 1, pad.contact.name: 2})
 
+    local = {pub.topic_name: pub for sim_node in nodes for pub in getattr(sim_node, "publishers", [])
+             if pub.topic_name in needs}
+
     def ready() -> bool:
         return (node.count_publishers(T.TWIST_CMD.name) >= 2 and node.count_publishers(T.POLICY_VISUAL.name) >= 1
-                and all(node.count_subscribers(topic) >= n for topic, n in needs.items()) and bool(diag["values"]))
+                and all(node.count_subscribers(topic) >= n for topic, n in needs.items()) and bool(diag["values"])
+                and all(pub.get_subscription_count() >= needs[name] for name, pub in local.items()))
 
     while not ready():
         _check_alive(supervisor)

@@ -16,7 +16,8 @@ On the sensor and state topics a message is written once the next one of its top
 with the same (non-zero) header stamp replaces it (a sensor publishes one message per stamp; in the lockstep
 graph an earlier reset of the same scene gives the same stamps, and its message can still be in flight when
 the episode starts); ``recorder_closed`` counts those replaced under ``dropped.replaced_same_stamp``. Commands
-are written as they come (a commander may leave the stamps at zero).
+are written as they come (a commander may leave the stamps at zero). Latched state that reaches the recorder
+only after an episode's start (published before it, so outside the window) is written into the episode once.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class RecorderNode(Node):
         self._one_per_stamp = {s.name for s in self.specs if s.qos in ("sensor", "state")}
         self._held: dict[str, tuple[int, bytes]] = {}      # per sensor/state topic: the newest message, not written
         self._replaced: dict[str, int] = {}
+        self._latched_in_bag: set[str] = set()             # latched topics already written into the open bag
         self._events_pub = publisher(self, T.EPISODE_EVENTS)
         subscription(self, T.EPISODE_EVENTS, self._on_event)
         for spec in self.specs:
@@ -89,6 +91,12 @@ class RecorderNode(Node):
     def _on_raw(self, topic: str, data: bytes, info: dict) -> None:
         if topic in self._latched_names:
             self._latched[topic] = data  # re-written at the start of every episode
+            if self.bag is not None and topic not in self._headerless and topic not in self._latched_in_bag:
+                # latched state that reached this recorder only after the episode's start (published long before
+                # it, so outside the window) still holds for the episode: written once (a loaded CI run lost it)
+                self._write(topic, header_from_cdr(data)[0], data)
+                self._latched_in_bag.add(topic)
+                return
         log_ns = now_ns(self) if topic in self._headerless else header_from_cdr(data)[0]
         sequence = info.get("publication_sequence_number")
         if self.window.offer(topic, int(info["source_timestamp"]), log_ns, data, sequence) and self.bag is not None:
@@ -139,6 +147,7 @@ class RecorderNode(Node):
             # plan it runs after the start event)
             if topic not in self._headerless:
                 self._write(topic, header_from_cdr(data)[0], data)
+        self._latched_in_bag = {t for t in self._latched if t not in self._headerless}
         for topic, log_ns, data in self.window.start(start_ns):
             self._write(topic, log_ns, data)
         info = {"path": str(self.bag.partial_path)}
