@@ -55,8 +55,9 @@ def _run(tmp_path: Path, name: str, replan: ReplanSpec | None) -> dict:
                              backend.config, task="OS").plan
 
         factory = PlanExecutorFactory(_short_grasp_config(tmp_path), None, replan)
-        generate("OS", 1, 1, out, planner, load_datagen_config(), factory)
+        figures = generate("OS", 1, 1, out, planner, load_datagen_config(), factory)
     (entry,) = json.loads((out / MANIFEST).read_text())["episodes"]
+    assert figures["replans"] == entry["replans"] and figures["kept_after_replan"] == 0
     return {**entry, "plans": _plans_in_bag(out / entry["bag"])}
 
 

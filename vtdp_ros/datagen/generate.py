@@ -161,6 +161,8 @@ def _figures(task: str, episodes: int, entries: list[ManifestEntry], out_dir: Pa
             "mean_hand_force_n": round(float(np.mean(hand)), 4) if hand else None,
             "mean_hand_force_n_kept": round(float(np.mean(hand_kept)), 4) if hand_kept else None,
             "protective_stops": sum(e.protective_stop for e in entries),
+            # plans asked for after failed steps (--replan), and the kept demos that needed one
+            "replans": sum(e.replans for e in entries), "kept_after_replan": sum(e.replans > 0 for e in kept),
             "out": str(out_dir), "manifest": str(out_dir / MANIFEST)}
 
 

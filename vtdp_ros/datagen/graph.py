@@ -281,7 +281,7 @@ class _Driver:
             info.get("control_steps"), int(counts.get(self.T.TWIST_CMD.name, 0)), mean, peak,
             list(info.get("skills", [])), failure=error or info.get("failure"), seconds=time.perf_counter() - started,
             mean_hand_force_n=info.get("mean_hand_force_n"), peak_hand_force_n=info.get("max_hand_force_n"),
-            protective_stop=info.get("protective_stop") is not None)
+            protective_stop=info.get("protective_stop") is not None, replans=int(info.get("replans") or 0))
         manifest.add(entry)
         return entry
 
