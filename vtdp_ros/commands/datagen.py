@@ -63,7 +63,7 @@ def _datagen(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from sim_bridge.tasks.render import world_rgb
-    from vtdp_ros.commands.vask import planner_name
+    from vtdp_ros.commands.vask import endpoint_changes, planner_name
     from vtdp_ros.datagen.generate import PlanExecutorFactory, PlanFailed, ReplanSpec, generate, sharing_replan_backend
     from vtdp_ros.datagen.interrupts import Interrupted
     from vtdp_ros.datagen.recording import load_datagen_config
@@ -90,9 +90,7 @@ def _datagen(args: argparse.Namespace) -> int:
     vask_config = load_vask_config()
     replan = None
     if getattr(args, "replan", True):
-        endpoint = tuple((key, value) for key, value in (("base_url", args.base_url), ("model", args.model),
-                                                          ("api_key_env", args.api_key_env),
-                                                          ("timeout_s", args.timeout_s)) if value is not None)
+        endpoint = tuple(sorted(endpoint_changes(args).items()))   # picklable and hashable
         replan = ReplanSpec(planner_name(args, vask_config), instruction, args.task, endpoint)
     with planner_backend(args, vask_config, library) as backend, sharing_replan_backend(replan, backend):
         vask, client = backend.config, backend.client

@@ -99,10 +99,15 @@ def planner_backend(args: argparse.Namespace, config: Any, library: Any = None) 
     from vtdp_ros.planner.backends import open_planner
     from vtdp_ros.skills.library import load_skill_library
 
-    changes = {"base_url": getattr(args, "base_url", None), "model": getattr(args, "model", None),
-               "api_key_env": getattr(args, "api_key_env", None), "timeout_s": getattr(args, "timeout_s", None)}
-    with open_planner(planner_name(args, config), config, library or load_skill_library(), **changes) as backend:
+    with open_planner(planner_name(args, config), config, library or load_skill_library(),
+                      **endpoint_changes(args)) as backend:
         yield backend
+
+
+def endpoint_changes(args: argparse.Namespace) -> dict[str, Any]:
+    """The endpoint settings the command's arguments change (None: the config's)."""
+    return {"base_url": getattr(args, "base_url", None), "model": getattr(args, "model", None),
+            "api_key_env": getattr(args, "api_key_env", None), "timeout_s": getattr(args, "timeout_s", None)}
 
 
 @contextlib.contextmanager

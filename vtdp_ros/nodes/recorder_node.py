@@ -134,8 +134,6 @@ class RecorderNode(Node):
             self._finalize_now()
 
     def _open(self, event: semantic.EpisodeEvent, start_ns: int) -> None:
-        self._held.clear()
-        self._replaced.clear()
         try:
             self.bag = EpisodeBag(self.out_dir, event.episode_id, {s.name: s.msg_type for s in self.specs})
         except (ValueError, FileExistsError) as error:

@@ -435,7 +435,13 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
         elif step.skill == "open_lid":  # the knob held: the lid's arc about its hinge, to lid_angle_rad
             if held != "lid_handle":
                 raise WaypointPlanError([f"{where}: open_lid needs the lid's knob held (a grasp on lid_handle first)"])
-            lid_arc(float(params.get("lid_angle_rad", LID_ANGLE_DEFAULT_RAD)), where)
+            if "lid_angle_rad" in params:
+                lid_angle = float(params["lid_angle_rad"])
+            else:  # the knowledge base's default (config/skills.yaml), as the executor takes it
+                from vtdp_ros.skills.library import load_skill_library
+
+                lid_angle = float(load_skill_library()["open_lid"].parameters["lid_angle_rad"]["default"])
+            lid_arc(lid_angle, where)
         elif step.skill == "rotate":
             angle = float(params.get("angle_rad", 0.0))
             if held == "lid_handle":  # the lid swings about its hinge at the box's -x edge
@@ -451,9 +457,6 @@ def place_waypoints(plan: Any, estimates: Mapping[str, ObjectEstimate], config: 
     if len(points) > config.max_waypoints:
         raise WaypointPlanError([f"waypoints: {len(points)} placed, over the limit of {config.max_waypoints}"])
     return WaypointPlan(getattr(plan, "task", ""), plan.instruction, points, "", source)
-
-
-LID_ANGLE_DEFAULT_RAD = 1.35  # open_lid's lid_angle_rad default in config/skills.yaml
 
 
 def _wrap_quarter(angle_rad: float) -> float:
