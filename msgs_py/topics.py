@@ -178,6 +178,8 @@ DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "
 # policy-ready clouds from twin_merger_node
 POLICY_VISUAL = TopicSpec("/vtdp/policy/visual_points", _CLOUD, "sensor", BASE_FRAME, "cropped visual cloud, 256 pts")
 POLICY_TACTILE = TopicSpec("/vtdp/policy/tactile_points", _CLOUD, "sensor", BASE_FRAME, "both pads, 128 pts")
+# the D415 colour frame area-resized to N x N for the RGB policy variants (datagen; sim_depth_camera_node in the graph)
+POLICY_RGB = TopicSpec("/vtdp/policy/rgb", _IMAGE, "sensor", CAMERA_COLOR_FRAME, "D415 colour, N x N rgb8")
 
 # semantic JSON messages (msgs_py.semantic)
 TASK_REQUEST = TopicSpec("/vtdp/task_request", _STRING, "events", "", "task episode request", "task_request")

@@ -81,3 +81,37 @@ def test_a_process_that_opened_a_replan_backend_exits():
             "print('opened')\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "opened" in done.stdout, done.stderr[-2000:]
+
+
+def _first_visual_cloud(bag: Path) -> bytes:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == T.POLICY_VISUAL.name]
+        return bytes(next(iter(reader.messages(connections=conns)))[2])
+
+
+def test_the_graph_replans_inside_the_episode_and_the_next_episode_gets_its_scene(tmp_path, ros_domain):
+    """Through the graph (vlm_planner_node answers the replan request): the replanned plan runs inside its
+    episode only. Regression: skill_executor_node queued the replan's re-publication as an episode of its own
+    (a bag '<id>-replan1' that waited 30 s for the cell), reset the cell back to that scene, and the next
+    episodes repeated the first one's scene."""
+    from vtdp_ros.datagen.graph import generate_via_graph
+
+    config = yaml.safe_load(_short_grasp_config(tmp_path).read_text())
+    config["scripted_approach"]["enabled"] = False  # a short episode: the 3-step grasp from home, twice
+    executor_yaml = tmp_path / "executor_short.yaml"
+    executor_yaml.write_text(yaml.safe_dump(config))
+    out = tmp_path / "graph"
+    figures = generate_via_graph("OS", 2, 1, out, load_datagen_config(), task_instruction("OS"),
+                                 {"planner": "keyword"}, executor_config=executor_yaml, replan=True,
+                                 episode_timeout_s=240.0)
+    entries = {e["seed"]: e for e in json.loads((out / MANIFEST).read_text())["episodes"]}
+    assert sorted(entries) == [1, 2] and figures["replans"] == 2
+    for entry in entries.values():
+        assert entry["replans"] == 1 and entry["failure"] == "grasp:timeout", entry
+        assert _plans_in_bag(out / entry["bag"]) == [entry["episode_id"], f"{entry['episode_id']}-replan1"]
+    bags = [p.name for p in (*out.iterdir(), *(out / "rejected").iterdir()) if p.is_dir() and p.name != "rejected"]
+    assert sorted(bags) == ["OS_seed00001", "OS_seed00002"], bags  # no episode of its own for a replan
+    first, second = (_first_visual_cloud(out / entries[s]["bag"]) for s in (1, 2))
+    assert first != second  # seed 2's scene, not seed 1's again

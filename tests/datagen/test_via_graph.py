@@ -1,9 +1,10 @@
-"""`vtdp datagen --via graph` records the same episode as the in-process path (VASK v2 item 5).
+"""`vtdp datagen --via graph` records the same episodes as the in-process path (VASK v2 items 5 and 6).
 
-One seeded OS episode with a short fixed plan (the learned Grasp for 20 control steps from the home pose, no
-scripted approach; settle_steps 5), recorded in-process (vtdp_ros.datagen.generate) and through the lockstep
-graph (sim_cell with the SIM ONLY privileged state, twin_merger, recorder_node, skill_executor_node; no planner
-process: the driver publishes the plan). The bags are compared, not the task's success:
+Two seeded OS episodes (seeds 3 and 4) with a short fixed plan (the learned Grasp for 20 control steps from the
+home pose, no scripted approach; settle_steps 5), recorded in-process (vtdp_ros.datagen.generate) and through
+the lockstep graph (sim_cell with the SIM ONLY privileged state, twin_merger, recorder_node,
+skill_executor_node; no planner process: the driver publishes the plan), the graph run with ``workers=2``: two
+graphs, each in a ROS domain of its own, one episode each. The bags are compared per seed, not the task's success:
 
 - topics: the same, except /vtdp/episode_events, which recorder_node acts on and keeps out of the bag;
 - counts and stamps: commands equal; every observation topic holds exactly one more message in the graph bag,
@@ -33,7 +34,7 @@ from vtdp_ros.skills.executor import PlanExecutor, load_executor_config
 
 pytestmark = pytest.mark.timeout(600)  # the module fixture runs both episodes in the first test's setup
 
-TASK, SEED = "OS", 3
+TASK, SEEDS = "OS", (3, 4)
 STEPS = [SkillStep("grasp", {"target_object": "block"})]
 TOLERANCE = 1e-9
 EVENTS = "/vtdp/episode_events"
@@ -100,20 +101,31 @@ def bags(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> dict[str,
     executor_yaml.write_text(yaml.safe_dump(data))
     executor_config = load_executor_config(executor_yaml)
     config = load_datagen_config()
-    inprocess = generate(TASK, 1, SEED, folder / "inprocess", lambda world, seed: _plan(TASK, seed,
+    inprocess = generate(TASK, len(SEEDS), SEEDS[0], folder / "inprocess", lambda world, seed: _plan(TASK, seed,
                                                                                         episode_id(TASK, seed)),
                          config, lambda world: PlanExecutor(world, world.task, executor_config))
-    graph = generate_via_graph(TASK, 1, SEED, folder / "graph", config, "grasp the block", fixed_plan=_plan,
-                               executor_config=executor_yaml, episode_timeout_s=240.0)
-    out = {"figures": {"inprocess": inprocess, "graph": graph}}
+    graph = generate_via_graph(TASK, len(SEEDS), SEEDS[0], folder / "graph", config, "grasp the block",
+                               fixed_plan=_plan, executor_config=executor_yaml, episode_timeout_s=240.0, workers=2)
+    out: dict[str, Any] = {"figures": {"inprocess": inprocess, "graph": graph}}
     for name, figures in out["figures"].items():
-        entry = json.loads(Path(figures["manifest"]).read_text())["episodes"][0]
-        out[name] = {"entry": entry, "messages": _messages(Path(figures["out"]) / entry["bag"])}
+        entries = {e["seed"]: e for e in json.loads(Path(figures["manifest"]).read_text())["episodes"]}
+        assert sorted(entries) == list(SEEDS), name
+        out[name] = {seed: {"entry": entry, "messages": _messages(Path(figures["out"]) / entry["bag"])}
+                     for seed, entry in entries.items()}
     return out
 
 
-def test_same_topics_and_counts(bags):
-    a, b = bags["inprocess"]["messages"], bags["graph"]["messages"]
+def test_two_graphs_in_their_own_domains(bags, ros_domain):
+    figures = bags["figures"]["graph"]
+    assert figures["workers"] == 2 and figures["episodes"] == 2
+    domains = figures["ros_domain_ids"]
+    assert len(set(domains)) == 2 and ros_domain not in domains  # leased, neither the test run's own
+    assert figures["episodes_per_graph"] == [1, 1]  # both graphs recorded
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_same_topics_and_counts(bags, seed):
+    a, b = bags["inprocess"][seed]["messages"], bags["graph"][seed]["messages"]
     assert set(a) - set(b) == {EVENTS} and set(b) <= set(a)
     commands = [t for t, _ in a[COMMANDS[0]]]
     assert len(commands) >= 20  # the grasp's 20 steps (+ settle): a real, policy-driven episode
@@ -129,8 +141,9 @@ def test_same_topics_and_counts(bags):
         assert len(b[topic]) == len(a[topic]), topic
 
 
-def test_same_per_step_values(bags):
-    a, b = bags["inprocess"]["messages"], bags["graph"]["messages"]
+@pytest.mark.parametrize("seed", SEEDS)
+def test_same_per_step_values(bags, seed):
+    a, b = bags["inprocess"][seed]["messages"], bags["graph"][seed]["messages"]
     worst: dict[str, float] = {}
     for topic in a:
         if topic in (EVENTS, "/vtdp/skill_status"):
@@ -139,15 +152,30 @@ def test_same_per_step_values(bags):
         worst[topic] = max(_largest_difference(msg, by_stamp[stamp]) if topic != "/vtdp/skill_plan"
                            else _largest_difference(msg, b[topic][0][1]) for stamp, msg in a[topic])
     assert max(worst.values()) <= TOLERANCE, worst
-    statuses = [[json.loads(m.data) for _, m in bags[k]["messages"]["/vtdp/skill_status"]]
+    statuses = [[json.loads(m.data) for _, m in bags[k][seed]["messages"]["/vtdp/skill_status"]]
                 for k in ("inprocess", "graph")]
     assert statuses[0] == statuses[1]
 
 
-def test_same_manifest_figures(bags):
-    a, b = bags["inprocess"]["entry"], bags["graph"]["entry"]
+@pytest.mark.parametrize("seed", SEEDS)
+def test_same_manifest_figures(bags, seed):
+    a, b = bags["inprocess"][seed]["entry"], bags["graph"][seed]["entry"]
     for key in ("episode_id", "kept", "reject_reason", "task_success", "path_length_steps", "recorded_steps",
                 "mean_contact_force_n", "peak_contact_force_n", "mean_hand_force_n", "peak_hand_force_n",
                 "protective_stop", "plan_skills"):
         assert a[key] == b[key], key
     assert bags["figures"]["graph"]["via"] == "graph"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_graph_bag_is_the_same_training_episode(bags, seed):
+    """`vtdp dataset build` reads the graph bag (merged clouds at every commanded stamp) into the in-process
+    bag's episode: the same clouds, proprioception and actions."""
+    from vtdp_ros.policy.dataset import read_episode
+
+    folders = {k: Path(bags["figures"][k]["out"]) / bags[k][seed]["entry"]["bag"] for k in ("inprocess", "graph")}
+    a, b = (read_episode(folder, seed=seed) for folder in folders.values())
+    for field in ("point_cloud", "tactile_point_cloud", "state", "action"):
+        x, y = getattr(a, field), getattr(b, field)
+        assert x.shape == y.shape and np.allclose(x, y, atol=TOLERANCE, equal_nan=True), field
+    assert a.skills == b.skills

@@ -40,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="datagen config (default: config/datagen.yaml)")
     parser.add_argument("--workers", type=arguments.positive_int, default=1,
                         help="worker processes recording episodes (default 1: in this process); planning stays "
-                             "in this process, and each episode depends only on its seed")
+                             "in this process, and each episode depends only on its seed. With --via graph: K "
+                             "graphs at once, each in a ROS domain of its own")
     parser.add_argument("--resume", action="store_true",
                         help="continue an interrupted run into --out: episodes the manifest lists as finished "
                              "are not recorded again (interrupted ones are)")
@@ -109,7 +110,7 @@ def _datagen(args: argparse.Namespace) -> int:
         try:
             figures = generate(args.task, args.episodes, args.seed, out, planner, config,
                                PlanExecutorFactory(None, args.models_dir, replan), progress, workers=args.workers,
-                               resume=args.resume, ros_domains=getattr(args, "via", None) == "graph")
+                               resume=args.resume)
         except FileExistsError as error:  # an existing bag, or another live run holds the folder's lock
             print(f"vtdp datagen: error: {error}", file=sys.stderr)
             return 2
@@ -129,15 +130,14 @@ def _datagen(args: argparse.Namespace) -> int:
 
 
 def _datagen_via_graph(args: argparse.Namespace, config: Any, out: Path, instruction: str) -> int:
-    """``--via graph``: the episodes through the lockstep sim graph (vtdp_ros.datagen.graph), one at a time."""
+    """``--via graph``: the episodes through the lockstep sim graph (vtdp_ros.datagen.graph); ``--workers K``
+    runs K graphs at once, each in a ROS domain of its own."""
     from tqdm import tqdm
 
     from vtdp_ros.commands.vask import planner_name
     from vtdp_ros.datagen.graph import generate_via_graph
     from vtdp_ros.planner.knowledge_base import load_vask_config
 
-    if getattr(args, "workers", 1) != 1:
-        raise arguments.usage_error("--via graph runs one graph: --workers must be 1")
     if getattr(args, "resume", False):
         raise arguments.usage_error("--via graph does not resume a run (record into a new --out)")
     name = planner_name(args, load_vask_config())
@@ -146,6 +146,7 @@ def _datagen_via_graph(args: argparse.Namespace, config: Any, out: Path, instruc
     try:
         figures = generate_via_graph(args.task, args.episodes, args.seed, out, config, instruction, planner,
                                      args.models_dir, replan=getattr(args, "replan", True),
+                                     workers=getattr(args, "workers", 1),
                                      progress=lambda items: tqdm(
                                          items, desc=f"datagen {args.task} (graph)", unit="ep", file=sys.stderr))
     except FileExistsError as error:

@@ -88,15 +88,15 @@ def _recover(out_dir: Path, manifest: Manifest) -> None:
 def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planner, config: DatagenConfig,
              executor_factory: Callable[[Any], Any], progress: Callable[[Iterable[int]], Iterable[int]] = iter,
              world: Any = None, *, workers: int = 1, resume: bool = False, pool: Any = None,
-             ros_domains: bool = False, torch_threads: int = 1) -> dict[str, Any]:
+             torch_threads: int = 1) -> dict[str, Any]:
     """Record ``episodes`` episodes (seeds seed..seed+episodes-1) into ``out_dir``; returns the run's figures.
 
     ``workers`` 1 records in this process; more spawn that many worker processes
     (vtdp_ros.datagen.workers.LocalProcessExecutor, or ``pool``: any EpisodeExecutor). Planning stays here,
     so ``executor_factory`` must pickle for workers > 1. ``resume``: episodes of the seed range that the
     manifest lists as finished (any reason but ``interrupted``) are not run again; their entries count in the
-    figures. ``ros_domains``: one ROS_DOMAIN_ID per worker (recording through the graph). Torch runs with
-    ``torch_threads`` in every process, so an episode's figures do not depend on ``workers``."""
+    figures. Torch runs with ``torch_threads`` in every process, so an episode's figures do not depend on
+    ``workers``."""
     from sim_bridge.world import SimWorld
 
     if episodes < 1:
@@ -127,7 +127,7 @@ def generate(task: str, episodes: int, seed: int, out_dir: Path, planner: Planne
                                             manifest))
                 elif todo:
                     entries = _run_pool(world, task, todo, out_dir, planner, config, executor_factory, manifest,
-                                        pool, workers, ros_domains, torch_threads, progress)
+                                        pool, workers, torch_threads, progress)
         finally:
             if own_world:
                 world.close()
@@ -197,7 +197,7 @@ def _torch_threads(threads: int) -> Iterator[None]:
 
 def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: Planner, config: DatagenConfig,
               executor_factory: Callable[[Any], Any], manifest: Manifest, pool: Any, workers: int,
-              ros_domains: bool, torch_threads: int,
+              torch_threads: int,
               progress: Callable[[Iterable[int]], Iterable[int]]) -> list[ManifestEntry]:
     """Plan here (in seed order), execute and record in the workers, K episodes in flight; the manifest is
     written here only. A signal: every running episode is told to stop and its interrupted entry is listed."""
@@ -213,7 +213,7 @@ def _run_pool(world: Any, task: str, seeds: list[int], out_dir: Path, planner: P
                          f"vtdp_ros.datagen.generate.PlanExecutorFactory); {executor_factory!r} does not: "
                          f"{error}") from None
     own_pool = pool is None
-    pool = pool if pool is not None else LocalProcessExecutor(workers, torch_threads, ros_domains)
+    pool = pool if pool is not None else LocalProcessExecutor(workers, torch_threads)
     bar = iter(progress(range(len(seeds))))
     next(bar, None)
     entries: list[ManifestEntry] = []

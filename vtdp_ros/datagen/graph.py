@@ -9,6 +9,13 @@ finished bag is then judged with the same filter as in-process (config/datagen.y
 back from the bag's contact wrenches at the commanded steps, whole-hand forces from the executor's end event),
 placed (kept, or ``rejected/``) and listed in ``<out>/manifest.json``.
 
+``workers`` K > 1 starts K such graphs, each in a ROS domain of its own (vtdp_ros.graph.ros_env.DomainLease:
+the graph's processes get it as ROS_DOMAIN_ID, the driver's rclpy context as ``domain_id``), so K lockstep cells
+never hear each other. One driver thread per graph takes the next episode from a shared queue; this process
+keeps the one manifest (writes under a lock), the folder lock and the figures. An episode depends only on its
+seed and plan, so the demos do not depend on K (tests/datagen/test_via_graph.py records two seeds on two graphs
+and compares them with the in-process bags).
+
 Differences from the in-process bag, by construction: the recorder keeps ``/vtdp/episode_events`` out of the
 bag (it acts on them), and the graph bag holds one more observation per state topic, the one the cell published
 after the last command (the state the episode was judged on). The in-process path stays the fast default.
@@ -18,7 +25,9 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -59,32 +68,35 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
                        fixed_plan: FixedPlan | None = None, graph: str = GRAPH,
                        progress: Callable[[Iterable[int]], Iterable[int]] = iter,
                        episode_timeout_s: float = 600.0, executor_config: Path | None = None,
-                       replan: bool | None = None) -> dict[str, Any]:
-    """Record ``episodes`` episodes through the graph; the run's figures (the in-process keys, plus ``via``).
+                       replan: bool | None = None, workers: int = 1) -> dict[str, Any]:
+    """Record ``episodes`` episodes through the graph; the run's figures (the in-process keys, plus ``via`` and
+    ``ros_domain_ids``: the domain of each graph).
 
     ``planner``: vlm_planner parameters (planner, base_url, model, api_key_env, timeout_s); ``fixed_plan``:
     publish this plan instead (no planner process; for tests and reproductions). ``replan``: the
-    skill_executor node's ``replan`` (after a failed step, ask vlm_planner again); None: the graph config's."""
+    skill_executor node's ``replan`` (after a failed step, ask vlm_planner again); None: the graph config's.
+    ``workers``: how many graphs record at once, each in a ROS domain of its own (with 1 and ROS_DOMAIN_ID set,
+    that domain; otherwise leased ones)."""
     from vtdp_ros.datagen.generate import episode_id
     from vtdp_ros.datagen.lock import FolderLock
     from vtdp_ros.graph.config import load_graph, ros_params_yaml
-    from vtdp_ros.graph.ros_env import configure_ros_env
-    from vtdp_ros.graph.supervisor import Supervisor
+    from vtdp_ros.graph.ros_env import DomainLease, configure_ros_env
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = min(workers, episodes)  # a graph without an episode would only cost its start-up
     out_dir = Path(out_dir).resolve()
     graph_config = load_graph(graph)
-    lease = None
-    if "ROS_DOMAIN_ID" not in os.environ:
-        from vtdp_ros.graph.ros_env import DomainLease
-
-        lease = DomainLease()
-        os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
     configure_ros_env(graph_config.ros_env)
     parameters = {node: dict(values) for node, values in graph_config.parameters.items() if node != "launcher"}
     parameters.setdefault("recorder", {})["out_dir"] = str(out_dir)
     parameters.setdefault("sim_robot", {})["publish_privileged"] = True
+    if config.policy_rgb_size_px:  # the RGB policies' image, recorded every step as in-process
+        parameters.setdefault("sim_depth_camera", {})["policy_rgb_size_px"] = int(config.policy_rgb_size_px)
+        topics = list(parameters["recorder"].get("topics", []))
+        parameters["recorder"]["topics"] = [*topics, "policy_rgb"] if "policy_rgb" not in topics else topics
     parameters.setdefault("skill_executor", {})["models_dir"] = str(Path(models_dir).resolve()) if models_dir else ""
     if executor_config is not None:
         parameters["skill_executor"]["executor_config"] = str(Path(executor_config).resolve())
@@ -96,12 +108,22 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
         parameters["skill_executor"]["replan"] = False
     started = time.perf_counter()
     entries: list[ManifestEntry] = []
+    leases: list[Any] = []
+    graphs: list[_Graph] = []
+    threads: list[threading.Thread] = []
+    stop = threading.Event()
     try:
+        if workers == 1 and "ROS_DOMAIN_ID" in os.environ:
+            domain_ids = [int(os.environ["ROS_DOMAIN_ID"])]
+        else:
+            leases = [DomainLease() for _ in range(workers)]
+            domain_ids = [lease.domain_id for lease in leases]
         with (FolderLock(out_dir, "vtdp datagen --via graph"),
               tempfile.TemporaryDirectory(prefix="vtdp_datagen_") as tmp):
-            manifest = Manifest(out_dir, {"max_mean_contact_force_n": config.max_mean_contact_force_n,
-                                          "max_peak_contact_force_n": config.max_peak_contact_force_n,
-                                          "contact_threshold_n": config.contact_threshold_n})
+            manifest = _LockedManifest(Manifest(out_dir, {
+                "max_mean_contact_force_n": config.max_mean_contact_force_n,
+                "max_peak_contact_force_n": config.max_peak_contact_force_n,
+                "contact_threshold_n": config.contact_threshold_n}))
             ids = [episode_id(task, seed + i) for i in range(episodes)]
             for eid in ids:
                 for path in (out_dir / eid, out_dir / "rejected" / eid):
@@ -109,38 +131,115 @@ def generate_via_graph(task: str, episodes: int, seed: int, out_dir: Path, confi
                         raise FileExistsError(f"episode bag exists already: {path} (choose another --out or --seed)")
             params_file = Path(tmp) / "params.yaml"
             params_file.write_text(ros_params_yaml(parameters))
-            supervisor = Supervisor()
             try:
-                for process in graph_config.processes:
-                    if process.name not in skip:
-                        supervisor.start(process, params_file)
-                driver = _Driver(supervisor, fixed_plan is None)
-                try:
-                    driver.wait_ready()
-                    for i in progress(range(episodes)):
-                        entries.append(driver.episode(task, seed + i, ids[i], instruction, fixed_plan, out_dir, config,
-                                                      manifest, episode_timeout_s))
-                finally:
-                    driver.close()
+                for domain_id in domain_ids:  # start every graph first: their start-ups overlap
+                    graphs.append(_Graph(graph_config, params_file, skip, domain_id, fixed_plan is None, stop))
+                for one in graphs:
+                    one.driver.wait_ready()
+                todo: queue.SimpleQueue[int] = queue.SimpleQueue()
+                for i in range(episodes):
+                    todo.put(i)
+                done: queue.SimpleQueue[ManifestEntry | BaseException] = queue.SimpleQueue()
+
+                def work(driver: _Driver) -> None:
+                    while not stop.is_set():
+                        try:
+                            i = todo.get_nowait()
+                        except queue.Empty:
+                            return
+                        try:
+                            driver.episodes += 1
+                            done.put(driver.episode(task, seed + i, ids[i], instruction, fixed_plan, out_dir, config,
+                                                    manifest, episode_timeout_s))
+                        except BaseException as error:  # noqa: BLE001 - handed to the main thread, raised there
+                            done.put(error)
+                            return
+
+                threads += [threading.Thread(target=work, args=(one.driver,), name=f"datagen-graph-{one.domain_id}",
+                                             daemon=True) for one in graphs]
+                for thread in threads:
+                    thread.start()
+                for _ in progress(range(episodes)):
+                    item = _next_done(done, threads)
+                    if isinstance(item, BaseException):
+                        raise item
+                    entries.append(item)
             finally:
-                supervisor.shutdown(graph_config.shutdown_grace_s)
+                stop.set()
+                for thread in threads:  # each sees the stop within one spin (50 ms) and leaves its node alone
+                    thread.join(timeout=10.0)
+                for one in graphs:
+                    one.close(graph_config.shutdown_grace_s)
     finally:
-        if lease is not None:
+        for lease in leases:
             lease.release()
-            del os.environ["ROS_DOMAIN_ID"]
     seconds = time.perf_counter() - started
     figures = _figures(task, episodes, entries, out_dir)   # the in-process run's keys, computed once
     kept = figures["kept"]
     return {**figures,
             "seconds_per_episode": round(seconds / episodes, 2),
             "kept_per_hour": round(kept / seconds * 3600, 1) if seconds > 0 else None, "via": "graph",
-            "workers": 1, "resumed_finished": 0}
+            "workers": len(domain_ids), "ros_domain_ids": domain_ids,
+            "episodes_per_graph": [one.driver.episodes for one in graphs if one.driver is not None],
+            "resumed_finished": 0,
+            "wall_s": round(seconds, 1)}
+
+
+def _next_done(done: queue.SimpleQueue, threads: list[threading.Thread]) -> Any:
+    """The next finished episode (or a driver thread's error); an error if every driver ended without one."""
+    while True:
+        try:
+            return done.get(timeout=0.5)
+        except queue.Empty:
+            if not any(thread.is_alive() for thread in threads):
+                try:
+                    return done.get_nowait()
+                except queue.Empty:
+                    return RuntimeError("datagen --via graph: every driver thread ended before the episodes did")
+
+
+class _LockedManifest:
+    """The run's one manifest, written by the driver threads one entry at a time."""
+
+    def __init__(self, manifest: Manifest) -> None:
+        self._manifest, self._lock = manifest, threading.Lock()
+
+    def add(self, entry: ManifestEntry) -> None:
+        with self._lock:
+            self._manifest.add(entry)
+
+
+class _Graph:
+    """One lockstep sim graph in its own ROS domain and its episode driver."""
+
+    def __init__(self, graph_config: Any, params_file: Path, skip: set[str], domain_id: int, with_planner: bool,
+                 stop: threading.Event) -> None:
+        from vtdp_ros.graph.supervisor import Supervisor
+
+        self.domain_id = domain_id
+        self.supervisor = Supervisor({**os.environ, "ROS_DOMAIN_ID": str(domain_id)})
+        self.driver: _Driver | None = None
+        try:
+            for process in graph_config.processes:
+                if process.name not in skip:
+                    self.supervisor.start(process, params_file)
+            self.driver = _Driver(self.supervisor, with_planner, domain_id, stop)
+        except BaseException:
+            self.supervisor.shutdown(graph_config.shutdown_grace_s)
+            raise
+
+    def close(self, grace_s: float) -> None:
+        try:
+            if self.driver is not None:
+                self.driver.close()
+        finally:
+            self.supervisor.shutdown(grace_s)
 
 
 class _Driver:
     """The episode driver's rclpy node: resets, plan requests (or fixed plans), episode events."""
 
-    def __init__(self, supervisor: Any, with_planner: bool) -> None:
+    def __init__(self, supervisor: Any, with_planner: bool, domain_id: int, stop: threading.Event) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
@@ -150,10 +249,12 @@ class _Driver:
         from vtdp_ros.nodes.cell_client import CellClient
         from vtdp_ros.nodes.common import publisher, subscription
 
-        self.supervisor, self.with_planner = supervisor, with_planner
+        self.supervisor, self.with_planner, self.stop = supervisor, with_planner, stop
+        self.episodes = 0  # episodes this graph started
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = Node("datagen_driver", context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)
+        # one name per graph: two drivers in one process share the rosout logger by node name
+        self.node = Node(f"datagen_driver_d{domain_id}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         cell = load_cell_config()
@@ -208,6 +309,8 @@ class _Driver:
         deadline = last_check = time.monotonic()
         deadline += timeout_s
         while not condition():
+            if self.stop.is_set():
+                raise RuntimeError("datagen --via graph: stopped (another graph failed or the run was interrupted)")
             now = time.monotonic()
             if now - last_check > 1.0:
                 self._check_alive()
@@ -218,7 +321,8 @@ class _Driver:
 
     def wait_ready(self, timeout_s: float = 180.0) -> None:
         """Until the recorder and the executor listen to episode events, the executor to plans and privileged
-        state, the merger to the camera, the recorder to the merger, and (with one) the planner to requests."""
+        state, the merger to the camera, the recorder and the executor to the merger, and (with one) the planner
+        to requests."""
         T, node = self.T, self.node
 
         def ready() -> bool:
@@ -226,7 +330,10 @@ class _Driver:
                     and node.count_subscribers(T.SKILL_PLAN.name) >= 2  # executor, recorder
                     and node.count_subscribers(T.PRIVILEGED_STATE.name) >= 1
                     and node.count_subscribers(T.CAMERA_POINTS.name) >= 1
-                    and node.count_subscribers(T.POLICY_VISUAL.name) >= 1
+                    # the recorder and the executor (it steps in lockstep with the merger's clouds)
+                    and node.count_subscribers(T.POLICY_VISUAL.name) >= 2
+                    and node.count_subscribers(T.POLICY_TACTILE.name) >= 2
+                    and node.count_publishers(T.POLICY_TACTILE.name) >= 1
                     and node.count_publishers(T.TWIST_CMD.name) >= 2  # executor, our CellClient
                     and (not self.with_planner or node.count_subscribers(T.PLAN_REQUEST.name) >= 1))
 

@@ -13,9 +13,8 @@ only on its seed and plan (``SimWorld.reset`` reseeds every random stream; torch
 count in every process), so the demos do not depend on K.
 
 Lifetime: a worker dies with the parent even after a SIGKILL (vtdp_ros.graph.lifetime: PR_SET_PDEATHSIG +
-watchdog), closing an open bag into ``rejected/`` on the way when it can. With ``ros_domains`` each worker
-leases a ROS_DOMAIN_ID of its own (vtdp_ros.graph.ros_env.DomainLease) before anything imports rclpy, for
-recording through the graph.
+watchdog), closing an open bag into ``rejected/`` on the way when it can. No worker starts ROS: recording
+through the graph with K graphs (each in a ROS domain of its own) is vtdp_ros.datagen.graph.
 """
 
 from __future__ import annotations
@@ -88,7 +87,7 @@ class EpisodeExecutor(abc.ABC):
 
 
 # ---- worker side (runs in the spawned processes) -----------------------------------------------------
-_WORKER: dict[str, Any] = {"world": None, "stopping": False, "lease": None}
+_WORKER: dict[str, Any] = {"world": None, "stopping": False}
 
 
 def _idle_signal(_signum: int, _frame: Any) -> None:
@@ -97,7 +96,7 @@ def _idle_signal(_signum: int, _frame: Any) -> None:
     _WORKER["stopping"] = True
 
 
-def _init_worker(parent_pid: int, torch_threads: int, ros_domain: bool) -> None:
+def _init_worker(parent_pid: int, torch_threads: int) -> None:
     os.environ["OMP_NUM_THREADS"] = str(torch_threads)
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -106,14 +105,6 @@ def _init_worker(parent_pid: int, torch_threads: int, ros_domain: bool) -> None:
 
     os.environ[lifetime.LAUNCHER_PID_ENV] = str(parent_pid)
     lifetime.die_with_launcher()
-    if ros_domain:
-        from vtdp_ros.graph.ros_env import DomainLease, configure_ros_env
-
-        lease = DomainLease()
-        _WORKER["lease"] = lease
-        os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        configure_ros_env()
     import torch
 
     torch.set_num_threads(torch_threads)
@@ -142,17 +133,11 @@ def run_job(job: EpisodeJob) -> EpisodeOutcome:
     return EpisodeOutcome(job.seed, entries, worker_pid=pid)
 
 
-def worker_domain_id() -> int | None:
-    """This worker's leased ROS_DOMAIN_ID (None outside a worker or without ``ros_domains``)."""
-    lease = _WORKER["lease"]
-    return lease.domain_id if lease is not None else None
-
-
 # ---- parent side --------------------------------------------------------------------------------------
 class LocalProcessExecutor(EpisodeExecutor):
     """K spawned worker processes on this machine (concurrent.futures.ProcessPoolExecutor)."""
 
-    def __init__(self, workers: int, torch_threads: int = 1, ros_domains: bool = False) -> None:
+    def __init__(self, workers: int, torch_threads: int = 1) -> None:
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         if not isinstance(torch_threads, int) or torch_threads < 1:
@@ -160,7 +145,7 @@ class LocalProcessExecutor(EpisodeExecutor):
         self.workers = workers
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-            initargs=(os.getpid(), torch_threads, ros_domains))
+            initargs=(os.getpid(), torch_threads))
 
     def submit(self, job: EpisodeJob) -> concurrent.futures.Future:
         return self._pool.submit(run_job, job)

@@ -1,5 +1,7 @@
 """sim_depth_camera_node: simulated D415 with realsense-ros topics (depth 16UC1 mm, color rgb8,
-camera_info, x,y,z,rgb cloud in camera_depth_optical_frame) plus the latched camera extrinsic.
+camera_info, x,y,z,rgb cloud in camera_depth_optical_frame) plus the latched camera extrinsic. With
+``policy_rgb_size_px`` N > 0 (sim datagen: `vtdp datagen --via graph --policy-rgb-px N`) also the colour frame
+area-resized to N x N on /vtdp/policy/rgb, the image the in-process recorder writes for the RGB policies.
 
 Shares the SimWorld of sim_robot_node (sim_cell_node). Stamped at capture time.
 """
@@ -22,11 +24,16 @@ class SimDepthCameraNode(Node):
     def __init__(self, robot: SimRobotNode) -> None:
         super().__init__("sim_depth_camera")
         world_fps = float(robot.core.world.camera.fps)
-        p = declare(self, {"rate_hz": world_fps, "publish_images": True})
+        p = declare(self, {"rate_hz": world_fps, "publish_images": True, "policy_rgb_size_px": 0})
         self.robot = robot
         self.publish_images = bool(p["publish_images"])
+        self.policy_rgb_size_px = int(p["policy_rgb_size_px"])
+        if self.policy_rgb_size_px < 0:
+            raise ValueError(f"sim_depth_camera: policy_rgb_size_px must be >= 0, got {self.policy_rgb_size_px}")
         self.schedule = SensorSchedule(float(p["rate_hz"]))
         specs = (T.CAMERA_DEPTH, T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR, T.CAMERA_COLOR_INFO, T.CAMERA_POINTS)
+        if self.policy_rgb_size_px:
+            specs += (T.POLICY_RGB,)
         self._pubs = {s.name: publisher(self, s, deep=robot.lockstep) for s in specs}
         self._extrinsics_pub = publisher(self, T.CAMERA_EXTRINSICS)
         self._extrinsics_sent: np.ndarray | None = None
@@ -59,6 +66,11 @@ class SimDepthCameraNode(Node):
                 images.image_to_msg(frame.depth_mm, "16UC1", T.CAMERA_DEPTH_FRAME, stamp)
             )
             self._pubs[T.CAMERA_COLOR.name].publish(images.image_to_msg(frame.rgb, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
+        if self.policy_rgb_size_px:
+            from vtdp_ros.policy.dataset import policy_rgb
+
+            small = policy_rgb(frame.rgb, self.policy_rgb_size_px)
+            self._pubs[T.POLICY_RGB.name].publish(images.image_to_msg(small, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
         for spec, frame_id in (
             (T.CAMERA_DEPTH_INFO, T.CAMERA_DEPTH_FRAME),
             (T.CAMERA_COLOR_INFO, T.CAMERA_COLOR_FRAME),

@@ -72,8 +72,8 @@ class StatusObserver:
         self._status(index, step.skill, "aborted", f"{type(error).__name__}: {error}")
 
     def plan_started(self, plan: Any, replan: int) -> None:
+        # no re-publication: vlm_planner published this plan inside the episode's window, so the bag has it once
         self.plan_id = plan.plan_id
-        self.node.plan_pub.publish(semantic.encode(plan))  # the replanned plan goes into the bag as well
 
 
 class SkillExecutorNode(Node):
@@ -107,7 +107,6 @@ class SkillExecutorNode(Node):
         self._plans: deque[semantic.SkillPlan] = deque()
         self._replans: dict[str, semantic.SkillPlan | str] = {}
         self._done: set[str] = set()
-        self._busy = False
         self._closing = False
         self.rejected = 0
         self.scene_wait_s = 5.0  # how long a plan waits for the reset_done of its task (see _run)
@@ -148,8 +147,9 @@ class SkillExecutorNode(Node):
             return
         if event.event == "reset_done":
             with self._cv:
-                if not self._busy:
-                    self._scene = (event.task, int(event.seed))
+                # also while busy: the running episode took its scene at its start (this node's own reset of the
+                # cell repeats it), and a reset that comes now is the next plan's
+                self._scene = (event.task, int(event.seed))
                 self._cv.notify_all()
 
     def _on_plan(self, msg: Any) -> None:
@@ -221,7 +221,6 @@ class SkillExecutorNode(Node):
                         f"sim_robot's parameters say task {cell[0]!r}, seed {cell[1]}")
                     scene = cell
             with self._cv:
-                self._busy = True
                 self._done.add(plan.plan_id)  # its re-publication below must not queue it again
             try:
                 self._episode(plan, scene)
@@ -230,7 +229,6 @@ class SkillExecutorNode(Node):
                     self.get_logger().error(f"plan {plan.plan_id}: {type(error).__name__}: {error}")
             finally:
                 with self._cv:
-                    self._busy = False
                     self._done.add(plan.plan_id)
 
     def _episode(self, plan: semantic.SkillPlan, scene: tuple[str, int] | None) -> None:
@@ -358,7 +356,12 @@ class SkillExecutorNode(Node):
         self.gripper_pub.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [target], stamp_ns=stamp))
         self.twist_pub.publish(geometry.twist_to_msg(linear, angular, T.TOOL0_FRAME, stamp))
         before = float(twin.sim_time_s)
-        return self._next_state(seen, lambda s: s["sim_time_s"] > before)
+        state = self._next_state(seen, lambda s: s["sim_time_s"] > before)
+        # the merger is part of the lockstep: the next command waits for the policy clouds of this observation,
+        # so a merger starved of CPU falls behind by one step at most instead of losing inputs from its queue
+        # (the bag then lacked merged clouds at some commanded stamps and `vtdp dataset build` refused it)
+        self._wait_merged(seconds_to_ns(float(state["sim_time_s"])))
+        return state
 
     def _replanner(self, first: semantic.SkillPlan, task: str, seed: int) -> Any:
         """Replanning through vlm_planner_node: a TaskRequest with the failure, the new plan by its id."""
@@ -380,6 +383,9 @@ class SkillExecutorNode(Node):
                         raise ReplanningFailed(f"no plan {plan_id} from the planner within {self.plan_timeout_s} s")
                     self._cv.wait(min(left, 0.5))
                 answer = self._replans.pop(plan_id)
+                # the plan is on /vtdp/skill_plan (latched): it runs here, inside this episode, and must not
+                # queue as an episode of its own when it is delivered again
+                self._done.add(plan_id)
             if isinstance(answer, str):
                 raise ReplanningFailed(answer)
             return answer

@@ -36,7 +36,7 @@ STATE_NAMES = (
 ACTION_NAMES = ["ax", "ay", "az", "arx", "ary", "arz", "ac"]
 STATE_DIM = len(STATE_NAMES)  # 22
 ACTION_DIM = 7
-POLICY_RGB_TOPIC = "/vtdp/policy/rgb"  # the downscaled D415 colour stream (vtdp_ros.datagen.recording)
+POLICY_RGB_TOPIC = T.POLICY_RGB.name  # the downscaled D415 colour stream (vtdp_ros.datagen.recording)
 
 
 class DatasetError(ValueError):
@@ -200,7 +200,8 @@ def read_episode(bag_dir: Path, episode_id: str = "", seed: int = -1) -> Episode
         skills.append(current[-1] if current else "")
     img = None
     if per_step[POLICY_RGB_TOPIC]:
-        if len(per_step[POLICY_RGB_TOPIC]) != len(stamps) or any(s not in per_step[POLICY_RGB_TOPIC] for s in stamps):
+        # at every commanded stamp, as every observation topic (a graph bag also holds the one after the last)
+        if any(s not in per_step[POLICY_RGB_TOPIC] for s in stamps):
             raise DatasetError(f"{bag_dir}: {POLICY_RGB_TOPIC} is not recorded at every control step")
         img = np.stack([np.asarray(images.msg_to_image(per_step[POLICY_RGB_TOPIC][s], "rgb8")) for s in stamps])
     episode = Episode(episode_id or bag_dir.name, int(seed), instruction, cloud(T.POLICY_VISUAL.name, 256),
