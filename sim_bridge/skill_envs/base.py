@@ -56,11 +56,14 @@ def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
     randomization = {**defaults["randomization"], **entry.pop("randomization", {})}
     # a skill's own SAC settings (e.g. a longer-horizon gamma) override the defaults key by key
     sac = {**defaults["sac"], **entry.pop("sac", {})}
+    # and its own training length and checkpoint period (a recipe that selects among close checkpoints)
+    total_steps = int(entry.pop("total_steps", defaults["total_steps"]))
+    checkpoint_every_steps = int(entry.pop("checkpoint_every_steps", defaults["checkpoint_every_steps"]))
     return SkillConfig(
         name=skill, max_steps=int(entry.pop("max_steps")), action_axes=list(entry.pop("action_axes")),
         reward=reward, randomization=randomization, contact_threshold_n=float(defaults["contact_threshold_n"]),
         force_penalty=force_penalty, extra=entry, sac=sac,
-        total_steps=int(defaults["total_steps"]), checkpoint_every_steps=int(defaults["checkpoint_every_steps"]),
+        total_steps=total_steps, checkpoint_every_steps=checkpoint_every_steps,
         eval_episodes=int(defaults["eval_episodes"]))
 
 
@@ -69,6 +72,9 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     d = "skill_training.yaml: defaults"
     for key in ("total_steps", "checkpoint_every_steps", "eval_episodes"):
         validation.integer(validation.require_key(defaults, key, d), f"{d}.{key}", gt=0)
+    for key in ("total_steps", "checkpoint_every_steps"):  # a skill may set its own
+        if key in entry:
+            validation.integer(entry[key], f"{where}.{key}", gt=0)
     validation.number(validation.require_key(defaults, "contact_threshold_n", d), f"{d}.contact_threshold_n", gt=0)
     validation.mapping(validation.require_key(defaults, "sac", d), f"{d}.sac")
     validation.integer(validation.require_key(entry, "max_steps", where), f"{where}.max_steps", gt=0)

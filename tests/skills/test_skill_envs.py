@@ -215,6 +215,17 @@ def test_a_skill_can_override_sac_settings_key_by_key(tmp_path, monkeypatch):
     assert load_skill_config("grasp").sac == defaults   # other skills keep the defaults
 
 
+def test_a_skill_can_set_its_own_training_length_and_checkpoint_period(tmp_path, monkeypatch):
+    config_copy_with(tmp_path, monkeypatch, "grasp", total_steps=12345, checkpoint_every_steps=2500)
+    grasp, rotate = load_skill_config("grasp"), load_skill_config("rotate")
+    assert (grasp.total_steps, grasp.checkpoint_every_steps) == (12345, 2500)
+    assert "total_steps" not in grasp.extra and "checkpoint_every_steps" not in grasp.extra
+    assert rotate.checkpoint_every_steps != 2500 or rotate.total_steps != 12345  # the others keep theirs
+    config_copy_with(tmp_path / "bad", monkeypatch, "grasp", checkpoint_every_steps=0)
+    with pytest.raises(ConfigError, match=r"skills.grasp.checkpoint_every_steps"):
+        load_skill_config("grasp")
+
+
 @pytest.mark.parametrize(("sac", "message"), [
     ({"gama": 0.98}, r"skills.horizontal_pull.sac: unknown SAC settings \['gama'\]"),
     ({"gamma": 1.5}, r"skills.horizontal_pull.sac.gamma: expected a finite number > 0 < 1, got 1.5"),
