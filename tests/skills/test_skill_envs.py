@@ -207,7 +207,7 @@ def test_pushing_into_the_table_ends_the_episode_as_a_protective_stop():
 
 
 def test_a_skill_can_override_sac_settings_key_by_key(tmp_path, monkeypatch):
-    defaults = load_skill_config("horizontal_pull").sac
+    defaults = load_skill_config("grasp").sac  # grasp sets no SAC key of its own
     config_copy_with(tmp_path, monkeypatch, "horizontal_pull", sac={"gamma": 0.98})
     sac = load_skill_config("horizontal_pull").sac
     assert sac["gamma"] == 0.98 and defaults["gamma"] == 0.95
