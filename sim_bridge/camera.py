@@ -90,6 +90,11 @@ def _primitive_mesh(geometry_type: int, dimensions: tuple, mesh_file: bytes) -> 
         height, radius = dimensions[0], dimensions[1]
         return o3d.geometry.TriangleMesh.create_cylinder(radius, height, resolution=16)
     if geometry_type == p.GEOM_MESH:
+        if mesh_file == b"unknown_file":
+            # a hull PyBullet built itself (a URDF <cylinder> becomes one: the cup's and the bowl's bottom discs):
+            # no file to read, and open3d's warning about it went to stdout, into `--json` output. Not rendered
+            # (the walls around those discs are boxes and are).
+            return None
         mesh = o3d.io.read_triangle_mesh(mesh_file.decode())
         if len(mesh.triangles) == 0:
             return None
