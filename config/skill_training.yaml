@@ -156,13 +156,7 @@ skills:
     demo_batch_fraction: 0.5
     bc_pretrain_steps: 3000
     critic_pretrain_steps: 3000
-    # actor updates keep a behaviour-cloning term (train.add_bc_regularizer); with SAC's learning rate at a third
-    # of the default the policy stays near the solver's re-pinching pulls instead of drifting to a light grip that
-    # creeps onto the cap (held-out 0.95 with 3 stops vs 0.76 with 14 at bc 20, lr 3e-4; README "Horizontal pull v4")
-    bc_weight: 50.0
-    sac: {learning_rate: 0.0001}
-    total_steps: 25000
-    checkpoint_every_steps: 2500      # validation success swings between close checkpoints: select among many
+    bc_weight: 20.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
     start_clearance_m: 0.02
     # Proximity speed scaling (base.SkillEnv.command): within 3 cm of the cabinet (stem and cap included) the
     # translation bound is 3 mm/step. The solver pulled through a finger resting on the cap at 3 mm/step

@@ -239,6 +239,28 @@ def test_drawer_place_point_is_over_the_pulled_out_part_of_the_cavity():
         assert target[0] < front_x  # in front of the carcass: the part of the drawer that is pulled out
 
 
+def test_a_move_into_the_cp_drawer_travels_above_the_cabinet():
+    """A Move to the drawer carries the held object's bottom above the cabinet's top (level with the drawer's rim
+    the fingers met its walls: crush stops), then goes down into the pulled-out part."""
+    from vtdp_ros.skills.executor.runners import body_top_z_m
+
+    with SimWorld(seed=0) as world:
+        world.reset(task="CP", seed=106)
+        executor = PlanExecutor(world)
+        _, body, kind = executor.resolve("drawer", ("drawer",), "test")
+        _, held, _ = executor.resolve("object", ("rigid",), "test")
+        start = held.position(world)
+        hang = float(start[2] - held.bottom_z_m(world))
+        cabinet_top = body_top_z_m(world, body.body_id)
+        assert executor.travel_min_z(body, kind, held) == pytest.approx(
+            cabinet_top + executor.config.place_clearance_m + hang)
+        goal = executor.place_point(body, kind, held)
+        assert goal[2] < cabinet_top  # the rim is below the carcass top: without the travel height, no detour
+        points = executor.move_waypoints(start, goal, executor.travel_min_z(body, kind, held))
+        assert max(point[2] for point in points) > cabinet_top + hang
+        assert executor.travel_min_z(held, "rigid", held) is None  # onto a block or a platform: no detour
+
+
 def test_a_move_into_the_op_box_travels_above_the_opened_lid_and_aims_behind_the_cavity_centre():
     """The opened lid stands on the box's front (hinge) edge, leaning back over the cavity: a Move to the box
     travels with the held object's bottom above the box's highest point (lid included) and places the object

@@ -214,13 +214,7 @@ class SkillRunners:
             name, body, kind = self.resolve(params["target_object"], MOVE_TARGET_KINDS, where)
             goal = self.place_point(body, kind, held)
         start = held.position(self.world)
-        travel_min_z = None
-        if name is not None and kind == "box":
-            # An opened lid stands up to a lid length over the rim (the hinge is at the front, the lid leans
-            # towards the robot): travel with the held object's bottom clear above the box's highest point,
-            # as the scripted OP reference does. Through the lid, wrist_3_link met it at 822 N (OP seed 1000).
-            hang_m = float(start[2] - held.bottom_z_m(self.world))
-            travel_min_z = body_top_z_m(self.world, body.body_id) + self.config.place_clearance_m + hang_m
+        travel_min_z = self.travel_min_z(body, kind, held) if name is not None else None
         waypoints = self.move_waypoints(start, goal, travel_min_z)
         if name is not None and kind in ("drawer", "box") and self.config.lower_into_container_m is not None:
             # Below the rim, onto lower_into_container_m above the cavity floor, before Open releases it.
@@ -249,6 +243,20 @@ class SkillRunners:
                 break
         return StepRecord(index, "move", "learned (SAC)", outcome, total_steps, name, {"target_position_m": goal},
                           len(waypoints), forces, hand)
+
+    def travel_min_z(self, body: Any, kind: str, held: Any) -> float | None:
+        """The lowest carry height (of the held object's centre, m) on the way to a container, None elsewhere:
+        its bottom clear above the container's highest point.
+        - box: an opened lid stands up to a lid length over the rim (the hinge is at the front, the lid leans
+          towards the robot), as the scripted OP reference travels. Through the lid, wrist_3_link met it at 822 N
+          (OP seed 1000).
+        - drawer: above the whole cabinet (carcass top), then down into the pulled-out part. Level with the
+          drawer's rim, the fingers met the drawer's walls: 5 of 20 CP episodes ended in a crush stop through a
+          finger 18-33 steps into the carry (`vtdp vask run --task CP --seed 100`)."""
+        if kind not in ("box", "drawer"):
+            return None
+        hang_m = float(held.position(self.world)[2] - held.bottom_z_m(self.world))
+        return body_top_z_m(self.world, body.body_id) + self.config.place_clearance_m + hang_m
 
     def move_waypoints(self, start: np.ndarray, goal: np.ndarray,
                        travel_min_z: float | None = None) -> list[np.ndarray]:
