@@ -147,7 +147,7 @@ class SkillExecutorNode(Node):
             return
         if event.event == "reset_done":
             with self._cv:
-                # also while busy: the running episode took its scene at its start (this node's own reset of the
+                # also while an episode runs: it took its scene at its start (this node's own reset of the
                 # cell repeats it), and a reset that comes now is the next plan's
                 self._scene = (event.task, int(event.seed))
                 self._cv.notify_all()
