@@ -6,7 +6,8 @@ ros_env:
 timing:
   startup_timeout_s: 60
   shutdown_grace_s: 5
-  death_report_grace_s: 1.5                  # after a required node dies, let watchdogs report first
+  death_report_grace_s: 3.0                  # after a required node dies, let watchdogs report first (stale
+                                             # after 0.5 s, diagnostics every 0.5 s: 1.5 s was missed at load)
 processes:
   # sim_robot listens on safety_node's output only (as ur_rtde_node does on hardware); command sources keep
   # publishing /servo_node/delta_twist_cmds and /gripper/command. sim_robot keeps its own filter (same core).
