@@ -32,7 +32,11 @@ class SimDepthCameraNode(Node):
             raise ValueError(f"sim_depth_camera: policy_rgb_size_px must be >= 0, got {self.policy_rgb_size_px}")
         self.schedule = SensorSchedule(float(p["rate_hz"]))
         specs = (T.CAMERA_DEPTH, T.CAMERA_DEPTH_INFO, T.CAMERA_COLOR, T.CAMERA_COLOR_INFO, T.CAMERA_POINTS)
+        self._policy_rgb = None
         if self.policy_rgb_size_px:
+            from vtdp_ros.policy.dataset import policy_rgb  # the in-process recorder's resize
+
+            self._policy_rgb = policy_rgb
             specs += (T.POLICY_RGB,)
         self._pubs = {s.name: publisher(self, s, deep=robot.lockstep) for s in specs}
         self._extrinsics_pub = publisher(self, T.CAMERA_EXTRINSICS)
@@ -66,10 +70,8 @@ class SimDepthCameraNode(Node):
                 images.image_to_msg(frame.depth_mm, "16UC1", T.CAMERA_DEPTH_FRAME, stamp)
             )
             self._pubs[T.CAMERA_COLOR.name].publish(images.image_to_msg(frame.rgb, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
-        if self.policy_rgb_size_px:
-            from vtdp_ros.policy.dataset import policy_rgb
-
-            small = policy_rgb(frame.rgb, self.policy_rgb_size_px)
+        if self._policy_rgb is not None:
+            small = self._policy_rgb(frame.rgb, self.policy_rgb_size_px)
             self._pubs[T.POLICY_RGB.name].publish(images.image_to_msg(small, "rgb8", T.CAMERA_COLOR_FRAME, stamp))
         for spec, frame_id in (
             (T.CAMERA_DEPTH_INFO, T.CAMERA_DEPTH_FRAME),

@@ -268,7 +268,7 @@ class SkillExecutorNode(Node):
                 self.status_pub.publish(semantic.encode(semantic.SkillStatus(
                     result.plan_ids[record.plan_attempt], record.index, record.skill, "aborted",
                     "not run: an earlier plan step failed")))
-        self._wait_merged(seconds_to_ns(float(self.twin.sim_time_s)))  # the last observation's clouds, then end
+        # the last observation's clouds are out already: _link waits for them after every step
         hand = result.hand_forces()
         info = {"failure": result.failure, "control_steps": result.control_steps, "replans": result.replans,
                 "plan_ids": result.plan_ids, "step_failure": result.step_failure,
