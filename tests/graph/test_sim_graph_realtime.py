@@ -70,7 +70,13 @@ def test_twists_move_the_arm_through_safety_node(realtime: tuple[Launcher, Probe
     _, probe = realtime
     probe.listen(T.TCP_POSE)
     probe.listen(T.SAFE_TWIST_CMD)
-    assert {i.node_name for i in probe.node.get_publishers_info_by_topic(T.SAFE_TWIST_CMD.name)} == {"safety"}
+    def safe_twist_publishers() -> set[str]:
+        return {i.node_name for i in probe.node.get_publishers_info_by_topic(T.SAFE_TWIST_CMD.name)}
+
+    # discovery of the probe's new subscription can lag (a clean-clone CI run read an empty set): wait for it, then
+    # the publishers must be exactly safety_node
+    probe.spin_until(lambda: bool(safe_twist_publishers()), 10)
+    assert safe_twist_publishers() == {"safety"}
     assert "sim_robot" not in {i.node_name for i in probe.node.get_subscriptions_info_by_topic(T.TWIST_CMD.name)}
     twist = probe.publisher(T.TWIST_CMD)
     assert probe.spin_until(lambda: len(probe.messages[T.TCP_POSE.name]) > 3, 10)
