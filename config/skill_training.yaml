@@ -194,6 +194,13 @@ skills:
     # (parallel to the hinge) + gripper. The scripted solver needs ~70-110 steps (0.01-0.02 rad/step).
     max_steps: 150
     action_axes: [ax, az, ary, ac]
+    # 3 of 4 starts are hand-overs recorded in OP (the committed knob Grasp, executor.yaml as committed):
+    # `vtdp skills handovers --task OP --before open_lid --episodes 150 --seed 5000 --out
+    # config/handovers/OP_open_lid.json --loopback`. From them the checkpoint trained on the set-up alone opened
+    # the lid in 0.625 of 40 episodes (the knob slid out past the fingertips), as in OP (0.62 of its tries).
+    start_bank: config/handovers/OP_open_lid.json
+    start_bank_share: 0.75
+    checkpoint_every_steps: 5000
     success_tolerance_rad: 0.05      # goals from 1.25 rad: a success leaves the lid open (>= 1.2) for OP
     hold_steps: 3
     demo_episodes: 30                 # SAC from demonstrations (LidOpenOracle), as grasp and horizontal_pull
@@ -211,5 +218,8 @@ skills:
     # rad and failure 40: solver -20..-22, holding still -27, letting go at once -35 (F_p; no-F_p: +4, -15, -35).
     reward: {success: 50.0, failure: 40.0, protective_stop: 10.0, angle_progress_per_rad: 50.0}
     randomization:
-      initial_grip_n: [4.0, 8.0]      # per finger, at the start pinch
+      initial_grip_n: [2.5, 8.0]      # per finger, at the start pinch (OP's knob Grasp hands over 2.6-4 N)
       goal_angle_rad: [1.25, 1.5]     # OP counts the lid open from 1.2 rad; the hinge stop is at 2.0
+      # the knob between the pads at a set-up start (tool frame, m): OP hands over 5.6-9.6 mm along x,
+      # 1-1.5 mm along y, 6-9 mm below the TCP (the set-up alone pinched it centred, 4 mm below)
+      start_knob_in_tool_m: [[-0.004, 0.012], [-0.002, 0.002], [0.003, 0.010]]

@@ -7,7 +7,8 @@ held skill may instead start from recorded hand-overs (skill keys ``start_bank``
 ``vtdp skills handovers``, ``start_bank_share``: the share of episodes that start from it, default 1).
 
 An entry holds what the physics needs to continue: the arm's joints, each finger's position, the commanded
-width, the object's spec (the drawn masses and friction) and the poses of the cup and its ball. Velocities are
+width, the object's spec (the drawn masses and friction) and its poses: the cup and its ball (family "cup", PB's
+Rotate), or the OP box with its lid angle (family "knob", the knob pinched for ``open_lid``). Velocities are
 not kept: a hand-over happens at a skill boundary, where the arm is at rest, and the restored scene settles for
 a few hold steps before the episode starts.
 """
@@ -63,6 +64,33 @@ def restore_cup_handover(world: Any, entry: dict[str, Any]) -> objects.CupWithBa
     return cup
 
 
+def capture_knob_handover(world: Any, box: objects.LidBox, **labels: Any) -> dict[str, Any]:
+    """The robot + OP lidded box (its spec, base pose, lid angle) now, with the knob pinched, as a bank entry."""
+    robot = world.robot
+    return {**labels, "family": "knob",
+            "arm_joints_rad": robot.joint_positions().tolist(),
+            "finger_positions_m": robot.finger_positions().tolist(),
+            "target_gripper_width_m": float(robot.target_gripper_width_m()),
+            "box_spec": dataclasses.asdict(box.spec), "box_pose": _pose(world, box.body_id),
+            "lid_angle_rad": float(box.lid_angle_rad(world))}
+
+
+def restore_knob_handover(world: Any, entry: dict[str, Any]) -> objects.LidBox:
+    """Rebuild the entry's box (task bodies removed first) with its lid where it was, and the robot as recorded;
+    returns the box. The caller lets the scene settle (hold steps)."""
+    world.remove_task_bodies()
+    spec = objects.LidBoxSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry["box_spec"].items()})
+    pose = entry["box_pose"]
+    yaw_rad = float(p.getEulerFromQuaternion(pose[3:])[2])
+    box = objects.add_lid_box(world, spec, (pose[0], pose[1]), yaw_rad, lid_angle_rad=float(entry["lid_angle_rad"]))
+    world.robot.restore(np.asarray(entry["arm_joints_rad"], float), np.asarray(entry["finger_positions_m"], float),
+                        float(entry["target_gripper_width_m"]))
+    return box
+
+
+ENTRY_KEYS = {"cup": ("cup_spec", "cup_pose", "ball_pose"), "knob": ("box_spec", "box_pose", "lid_angle_rad")}
+
+
 def write_bank(path: Path, entries: list[dict[str, Any]], source: dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -92,15 +120,20 @@ def load_bank(path: str | Path) -> list[dict[str, Any]]:
     if not isinstance(data, dict) or data.get("kind") != BANK_KIND:
         raise HandoverBankError(f"start bank {resolved} is not a hand-over bank (kind != {BANK_KIND!r})")
     entries = data.get("entries")
-    keys = ("arm_joints_rad", "finger_positions_m", "target_gripper_width_m", "cup_spec", "cup_pose", "ball_pose")
     if not isinstance(entries, list) or not entries:
         raise HandoverBankError(f"start bank {resolved} has no entries")
     for index, entry in enumerate(entries):
+        family = entry.get("family", "cup") if isinstance(entry, dict) else None   # version-1 banks: cups only
+        if family not in ENTRY_KEYS:
+            raise HandoverBankError(f"start bank {resolved}: entry {index} has family {family!r}, expected one of "
+                                    f"{sorted(ENTRY_KEYS)}")
+        keys = ("arm_joints_rad", "finger_positions_m", "target_gripper_width_m", *ENTRY_KEYS[family])
         missing = [k for k in keys if k not in entry]
         if missing:
             raise HandoverBankError(f"start bank {resolved}: entry {index} lacks {missing}")
-        numbers = [*entry["arm_joints_rad"], *entry["finger_positions_m"], entry["target_gripper_width_m"],
-                   *entry["cup_pose"], *entry["ball_pose"]]
+        poses = ([*entry["cup_pose"], *entry["ball_pose"]] if family == "cup"
+                 else [*entry["box_pose"], entry["lid_angle_rad"]])
+        numbers = [*entry["arm_joints_rad"], *entry["finger_positions_m"], entry["target_gripper_width_m"], *poses]
         if not np.isfinite(np.asarray(numbers, float)).all():
             raise HandoverBankError(f"start bank {resolved}: entry {index} has a non-finite number")
     _BANKS[resolved] = entries

@@ -32,12 +32,23 @@ class LidOpenEnv(SkillEnv):
         from sim_bridge.tasks.reference import down_pose, squeeze_width_m
 
         r = self.config.randomization
+        if self._from_start_bank() and self._restore_bank_start():
+            self.bind_lid(self.box, float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"]))))
+            return
         for _ in range(self.max_setup_draws):
             self.world.remove_task_bodies()
             self.block = families.add_knob_scene(self.world, self.rng)
             self.box = self.block.box
             yaw = families.grasp_yaw_rad(self.block, self.world)
-            grasp = down_pose(self.block.position(self.world) + np.array([0.0, 0.0, 0.004]), yaw)
+            knob = self.block.position(self.world)
+            grasp = down_pose(knob + np.array([0.0, 0.0, 0.004]), yaw)
+            if "start_knob_in_tool_m" in r:
+                # Where the knob sits between the pads at the start (tool frame, m): a Grasp on the knob in OP
+                # hands over an off-centre pinch (knob 5.6-9.6 mm along tool x, 1-1.5 mm along y, 6-9 mm below
+                # the TCP; README "Open lid: the hand-over"), which the centred set-up (0, 0, 4 mm) never
+                # showed: `open_lid` then lost the knob in 8 of 20 OP episodes.
+                knob_in_tool = np.array([uniform(self.rng, axis) for axis in r["start_knob_in_tool_m"]])
+                grasp[:3, 3] = knob - grasp[:3, :3] @ knob_in_tool
             self.place_tcp(grasp[:3, 3], yaw_rad=yaw)
             grip_n = uniform(self.rng, r["initial_grip_n"])
             self.squeeze_to(squeeze_width_m(self.block.size_m[1], self.world, grip_n))
@@ -45,6 +56,30 @@ class LidOpenEnv(SkillEnv):
             if self.grasped() and not self.world.protective_stop:
                 break
         self.bind_lid(self.box, float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"]))))
+
+    def _from_start_bank(self) -> bool:
+        """Opt-in (skill keys ``start_bank``, ``start_bank_share``): whether this start is a recorded OP hand-over
+        (the knob as the learned Grasp pinched it; sim_bridge/skill_envs/handovers.py). Drawn only when the key is
+        set, so the random stream of a config without it is unchanged."""
+        if "start_bank" not in self.config.extra:
+            return False
+        return bool(self.rng.uniform() < float(self.config.extra.get("start_bank_share", 1.0)))
+
+    def _restore_bank_start(self) -> bool:
+        """A recorded hand-over from the bank, settled; False (the caller sets up instead) when the restored pinch
+        no longer holds the knob or a stop tripped."""
+        from sim_bridge.skill_envs.handovers import load_bank, restore_knob_handover
+
+        entries = [e for e in load_bank(self.config.extra["start_bank"]) if e.get("family") == "knob"]
+        if not entries:
+            raise ValueError(f"start bank {self.config.extra['start_bank']} has no knob hand-overs")
+        entry = entries[int(self.rng.integers(len(entries)))]
+        self.box = restore_knob_handover(self.world, entry)
+        self.block = families.KnobTarget(self.box)
+        for _ in range(3):
+            self.world.hold()
+        self.read_forces()
+        return bool(self.grasped() and not self.world.protective_stop)
 
     def bind_lid(self, box, goal_rad: float) -> None:
         """Bind to a lidded box in the world whose knob the pads hold (also a chained or executor start: a

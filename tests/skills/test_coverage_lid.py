@@ -26,7 +26,8 @@ def test_the_episode_starts_with_the_knob_pinched_and_the_lid_closed():
     try:
         for seed in range(3):
             env.reset(seed=seed)
-            assert env.grasped() and abs(env.lid_angle_rad()) < 0.02 and env.object_family == "knob"
+            # a recorded OP hand-over (start_bank) may start with the lid lifted by the Grasp: OP's are 0.01-0.03 rad
+            assert env.grasped() and abs(env.lid_angle_rad()) < 0.05 and env.object_family == "knob"
             assert np.allclose(np.linalg.norm(env.hinge_axis), 1.0)
     finally:
         env.close()

@@ -111,3 +111,72 @@ def test_cli_records_pb_handovers_to_rotate(tmp_path):
         entries = handovers.load_bank(out)
         assert len(entries) == figures["recorded"]
         assert {e["seed"] for e in entries} <= {5000, 5001} and all(e["before"] == "rotate" for e in entries)
+
+
+def lid_env(**extra):
+    from sim_bridge.skill_envs.lid_open import LidOpenEnv
+
+    config = load_skill_config("open_lid")
+    config.extra.pop("start_bank", None)   # the set-up start unless a bank is named
+    config.extra.update(extra)
+    return LidOpenEnv(config=config)
+
+
+def knob_in_tool_m(env) -> np.ndarray:
+    tcp = env.world.robot.tcp_matrix()
+    return tcp[:3, :3].T @ (env.block.position(env.world) - tcp[:3, 3])
+
+
+def test_a_knob_handover_restores_the_pinch_and_the_lid(tmp_path):
+    source = lid_env()
+    source.reset(seed=3)
+    for _ in range(5):   # open the lid a little, so the recorded angle is not the closed one
+        source.step(np.array([0.0, -0.5, 0.0, 0.0], dtype=np.float32))
+    entry = handovers.capture_knob_handover(source.world, source.box, seed=3)
+    assert entry["family"] == "knob" and entry["lid_angle_rad"] > 0.0
+    pinch = knob_in_tool_m(source)
+    box_pose = source.box.base_pose(source.world)
+    bank = handovers.write_bank(tmp_path / "bank.json", [entry], {"test": True})
+
+    env = lid_env(start_bank=str(bank), start_bank_share=1.0)
+    env.reset(seed=11)   # another seed: the scene comes from the bank
+    assert env.grasped()
+    assert env.lid_angle_rad() == pytest.approx(entry["lid_angle_rad"], abs=0.01)
+    np.testing.assert_allclose(knob_in_tool_m(env), pinch, atol=1.5e-3)
+    assert env.box.spec.lid_mass_kg == pytest.approx(entry["box_spec"]["lid_mass_kg"])
+    np.testing.assert_allclose(env.box.base_pose(env.world), box_pose, atol=1e-6)
+
+
+def test_a_bank_entry_of_an_unknown_family_or_without_its_keys_is_refused(tmp_path):
+    source = lid_env()
+    source.reset(seed=3)
+    entry = handovers.capture_knob_handover(source.world, source.box)
+    path = tmp_path / "bank.json"
+    path.write_text(json.dumps({"kind": handovers.BANK_KIND, "entries": [dict(entry, family="drawer")]}))
+    with pytest.raises(handovers.HandoverBankError, match="family 'drawer'"):
+        handovers.load_bank(path)
+    entry.pop("box_pose")
+    path.write_text(json.dumps({"kind": handovers.BANK_KIND, "entries": [entry]}))
+    with pytest.raises(handovers.HandoverBankError, match=r"lacks \['box_pose'\]"):
+        handovers.load_bank(path)
+
+
+def test_the_set_up_start_puts_the_knob_where_start_knob_in_tool_m_says():
+    env = lid_env(start_bank_share=1.0)
+    env.config.randomization["start_knob_in_tool_m"] = [[0.008, 0.008], [0.0, 0.0], [0.007, 0.007]]
+    env.reset(seed=5)
+    assert env.grasped()
+    np.testing.assert_allclose(knob_in_tool_m(env), [0.008, 0.0, 0.007], atol=2.5e-3)
+
+
+def test_cli_records_op_handovers_to_open_lid(tmp_path):
+    out = tmp_path / "OP_open_lid.json"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    done = subprocess.run([sys.executable, "-m", "vtdp_ros.cli", "skills", "handovers", "--task", "OP", "--before",
+                           "open_lid", "--episodes", "2", "--seed", "5000", "--out", str(out), "--planner", "keyword",
+                           "--json"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert figures["episodes"] == 2 and figures["recorded"] == 2, done.stderr[-2000:]
+    entries = handovers.load_bank(out)
+    assert {e["seed"] for e in entries} == {5000, 5001}
+    assert all(e["family"] == "knob" and e["before"] == "open_lid" for e in entries)

@@ -56,11 +56,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="folder of `vtdp vask run --episodes-out` files named <TASK>_force_penalty.json and "
                              "<TASK>_no_force_penalty.json: adds the long-horizon force figure")
     report.set_defaults(func=_report)
-    handovers = sub.add_parser("handovers", help="record the states in which a task's plan hands the cup to a skill "
-                                                 "(a start bank for training: skill key start_bank)")
-    handovers.add_argument("--task", required=True, choices=["PB"])
-    handovers.add_argument("--before", default="rotate", choices=["rotate", "move"],
-                           help="record the state at the start of this plan step")
+    handovers = sub.add_parser("handovers", help="record the states in which a task's plan hands a held object (the "
+                                                 "PB cup, the OP knob) to a skill (a start bank for training: skill "
+                                                 "key start_bank)")
+    handovers.add_argument("--task", required=True, choices=["PB", "OP"])
+    handovers.add_argument("--before", default="rotate", choices=["rotate", "move", "open_lid"],
+                           help="record the state at the start of this plan step (OP: open_lid)")
     handovers.add_argument("--episodes", type=arguments.positive_int, default=50)
     handovers.add_argument("--seed", type=arguments.seed, default=0)
     handovers.add_argument("--out", type=Path, required=True, help="the bank file (JSON)")
