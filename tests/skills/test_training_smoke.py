@@ -1,5 +1,6 @@
 """Each learned skill trains for a few hundred SAC steps, saves, reloads and evaluates; bad checkpoints fail clearly."""
 
+import csv
 import json
 
 import pytest
@@ -40,9 +41,14 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     assert (run / "config.json").is_file() and (run / "progress.csv").is_file()
     assert json.loads((run / "config.json").read_text())["skill"] == skill
     assert load_policy(skill, True, tmp_path).num_timesteps == 200
-    # Resume continues from the saved step count.
+    # a row of the first run (a 200-step run may not have logged one of its own yet)
+    (run / "progress.csv").write_text("time/total_timesteps,rollout/success_rate\n123,0.25\n")
+    # Resume continues from the saved step count, and keeps the progress rows of the run before it.
     train_skill(skill, steps=260, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
     assert load_policy(skill, True, tmp_path).num_timesteps == 260
+    with (run / "progress.csv").open() as file:
+        rows = list(csv.DictReader(file))
+    assert rows[0]["time/total_timesteps"] == "123" and rows[0]["rollout/success_rate"] == "0.25"
     # Evaluating prints only; eval.json is written with save=True (`vtdp skills eval --save`).
     figures = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False)
     assert set(figures) >= EVAL_KEYS | NEW_EVAL_KEYS and figures["episodes"] == 2

@@ -269,6 +269,9 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
                          if k in ("max_steps", "action_axes", "extra", "contact_threshold_n")},
         "observation_dim": int(env.observation_space.shape[0]),
     }, indent=2, default=float))
+    # SB3's CSV logger opens progress.csv for writing: a resumed run would overwrite the rows before it (the
+    # committed open_lid's first 30k steps were lost that way), so they are kept and written back in front.
+    earlier_progress = _read_progress(out / "progress.csv") if resume else []
     model.set_logger(configure(str(out), ["csv", "tensorboard"]))
     callbacks = CallbackList([
         CheckpointCallback(save_freq=config.checkpoint_every_steps, save_path=str(out / "checkpoints"),
@@ -281,4 +284,25 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         model.save(str(policy_path))
         model.save_replay_buffer(str(buffer_path))
         env.close()
+        model.logger.close()
+        if earlier_progress:
+            _write_progress(out / "progress.csv", earlier_progress + _read_progress(out / "progress.csv"))
     return policy_path
+
+
+def _read_progress(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def _write_progress(path: Path, rows: list[dict[str, str]]) -> None:
+    """progress.csv with every row (the columns of all of them, in first-seen order; a missing value is empty)."""
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
