@@ -38,13 +38,17 @@ def _pose(world: Any, body: int) -> list[float]:
     return [*map(float, position), *map(float, quat)]
 
 
+def _robot_entry(world: Any) -> dict[str, Any]:
+    """What every entry holds of the robot: the arm's joints, each finger, the commanded width."""
+    robot = world.robot
+    return {"arm_joints_rad": robot.joint_positions().tolist(),
+            "finger_positions_m": robot.finger_positions().tolist(),
+            "target_gripper_width_m": float(robot.target_gripper_width_m())}
+
+
 def capture_cup_handover(world: Any, cup: objects.CupWithBall, **labels: Any) -> dict[str, Any]:
     """The robot + PB cup + ball state now, as a JSON-ready bank entry (``labels``: seed, task, ...)."""
-    robot = world.robot
-    return {**labels, "family": "cup",
-            "arm_joints_rad": robot.joint_positions().tolist(),
-            "finger_positions_m": robot.finger_positions().tolist(),
-            "target_gripper_width_m": float(robot.target_gripper_width_m()),
+    return {**labels, "family": "cup", **_robot_entry(world),
             "cup_spec": dataclasses.asdict(cup.spec),
             "cup_pose": _pose(world, cup.cup_id), "ball_pose": _pose(world, cup.ball_id)}
 
@@ -66,11 +70,7 @@ def restore_cup_handover(world: Any, entry: dict[str, Any]) -> objects.CupWithBa
 
 def capture_knob_handover(world: Any, box: objects.LidBox, **labels: Any) -> dict[str, Any]:
     """The robot + OP lidded box (its spec, base pose, lid angle) now, with the knob pinched, as a bank entry."""
-    robot = world.robot
-    return {**labels, "family": "knob",
-            "arm_joints_rad": robot.joint_positions().tolist(),
-            "finger_positions_m": robot.finger_positions().tolist(),
-            "target_gripper_width_m": float(robot.target_gripper_width_m()),
+    return {**labels, "family": "knob", **_robot_entry(world),
             "box_spec": dataclasses.asdict(box.spec), "box_pose": _pose(world, box.body_id),
             "lid_angle_rad": float(box.lid_angle_rad(world))}
 
