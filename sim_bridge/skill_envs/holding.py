@@ -133,7 +133,9 @@ class HeldObjectSkillEnv(SkillEnv):
         restored grip no longer holds the cup with its ball."""
         from sim_bridge.skill_envs.handovers import load_bank, restore_cup_handover
 
-        entries = load_bank(self.config.extra["start_bank"])
+        entries = [e for e in load_bank(self.config.extra["start_bank"]) if e.get("family", "cup") == "cup"]
+        if not entries:
+            raise ValueError(f"start bank {self.config.extra['start_bank']} has no cup hand-overs")
         entry = entries[int(self.rng.integers(len(entries)))]
         self.block = families.CupTarget(restore_cup_handover(self.world, entry))
         self._settle()

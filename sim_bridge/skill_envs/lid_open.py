@@ -45,7 +45,7 @@ class LidOpenEnv(SkillEnv):
             if "start_knob_in_tool_m" in r:
                 # Where the knob sits between the pads at the start (tool frame, m): a Grasp on the knob in OP
                 # hands over an off-centre pinch (knob 5.6-9.6 mm along tool x, 1-1.5 mm along y, 6-9 mm below
-                # the TCP; README "Open lid: the hand-over"), which the centred set-up (0, 0, 4 mm) never
+                # the TCP; README "Open lid from OP hand-overs"), which the centred set-up (0, 0, 4 mm) never
                 # showed: `open_lid` then lost the knob in 8 of 20 OP episodes.
                 knob_in_tool = np.array([uniform(self.rng, axis) for axis in r["start_knob_in_tool_m"]])
                 grasp[:3, 3] = knob - grasp[:3, :3] @ knob_in_tool

@@ -180,3 +180,18 @@ def test_cli_records_op_handovers_to_open_lid(tmp_path):
     entries = handovers.load_bank(out)
     assert {e["seed"] for e in entries} == {5000, 5001}
     assert all(e["family"] == "knob" and e["before"] == "open_lid" for e in entries)
+
+
+def test_a_bank_of_the_other_family_is_a_clear_error(tmp_path):
+    source = lid_env()
+    source.reset(seed=3)
+    knob_entry = handovers.capture_knob_handover(source.world, source.box)
+    knob_bank = handovers.write_bank(tmp_path / "knob.json", [knob_entry], {})
+    with pytest.raises(ValueError, match="has no cup hand-overs"):
+        cup_rotate_env(start_bank=str(knob_bank)).reset(seed=1, options={"object_family": "cup"})
+    cups = cup_rotate_env()
+    cups.reset(seed=3, options={"object_family": "cup"})
+    cup_bank = handovers.write_bank(tmp_path / "cup.json", [handovers.capture_cup_handover(cups.world, cups.block.cup)],
+                                    {})
+    with pytest.raises(ValueError, match="has no knob hand-overs"):
+        lid_env(start_bank=str(cup_bank), start_bank_share=1.0).reset(seed=1)
