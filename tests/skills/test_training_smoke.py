@@ -49,6 +49,13 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     with (run / "progress.csv").open() as file:
         rows = list(csv.DictReader(file))
     assert rows[0]["time/total_timesteps"] == "123" and rows[0]["rollout/success_rate"] == "0.25"
+    assert not (run / "progress_earlier.csv").exists()   # kept only while a resumed run is going
+    # a resume killed before it ended left its predecessors' rows in progress_earlier.csv: the next one keeps them
+    (run / "progress_earlier.csv").write_text("time/total_timesteps\n50\n")
+    (run / "progress.csv").write_text("time/total_timesteps\n123\n")
+    train_skill(skill, steps=280, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
+    with (run / "progress.csv").open() as file:
+        assert [row["time/total_timesteps"] for row in csv.DictReader(file)][:2] == ["50", "123"]
     # Evaluating prints only; eval.json is written with save=True (`vtdp skills eval --save`).
     figures = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False)
     assert set(figures) >= EVAL_KEYS | NEW_EVAL_KEYS and figures["episodes"] == 2

@@ -270,8 +270,12 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         "observation_dim": int(env.observation_space.shape[0]),
     }, indent=2, default=float))
     # SB3's CSV logger opens progress.csv for writing: a resumed run would overwrite the rows before it (the
-    # committed open_lid's first 30k steps were lost that way), so they are kept and written back in front.
-    earlier_progress = _read_progress(out / "progress.csv") if resume else []
+    # committed open_lid's first 30k steps were lost that way). They are kept in progress_earlier.csv until the
+    # run ends and then written back in front (a run killed meanwhile leaves them there for the next resume).
+    earlier_path = out / "progress_earlier.csv"
+    earlier_progress = (_read_progress(earlier_path) + _read_progress(out / "progress.csv")) if resume else []
+    if earlier_progress:
+        _write_progress(earlier_path, earlier_progress)
     model.set_logger(configure(str(out), ["csv", "tensorboard"]))
     callbacks = CallbackList([
         CheckpointCallback(save_freq=config.checkpoint_every_steps, save_path=str(out / "checkpoints"),
@@ -287,6 +291,7 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
         model.logger.close()
         if earlier_progress:
             _write_progress(out / "progress.csv", earlier_progress + _read_progress(out / "progress.csv"))
+            earlier_path.unlink()
     return policy_path
 
 
