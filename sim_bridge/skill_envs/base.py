@@ -223,6 +223,14 @@ class SkillEnv(gym.Env):
                 return
         raise RuntimeError(f"no start pose {r['start_distance_m']} m from {target} keeps {clearance_m} m clear")
 
+    def _from_start_bank(self) -> bool:
+        """Opt-in (skill keys ``start_bank``, ``start_bank_share``): whether this start is a recorded hand-over
+        (sim_bridge/skill_envs/handovers.py; the held cup for Rotate / Move, the pinched knob for open_lid). Drawn
+        only when the key is set, so the random stream of a config without it is unchanged."""
+        if "start_bank" not in self.config.extra:
+            return False
+        return bool(self.rng.uniform() < float(self.config.extra.get("start_bank_share", 1.0)))
+
     def read_forces(self) -> None:
         self.forces = self.world.tactile.read_forces()
 

@@ -121,13 +121,6 @@ class HeldObjectSkillEnv(SkillEnv):
         else:
             self._spawn_held_block()
 
-    def _from_start_bank(self) -> bool:
-        """Opt-in (skill keys ``start_bank``, ``start_bank_share``): whether this cup start is a recorded hand-over
-        (sim_bridge/skill_envs/handovers.py). Drawn only when the key is set (the random stream is unchanged)."""
-        if "start_bank" not in self.config.extra:
-            return False
-        return bool(self.rng.uniform() < float(self.config.extra.get("start_bank_share", 1.0)))
-
     def _restore_bank_start(self) -> bool:
         """A recorded hand-over drawn from the start bank, settled; False (the caller sets up instead) when the
         restored grip no longer holds the cup with its ball."""

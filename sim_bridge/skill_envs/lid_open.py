@@ -57,14 +57,6 @@ class LidOpenEnv(SkillEnv):
                 break
         self.bind_lid(self.box, float(options.get("lid_angle_rad", uniform(self.rng, r["goal_angle_rad"]))))
 
-    def _from_start_bank(self) -> bool:
-        """Opt-in (skill keys ``start_bank``, ``start_bank_share``): whether this start is a recorded OP hand-over
-        (the knob as the learned Grasp pinched it; sim_bridge/skill_envs/handovers.py). Drawn only when the key is
-        set, so the random stream of a config without it is unchanged."""
-        if "start_bank" not in self.config.extra:
-            return False
-        return bool(self.rng.uniform() < float(self.config.extra.get("start_bank_share", 1.0)))
-
     def _restore_bank_start(self) -> bool:
         """A recorded hand-over from the bank, settled; False (the caller sets up instead) when the restored pinch
         no longer holds the knob or a stop tripped."""
