@@ -123,8 +123,12 @@ skills:
       object_size_m: [0.03, 0.045]
       initial_squeeze_m: [0.012, 0.020]
       # positive turns past 1.2 rad swing the wrist into the table about the pinch axis
-      goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
-      start_tilt_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
+      # PB pours -1.8 rad from upright; uniform over [-1.8, -0.6] put 11% of the upright starts near it and the
+      # policy poured in 0.60 of 30 such episodes (0.94 over its whole range): the pour range reaches past -1.8
+      # and is drawn twice as often per radian.
+      goal_angle_ranges_rad: [[-1.9, -1.45], [-1.45, -0.6], [0.6, 1.2]]
+      goal_angle_range_weights: [2.0, 1.0, 1.0]
+      start_tilt_ranges_rad: [[-1.9, -0.6], [0.6, 1.2]]
       cup_grip_n: [2.5, 6.0]          # set-up cup starts: light grips as handed over (the solver tightens them)
       cup_xy_m: [[0.38, 0.52], [-0.15, 0.15]]
       cup_lift_m: [0.10, 0.13]

@@ -102,6 +102,14 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     for section, at in ((validation.require_key(defaults, "randomization", d), f"{d}.randomization"),
                         (entry.get("randomization", {}), f"{where}.randomization")):
         for key, value in validation.mapping(section, at).items():
+            if key.endswith("_range_weights"):   # one positive weight per range of the key it names
+                ranges_key = key[: -len("_weights")] + "s_rad"
+                ranges = section.get(ranges_key)
+                if not isinstance(ranges, list):
+                    raise validation.ConfigError(f"{at}.{key}: needs {at}.{ranges_key} (the ranges it weights)")
+                for weight in validation.number_list(value, f"{at}.{key}", length=len(ranges)):
+                    validation.number(weight, f"{at}.{key}[]", gt=0)
+                continue
             _check_range(value, f"{at}.{key}")
 
 

@@ -328,7 +328,8 @@ class RotateEnv(HeldObjectSkillEnv):
         self._spawn_held_object(options)
         r = self.config.randomization
         # drawn even when options give the angle, as before (the episode's random stream is unchanged)
-        drawn_rad = (uniform_union(self.rng, r["goal_angle_ranges_rad"]) if "goal_angle_ranges_rad" in r
+        drawn_rad = (uniform_union(self.rng, r["goal_angle_ranges_rad"], r.get("goal_angle_range_weights"))
+                     if "goal_angle_ranges_rad" in r
                      else uniform(self.rng, r["goal_angle_rad"]))
         goal_rad = float(options.get("angle_rad", drawn_rad))
         if "start_tilt_ranges_rad" in r:
@@ -429,10 +430,18 @@ class LateralMoveEnv(HeldObjectSkillEnv):
         return progress, achieved, self._dropped()
 
 
-def uniform_union(rng: np.random.Generator, ranges: list[list[float]]) -> float:
+def uniform_union(rng: np.random.Generator, ranges: list[list[float]], weights: list[float] | None = None) -> float:
     """Uniform over a union of [low, high] ranges (by length): Rotate's both-sign goal angles, e.g.
-    goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.8]] (opt-in; without it goal_angle_rad is used)."""
+    goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.8]] (opt-in; without it goal_angle_rad is used).
+
+    ``weights`` (one per range, > 0) multiply each range's length-share, so a range the tasks need most (PB's
+    pour, -1.8 rad from upright) is drawn more often than its length alone would give."""
     lengths = np.array([high - low for low, high in ranges], dtype=float)
+    if weights is not None:
+        if len(weights) != len(ranges) or any(not np.isfinite(w) or w <= 0 for w in weights):
+            raise ValueError(f"range weights {weights}: expected {len(ranges)} positive numbers, one per range "
+                             f"of {ranges}")
+        lengths = lengths * np.asarray(weights, dtype=float)
     if lengths.sum() <= 0:
         return float(ranges[int(rng.integers(len(ranges)))][0])
     index = int(rng.choice(len(ranges), p=lengths / lengths.sum()))

@@ -52,3 +52,22 @@ def test_eval_refuses_the_checkpoints_own_demo_seeds(checkpoint, tmp_path):
     # info without demo_seeds and a dataset that no longer exists: nothing known beyond the fixed range
     old = save_checkpoint(tmp_path / "old.safetensors", policy, policy, {"data": str(tmp_path / "gone.zarr")})
     assert checkpoint_demo_seeds(old) == []
+
+
+def test_summary_names_what_stopped_the_robot():
+    from vtdp_ros.eval.closed_loop import summarize
+
+    def episode(seed, stop):
+        return {"seed": seed, "success": stop is None, "steps": 10, "contact_forces_n": [1.0],
+                "hand_step_means_n": [2.0], "max_hand_force_n": 3.0, "protective_stop": stop, "predict_s": [0.01],
+                "safety_flags": {}}
+
+    finger = {"reason": "hand_object_force", "force_n": 46.4, "limit_n": 40.0, "link": "right_finger",
+              "sim_time_s": 6.2, "step": 114, "tcp_z_m": 0.059}
+    table = {**finger, "reason": "environment_force", "force_n": 178.0, "limit_n": 150.0}
+    figures = summarize("CP", "vtdp", [episode(1000, finger), episode(1001, None), episode(1002, finger),
+                                       episode(1003, table)])
+    assert figures["protective_stops"] == 3
+    assert figures["protective_stop_causes"] == {"hand_object_force:right_finger": 2,
+                                                 "environment_force:right_finger": 1}
+    assert figures["episode_protective_stops"][1] is None and figures["episode_protective_stops"][0]["step"] == 114

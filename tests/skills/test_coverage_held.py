@@ -295,3 +295,36 @@ def test_gripper_close_only_lets_the_grip_tighten_but_never_open():
     assert env.world.robot.target_gripper_width_m() < width_m
     del env.config.extra["gripper_close_only"]
     assert env.command(opening)[6] > 0.0   # without the key the policy may open (the committed Rotate)
+
+
+def test_weighted_goal_ranges_draw_the_pour_more_often_and_bad_weights_fail_clearly():
+    ranges = [[-1.9, -1.45], [-1.45, -0.6], [0.6, 1.2]]
+    rng = np.random.default_rng(0)
+    plain = np.array([uniform_union(rng, ranges) for _ in range(2000)])
+    weighted = np.array([uniform_union(rng, ranges, [2.0, 1.0, 1.0]) for _ in range(2000)])
+    # by length the pour range has 0.45 / 1.9 = 24%; weighted twice, 0.9 / 2.35 = 38%
+    assert np.mean(plain < -1.45) == pytest.approx(0.24, abs=0.03)
+    assert np.mean(weighted < -1.45) == pytest.approx(0.38, abs=0.03)
+    assert np.all((weighted >= -1.9) & (weighted <= 1.2))
+    with pytest.raises(ValueError, match="one per range"):
+        uniform_union(rng, ranges, [1.0, 1.0])
+    with pytest.raises(ValueError, match="positive"):
+        uniform_union(rng, ranges, [1.0, 0.0, 1.0])
+
+
+def test_goal_range_weights_are_checked_against_their_ranges_at_load():
+    import yaml
+
+    from sim_bridge.skill_envs.base import _check_training_values
+    from sim_bridge.validation import ConfigError
+
+    with open("config/skill_training.yaml") as handle:
+        config = yaml.safe_load(handle)
+    entry = config["skills"]["rotate"]
+    _check_training_values(config["defaults"], entry, "skills.rotate")   # the committed config passes
+    entry["randomization"]["goal_angle_range_weights"] = [2.0, 1.0]
+    with pytest.raises(ConfigError, match="goal_angle_range_weights"):
+        _check_training_values(config["defaults"], entry, "skills.rotate")
+    entry["randomization"]["goal_angle_range_weights"] = [2.0, -1.0, 1.0]
+    with pytest.raises(ConfigError, match="goal_angle_range_weights"):
+        _check_training_values(config["defaults"], entry, "skills.rotate")

@@ -110,7 +110,8 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         steps += 1
         hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)
         if world.protective_stop_event is not None:  # latched: the robot holds until reset, the episode ends
-            stop = world.protective_stop_event.to_dict()
+            stop = {**world.protective_stop_event.to_dict(), "step": steps,
+                    "tcp_z_m": round(float(core.robot_state().tcp_position_m[2]), 4)}
             break
         if world.task.success():
             success = True
@@ -239,6 +240,11 @@ def summarize(task: str, method: str, results: list[dict[str, Any]], perturbatio
         # per episode: the whole-hand force of each contact step (sim_bridge.contacts), as avg_hand_force_n uses
         "episode_hand_forces_n": [[round(float(f), 4) for f in r["hand_step_means_n"]] for r in results],
     }
+    # what stopped the robot: "<reason>:<link>" counts, and per episode (seed order) the stop event or null
+    causes = collections.Counter(f"{r['protective_stop']['reason']}:{r['protective_stop']['link']}"
+                                 for r in results if r["protective_stop"] is not None)
+    figures["protective_stop_causes"] = dict(causes.most_common())
+    figures["episode_protective_stops"] = [r["protective_stop"] for r in results]
     if perturbation is not None:
         from vtdp_ros.eval.perturbation import PerturbedTask
 
