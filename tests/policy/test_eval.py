@@ -71,3 +71,11 @@ def test_summary_names_what_stopped_the_robot():
     assert figures["protective_stop_causes"] == {"hand_object_force:right_finger": 2,
                                                  "environment_force:right_finger": 1}
     assert figures["episode_protective_stops"][1] is None and figures["episode_protective_stops"][0]["step"] == 114
+
+
+def test_eval_executes_the_asked_share_of_each_chunk(checkpoint):
+    one = evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=4, threads=1, n_action_steps=1)
+    default = evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=4, threads=1)
+    assert one["n_action_steps"] == 1 and default["n_action_steps"] == TINY.n_action_steps
+    with pytest.raises(ValueError, match="n_action_steps must be 1.."):
+        evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=4, threads=1, n_action_steps=99)

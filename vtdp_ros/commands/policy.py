@@ -41,6 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--max-steps", type=arguments.positive_int, default=None,
                     help="control steps per episode (default: task's)")
     ev.add_argument("--threads", type=arguments.positive_int, default=2, help="torch threads (per worker)")
+    ev.add_argument("--n-action-steps", type=arguments.positive_int, default=None,
+                    help="actions executed of each predicted chunk (default: the checkpoint's; 1..its predicted "
+                         "actions; in-process only)")
     ev.add_argument("--workers", type=arguments.positive_int, default=1,
                     help="processes sharing the episodes (same results)")
     ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
@@ -120,11 +123,13 @@ def _eval(args: argparse.Namespace) -> int:
             raise ValueError("--via graph runs one graph: --workers must be 1")
         if perturb:
             raise ValueError("--perturb runs in-process only: drop --via graph")
+        if getattr(args, "n_action_steps", None) is not None:
+            raise ValueError("--n-action-steps runs in-process only: drop --via graph")
         figures = evaluate_graph(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
                                  args.threads)
     else:
         figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
-                           args.threads, args.workers, perturbation)
+                           args.threads, args.workers, perturbation, getattr(args, "n_action_steps", None))
     if save_path is not None:
         figures["checkpoint"] = str(args.checkpoint)
         save_path.parent.mkdir(parents=True, exist_ok=True)

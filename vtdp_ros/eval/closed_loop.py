@@ -74,7 +74,7 @@ def command(core: Any, action7: np.ndarray) -> Any:
 
 def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
                 max_steps: int | None, contact_threshold_n: float, generator: torch.Generator,
-                perturbed: Any = None) -> dict[str, Any]:
+                perturbed: Any = None, n_action_steps: int | None = None) -> dict[str, Any]:
     """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out.
 
     ``perturbed`` (PerturbedTask, ``--perturb``): the scene from the widened task config and noisy observations."""
@@ -96,7 +96,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     from vtdp_ros.policy.runner import PolicyRunner
 
     # history (edge-padded at the start), chunking and timing: the same code as policy_node
-    runner = PolicyRunner(policy)
+    runner = PolicyRunner(policy, n_action_steps)
     runner.reset(generator=generator)
     contact_forces, hand, predict_s, flags = [], ForceStatistics(), runner.predict_s, collections.Counter()
     steps, success, stop = 0, False, None
@@ -153,7 +153,7 @@ def _load_checked(method: str, checkpoint: Path) -> Any:
 
 
 def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
-                   threads: int, perturbation: Any = None) -> list[dict[str, Any]]:
+                   threads: int, perturbation: Any = None, n_action_steps: int | None = None) -> list[dict[str, Any]]:
     """Per-episode results of the given scene seeds (one world; the sampling noise is seeded per episode, so
     an episode's result does not depend on how the seeds are split among workers)."""
     from sim_bridge.world import SimWorld
@@ -174,7 +174,8 @@ def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], m
         core = SimCellCore(world, load_safety(), "lockstep")
         for seed in seeds:
             results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
-                                       datagen.contact_threshold_n, torch.Generator().manual_seed(seed), perturbed))
+                                       datagen.contact_threshold_n, torch.Generator().manual_seed(seed), perturbed,
+                                       n_action_steps))
     return results
 
 
@@ -183,7 +184,8 @@ def _worker(args: tuple) -> list[dict[str, Any]]:
 
 
 def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
-             threads: int = 2, workers: int = 1, perturbation: Any = None) -> dict[str, Any]:
+             threads: int = 2, workers: int = 1, perturbation: Any = None,
+             n_action_steps: int | None = None) -> dict[str, Any]:
     """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks;
     ``perturbation``: a vtdp_ros.eval.perturbation.Perturbation, described under the JSON's "perturbation")."""
     overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
@@ -192,7 +194,10 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
                          f"{DEMO_SEEDS.start}..{DEMO_SEEDS.stop - 1}; use --seed >= {DEMO_SEEDS.stop}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    _load_checked(method, checkpoint)  # fail before starting anything
+    policy = _load_checked(method, checkpoint)  # fail before starting anything
+    from vtdp_ros.policy.runner import PolicyRunner
+
+    executed = PolicyRunner(policy, n_action_steps).n_action_steps  # a bad --n-action-steps fails here
     trained = sorted(set(range(seed, seed + episodes)) & set(checkpoint_demo_seeds(checkpoint)))
     if trained:
         raise ValueError(f"--seed {seed}: evaluation seeds {trained[0]}..{trained[-1]} include scene seeds of "
@@ -204,14 +209,15 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
 
         PerturbedTask.build(task, perturbation)  # a perturbation that breaks the task config fails here
     if workers == 1:
-        return summarize(task, method, evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads,
-                                                      perturbation), perturbation)
+        results = evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads, perturbation, n_action_steps)
+        return {**summarize(task, method, results, perturbation), "n_action_steps": executed}
     import multiprocessing
 
     blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
     with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
-        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation) for b in blocks])
-    return summarize(task, method, [r for part in parts for r in part], perturbation)
+        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation, n_action_steps)
+                                   for b in blocks])
+    return {**summarize(task, method, [r for part in parts for r in part], perturbation), "n_action_steps": executed}
 
 
 def summarize(task: str, method: str, results: list[dict[str, Any]], perturbation: Any = None) -> dict[str, Any]:
