@@ -95,7 +95,9 @@ skills:
     action_axes: [ary, ac]
     # Rotating loads the grip with torque; dropping the object must cost more than any force saved by
     # loosening the grip, or F_p teaches the policy to let go.
-    reward: {failure: 20.0, success: 20.0}
+    # The object lagging the gripper's turn costs slip_per_rad per radian of growth (both variants): the F_p
+    # policy poured with the cup lagging 0.3-0.6 rad at 3-4.5 N a pad (PB: 9 of 25 pours).
+    reward: {failure: 20.0, success: 20.0, slip_per_rad: 20.0}
     success_tolerance_rad: 0.1
     hold_steps: 3
     # Skills v2 coverage: the held block or the PB cup with its ball (one-hot family in the observation), goal

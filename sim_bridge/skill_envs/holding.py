@@ -348,6 +348,7 @@ class RotateEnv(HeldObjectSkillEnv):
         self.axis_base = tcp[:3, self.rotation_axis_column].copy()
         self.object_rotation_start = self.block.pose(self.world)[:3, :3].copy()
         self.tcp_rotation_start = tcp[:3, :3].copy()
+        self.slip_rad = 0.0   # |gripper turn - object turn| since the start (reward key slip_per_rad)
 
     def _tilt_held_object(self, tilt_rad: float) -> None:
         """Set-up helper: turn the TCP about the rotation axis by tilt_rad, the grip held, then settle."""
@@ -389,6 +390,13 @@ class RotateEnv(HeldObjectSkillEnv):
         in_contact = self.pads_in_contact()
         progress = (rewards.distance_term(error_rad, 2.0) + rewards.contact_reward(*in_contact, weights["contact"]))
         achieved = error_rad < self.config.extra["success_tolerance_rad"] and self.grasped()
+        if weights.get("slip_per_rad"):
+            # Opt-in: the F_p policy turned the grip to the pour angle with the cup lagging 0.3-0.6 rad at
+            # 3-4.5 N a pad (PB: 9 of 25 pours); a cost where the slip grows puts the credit on that step.
+            gripper_rad = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
+            slip_rad = abs(gripper_rad - self.object_angle_rad())
+            progress += rewards.slip_penalty(slip_rad - self.slip_rad, weights["slip_per_rad"])
+            self.slip_rad = slip_rad
         return progress, achieved, self._dropped()
 
 

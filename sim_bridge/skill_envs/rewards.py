@@ -83,6 +83,12 @@ def excess_force_penalty(force_n: float, free_n: float, weight_per_n: float, lim
     return -weight_per_n * max(0.0, force_n - free_n) - over_limit_weight_per_n * max(0.0, force_n - limit_n)
 
 
+def slip_penalty(slip_growth_rad: float, weight_per_rad: float) -> float:
+    """Cost of the held object slipping in the grip: how much further the object lags the gripper's turn this
+    step (rad; only growth counts, so a slip already happened is charged once, where it happened)."""
+    return -abs(weight_per_rad) * max(0.0, slip_growth_rad)
+
+
 def success_bonus(success: bool, weight: float) -> float:
     """S_r: a large one-off reward when the skill's success condition is met."""
     return weight if success else 0.0
