@@ -95,9 +95,7 @@ skills:
     action_axes: [ary, ac]
     # Rotating loads the grip with torque; dropping the object must cost more than any force saved by
     # loosening the grip, or F_p teaches the policy to let go.
-    # The object lagging the gripper's turn costs slip_per_rad per radian of growth (both variants): the F_p
-    # policy poured with the cup lagging 0.3-0.6 rad at 3-4.5 N a pad (PB: 9 of 25 pours).
-    reward: {failure: 20.0, success: 20.0, slip_per_rad: 20.0}
+    reward: {failure: 20.0, success: 20.0}
     success_tolerance_rad: 0.1
     hold_steps: 3
     # Skills v2 coverage: the held block or the PB cup with its ball (one-hot family in the observation), goal
@@ -125,12 +123,8 @@ skills:
       object_size_m: [0.03, 0.045]
       initial_squeeze_m: [0.012, 0.020]
       # positive turns past 1.2 rad swing the wrist into the table about the pinch axis
-      # PB pours -1.8 rad from upright; uniform over [-1.8, -0.6] put 11% of the upright starts near it and the
-      # policy poured in 0.60 of 30 such episodes (0.94 over its whole range): the pour range reaches past -1.8
-      # and is drawn twice as often per radian.
-      goal_angle_ranges_rad: [[-1.9, -1.45], [-1.45, -0.6], [0.6, 1.2]]
-      goal_angle_range_weights: [2.0, 1.0, 1.0]
-      start_tilt_ranges_rad: [[-1.9, -0.6], [0.6, 1.2]]
+      goal_angle_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
+      start_tilt_ranges_rad: [[-1.8, -0.6], [0.6, 1.2]]
       cup_grip_n: [2.5, 6.0]          # set-up cup starts: light grips as handed over (the solver tightens them)
       cup_xy_m: [[0.38, 0.52], [-0.15, 0.15]]
       cup_lift_m: [0.10, 0.13]

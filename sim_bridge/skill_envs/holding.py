@@ -395,7 +395,8 @@ class RotateEnv(HeldObjectSkillEnv):
             # 3-4.5 N a pad (PB: 9 of 25 pours); a cost where the slip grows puts the credit on that step.
             gripper_rad = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
             slip_rad = abs(gripper_rad - self.object_angle_rad())
-            progress += rewards.slip_penalty(slip_rad - self.slip_rad, weights["slip_per_rad"])
+            previous_rad = getattr(self, "slip_rad", slip_rad)   # a bound env (executor) starts at its first step
+            progress += rewards.slip_penalty(slip_rad - previous_rad, weights["slip_per_rad"])
             self.slip_rad = slip_rad
         return progress, achieved, self._dropped()
 

@@ -322,9 +322,12 @@ def test_goal_range_weights_are_checked_against_their_ranges_at_load():
         config = yaml.safe_load(handle)
     entry = config["skills"]["rotate"]
     _check_training_values(config["defaults"], entry, "skills.rotate")   # the committed config passes
-    entry["randomization"]["goal_angle_range_weights"] = [2.0, 1.0]
+    ranges = entry["randomization"]["goal_angle_ranges_rad"]
+    entry["randomization"]["goal_angle_range_weights"] = [2.0] * len(ranges)
+    _check_training_values(config["defaults"], entry, "skills.rotate")   # one positive weight per range
+    entry["randomization"]["goal_angle_range_weights"] = [2.0] * (len(ranges) + 1)
     with pytest.raises(ConfigError, match="goal_angle_range_weights"):
         _check_training_values(config["defaults"], entry, "skills.rotate")
-    entry["randomization"]["goal_angle_range_weights"] = [2.0, -1.0, 1.0]
+    entry["randomization"]["goal_angle_range_weights"] = [-1.0] * len(ranges)
     with pytest.raises(ConfigError, match="goal_angle_range_weights"):
         _check_training_values(config["defaults"], entry, "skills.rotate")

@@ -81,3 +81,9 @@ def test_excess_force_penalty_is_free_then_linear_then_steeper_and_off_in_the_ab
     assert rewards.excess_force_penalty(5.0, 1.5, 0.1, 6.0, 0.3) == pytest.approx(-0.35)
     assert rewards.excess_force_penalty(10.0, 1.5, 0.1, 6.0, 0.3) == pytest.approx(-0.85 - 1.2)
     assert rewards.excess_force_penalty(10.0, 1.5, 0.1, 6.0, 0.3, enabled=False) == 0.0
+
+
+def test_slip_penalty_charges_only_where_the_slip_grows():
+    assert rewards.slip_penalty(0.1, 20.0) == pytest.approx(-2.0)
+    assert rewards.slip_penalty(-0.1, 20.0) == 0.0   # the object catching up again is not paid back
+    assert rewards.slip_penalty(0.1, 0.0) == 0.0
