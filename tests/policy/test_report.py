@@ -87,6 +87,12 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     assert "| Human data+VT-DP | paper | 0.809 | 0.493 | 0.932 | 0.196 |" in text
     assert "| VASK+VT-DP | ours | no contact (n=1) | no contact (n=1) |" in text  # no pad force: not a zero
     assert "| VASK+VT-DP | 1 of 1 | 0 of 1 | not run | not run |" in text  # protective stops
+    # where the stops happen, from the eval JSON's protective_stop_causes (the one OS stop of the tiny policy)
+    stop_rows = [line for line in text.split("## Where the protective stops happen")[1].splitlines()
+                 if line.startswith("| VT-DP | OS |")]
+    cause = next(iter(saved["protective_stop_causes"]))
+    assert stop_rows == [f"| VT-DP | OS | 1 of 1 | {cause} 1 |"] and cause.split(":")[0] in (
+        "hand_object_force", "environment_force")
     # robustness: nominal -> perturbed, with how many episodes left the training ranges
     assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
     for name in ("success.png", "contact_forces.png"):
