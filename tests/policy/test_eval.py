@@ -79,3 +79,12 @@ def test_eval_executes_the_asked_share_of_each_chunk(checkpoint):
     assert one["n_action_steps"] == 1 and default["n_action_steps"] == TINY.n_action_steps
     with pytest.raises(ValueError, match="n_action_steps must be 1.."):
         evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=4, threads=1, n_action_steps=99)
+
+
+def test_an_episode_does_not_depend_on_the_episodes_before_it(checkpoint):
+    from vtdp_ros.eval.closed_loop import evaluate_seeds
+
+    after_one = evaluate_seeds("CP", "vtdp", checkpoint, [500, 501], 30, 1)[1]
+    alone = evaluate_seeds("CP", "vtdp", checkpoint, [501], 30, 1)[0]
+    for key in ("steps", "success", "contact_forces_n", "hand_step_means_n", "max_hand_force_n", "protective_stop"):
+        assert after_one[key] == alone[key], key

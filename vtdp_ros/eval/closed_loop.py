@@ -154,8 +154,8 @@ def _load_checked(method: str, checkpoint: Path) -> Any:
 
 def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
                    threads: int, perturbation: Any = None, n_action_steps: int | None = None) -> list[dict[str, Any]]:
-    """Per-episode results of the given scene seeds (one world; the sampling noise is seeded per episode, so
-    an episode's result does not depend on how the seeds are split among workers)."""
+    """Per-episode results of the given scene seeds (a fresh world and sampling noise seeded per episode, so an
+    episode's result does not depend on the episodes before it, nor on how the seeds are split among workers)."""
     from sim_bridge.world import SimWorld
     from vtdp_ros.datagen.recording import load_datagen_config
     from vtdp_ros.graph.cell import SimCellCore
@@ -170,9 +170,11 @@ def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], m
 
         perturbed = PerturbedTask.build(task, perturbation)
     results = []
-    with SimWorld(seed=seeds[0]) as world:
-        core = SimCellCore(world, load_safety(), "lockstep")
-        for seed in seeds:
+    for seed in seeds:
+        # a fresh world per episode (~0.4 s): a reset world carries what ran before it (body ids, contact caches),
+        # and CP episode 1020 took 139 control steps after 5 episodes and 411 after 20 in one world
+        with SimWorld(seed=seed) as world:
+            core = SimCellCore(world, load_safety(), "lockstep")
             results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
                                        datagen.contact_threshold_n, torch.Generator().manual_seed(seed), perturbed,
                                        n_action_steps))
