@@ -110,8 +110,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         steps += 1
         hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)
         if world.protective_stop_event is not None:  # latched: the robot holds until reset, the episode ends
-            stop = {**world.protective_stop_event.to_dict(), "step": steps,
-                    "tcp_z_m": round(float(core.robot_state().tcp_position_m[2]), 4)}
+            stop = stop_record(world, steps)
             break
         if world.task.success():
             success = True
@@ -124,6 +123,12 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
 
         result["out_of_range"] = out_of_range(world.task.sampled, perturbed.train_ranges)
     return result
+
+
+def stop_record(world: Any, steps: int) -> dict[str, Any]:
+    """The latched protective stop event, with the control step it ended and the TCP's height then."""
+    return {**world.protective_stop_event.to_dict(), "step": int(steps),
+            "tcp_z_m": round(float(world.robot.tcp_pose()[0][2]), 4)}
 
 
 def checkpoint_demo_seeds(checkpoint: Path) -> list[int]:

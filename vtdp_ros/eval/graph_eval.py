@@ -20,7 +20,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: spinning OpenMP threads collapse here
 
-from vtdp_ros.eval.closed_loop import DEMO_SEEDS, checkpoint_demo_seeds, summarize  # noqa: E402
+from vtdp_ros.eval.closed_loop import DEMO_SEEDS, checkpoint_demo_seeds, stop_record, summarize  # noqa: E402
 
 GRAPH = "config/graphs/sim_policy.yaml"
 IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
@@ -69,8 +69,11 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
             for process in config.processes:
                 if process.name not in IN_PROCESS:
                     supervisor.start(process, params_file)
-            return _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
-                        episode_end)
+            figures = _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
+                           episode_end)
+            # what policy_node executes of each chunk (its parameter; 0: the checkpoint's), as in-process reports it
+            executed = int(parameters["policy"].get("n_action_steps", 0)) or int(policy.config.n_action_steps)
+            return {**figures, "n_action_steps": executed}
         finally:
             supervisor.shutdown(config.shutdown_grace_s)
             if lease is not None:
@@ -181,7 +184,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             if ep["trace"]:
                 ep["tcp_m"].append(np.asarray(world.robot.tcp_pose()[0], float).tolist())
             if world.protective_stop_event is not None:
-                ep["stop"], ep["done"] = world.protective_stop_event.to_dict(), True
+                ep["stop"], ep["done"] = stop_record(world, ep["steps"]), True
             elif world.task.success():
                 ep["success"], ep["done"] = True, True
             elif ep["steps"] >= ep["max_steps"]:
