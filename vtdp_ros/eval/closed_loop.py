@@ -176,8 +176,8 @@ def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], m
         perturbed = PerturbedTask.build(task, perturbation)
     results = []
     for seed in seeds:
-        # a fresh world per episode (~0.4 s): a reset world carries what ran before it (body ids, contact caches),
-        # and CP episode 1020 took 139 control steps after 5 episodes and 411 after 20 in one world
+        # a fresh world per episode (~0.4 s): a reset world kept some state of the episodes before it; CP seed 1020
+        # had 139 contact steps as the 6th episode of its world, 411 as the 21st, 139 in a fresh world
         with SimWorld(seed=seed) as world:
             core = SimCellCore(world, load_safety(), "lockstep")
             results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
