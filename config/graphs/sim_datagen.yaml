@@ -48,7 +48,9 @@ parameters:
              camera_extrinsics, skill_plan, skill_status,
              gelsight_left_points, gelsight_left_contact, gelsight_left_pose,
              gelsight_right_points, gelsight_right_contact, gelsight_right_pose]
-  vlm_planner: {planner: "", image_timeout_s: 10.0}
+  # lockstep: nothing moves while the planner waits, so waiting longer for the first colour frame loses nothing;
+  # at 10 s a loaded machine (the test suite's two workers) lost the first episode ("no camera image ... within 10 s")
+  vlm_planner: {planner: "", image_timeout_s: 30.0}
   # replan: false here; `vtdp datagen --via graph` sets it from --replan/--no-replan (default on, replanning
   # through vlm_planner, transitions.max_replans, as the in-process path replans through its own backend)
   skill_executor: {models_dir: "", executor_config: "", step_timeout_s: 30.0, replan: false}
