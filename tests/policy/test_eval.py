@@ -81,10 +81,22 @@ def test_eval_executes_the_asked_share_of_each_chunk(checkpoint):
         evaluate("OS", "vtdp", checkpoint, episodes=1, seed=500, max_steps=4, threads=1, n_action_steps=99)
 
 
-def test_an_episode_does_not_depend_on_the_episodes_before_it(checkpoint):
+def test_an_episode_does_not_depend_on_the_episodes_before_it(checkpoint, monkeypatch):
+    # One world for a worker's episodes let CP seed 1020 come out differently as a world's 6th and 21st episode
+    # (README); too long a run for the suite, so the contract is checked directly: one fresh world per episode.
+    import sim_bridge.world as world_module
     from vtdp_ros.eval.closed_loop import evaluate_seeds
 
+    built: list[int] = []
+
+    class CountingWorld(world_module.SimWorld):
+        def __init__(self, *args, **kwargs):
+            built.append(kwargs.get("seed", args[0] if args else None))
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(world_module, "SimWorld", CountingWorld)
     after_one = evaluate_seeds("CP", "vtdp", checkpoint, [500, 501], 30, 1)[1]
+    assert built == [500, 501]
     alone = evaluate_seeds("CP", "vtdp", checkpoint, [501], 30, 1)[0]
     for key in ("steps", "success", "contact_forces_n", "hand_step_means_n", "max_hand_force_n", "protective_stop"):
         assert after_one[key] == alone[key], key
