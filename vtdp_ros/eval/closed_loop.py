@@ -217,14 +217,15 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
         PerturbedTask.build(task, perturbation)  # a perturbation that breaks the task config fails here
     if workers == 1:
         results = evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads, perturbation, n_action_steps)
-        return {**summarize(task, method, results, perturbation), "n_action_steps": executed}
-    import multiprocessing
+    else:
+        import multiprocessing
 
-    blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
-    with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
-        parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation, n_action_steps)
-                                   for b in blocks])
-    return {**summarize(task, method, [r for part in parts for r in part], perturbation), "n_action_steps": executed}
+        blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
+        with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
+            parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation,
+                                        n_action_steps) for b in blocks])
+        results = [r for part in parts for r in part]
+    return {**summarize(task, method, results, perturbation), "n_action_steps": executed}
 
 
 def summarize(task: str, method: str, results: list[dict[str, Any]], perturbation: Any = None) -> dict[str, Any]:

@@ -71,8 +71,10 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
                     supervisor.start(process, params_file)
             figures = _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
                            episode_end)
-            # what policy_node executes of each chunk (its parameter; 0: the checkpoint's), as in-process reports it
-            executed = int(parameters["policy"].get("n_action_steps", 0)) or int(policy.config.n_action_steps)
+            # what policy_node executes of each chunk (its parameter; 0: the checkpoint's), by policy_node's own rule
+            from vtdp_ros.policy.runner import PolicyRunner
+
+            executed = PolicyRunner(policy, int(parameters["policy"].get("n_action_steps", 0)) or None).n_action_steps
             return {**figures, "n_action_steps": executed}
         finally:
             supervisor.shutdown(config.shutdown_grace_s)
