@@ -24,6 +24,16 @@ from vtdp_ros.skills.checkpoints import load_policy, run_dir, variant_name
 EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the training resets
 
 
+def episode_outcome(info: dict[str, Any], protective_stopped: bool) -> str:
+    """How an episode ended: success, protective_stop, failed (the env's own failure: dropped, knocked away,
+    slid out of the grip) or timeout (max_steps reached without either)."""
+    if info.get("is_success"):
+        return "success"
+    if protective_stopped or info.get("protective_stop"):
+        return "protective_stop"
+    return "failed" if info.get("failed") else "timeout"
+
+
 def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, models_dir: Path | None = None,
                    checkpoint: Path | None = None, seed: int = 0, save: bool = False,
                    progress_bar: bool = True, reset_options: dict[str, Any] | None = None) -> dict:
@@ -37,6 +47,7 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
     hand = ForceStatistics()
     stops = 0
     by_family: dict[str, list[bool]] = {}
+    outcomes: dict[str, int] = {}
     try:
         for episode in tqdm(range(episodes), desc=f"eval {skill}", unit="ep", disable=not progress_bar):
             observation, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes + episode,
@@ -52,6 +63,8 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
             forces.extend(env.episode_contact_forces_n)
             hand.extend(env.episode_force_stats)
             stops += int(env.protective_stopped)
+            outcome = episode_outcome(info, env.protective_stopped)
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
         action_axes = list(env.config.action_axes)
     finally:
         env.close()
@@ -71,6 +84,7 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
         "action_dims": len(action_axes),
         "action_axes": action_axes,
         "success_by_family": {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())},
+        "outcomes": dict(sorted(outcomes.items())),
     }
     if reset_options:
         figures["reset_options"] = dict(reset_options)
