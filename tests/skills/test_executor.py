@@ -138,6 +138,8 @@ def test_a_protective_stop_aborts_the_plan_and_is_reported(os_world):
     assert result.settle_steps == 0  # nothing moves after the stop
     figures = summarize("OS", [{"planned": True, "result": result, "failure": result.failure}])
     assert figures["protective_stops"] == 1 and figures["failures"] == {"protective_stop": 1}
+    link = result.protective_stop["link"]
+    assert figures["protective_stop_causes"] == {f"grasp:hand_object_force:{link}": 1}  # which step, why, where
     assert figures["learned_step_share"] + figures["scripted_step_share"] + figures["primitive_step_share"] == \
         pytest.approx(1.0, abs=1e-3)
     assert figures["primitive_step_share"] == 0.0 and figures["scripted_step_share"] > 0

@@ -33,6 +33,13 @@ def summarize(task: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
     for result in successes:
         if result.step_failure:
             late[result.step_failure] = late.get(result.step_failure, 0) + 1
+    # where the protective stops happen: "<the step running>:<reason>:<robot link>" -> episodes
+    stop_causes: dict[str, int] = {}
+    for result in results:
+        if result.protective_stop is not None:
+            skill = (result.step_failure or "settle").split(":")[0]
+            cause = f"{skill}:{result.protective_stop.get('reason')}:{result.protective_stop.get('link')}"
+            stop_causes[cause] = stop_causes.get(cause, 0) + 1
     control = [r.control_steps for r in results]
     scripted = [r.scripted_steps for r in results]
     hand = ForceStatistics()
@@ -54,6 +61,7 @@ def summarize(task: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "mean_hand_force_n": round(hand.mean_hand_force_n, 4) if hand.contact_step_means_n else None,
         "max_hand_force_n": round(hand.max_hand_force_n, 4),
         "protective_stops": sum(1 for r in results if r.protective_stop is not None),
+        "protective_stop_causes": dict(sorted(stop_causes.items())),
         # bounded replanning after failed steps (transitions.max_replans): plans asked for, episodes saved by one
         "replans": sum(r.replans for r in results),
         "successes_after_replan": sum(1 for r in successes if r.replans),
