@@ -86,6 +86,9 @@ scripted_approach:
   tolerance_m: 0.002
   tolerance_rad: 0.02
   max_steps_per_waypoint: 80
+  # A hand still touching an object when the approach starts (a failed pull leaves the fingers on the handle)
+  # first opens in place, up to this many steps, before anything moves.
+  release_max_steps: 20
 
 # After the last step: hold (zero command) up to this many steps for the objects to come to rest, then
 # judge the task with its own success predicate (first step at which it holds ends the wait).

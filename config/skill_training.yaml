@@ -156,7 +156,13 @@ skills:
     demo_batch_fraction: 0.5
     bc_pretrain_steps: 3000
     critic_pretrain_steps: 3000
-    bc_weight: 20.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
+    # v5 (2026-12-24): the BC term weighted 50 and SAC at lr 1e-4 (at 3e-4 validation success swung 0.0-0.85
+    # between checkpoints 2.5k steps apart), 25k steps with a checkpoint every 2.5k, the best chosen on validation
+    # seeds (`vtdp skills select`). README "Horizontal pull v5".
+    bc_weight: 50.0                   # actor updates keep a behaviour-cloning term (train.add_bc_regularizer)
+    sac: {learning_rate: 0.0001}
+    total_steps: 25000
+    checkpoint_every_steps: 2500
     start_clearance_m: 0.02
     # Proximity speed scaling (base.SkillEnv.command): within 3 cm of the cabinet (stem and cap included) the
     # translation bound is 3 mm/step. The solver pulled through a finger resting on the cap at 3 mm/step
@@ -180,7 +186,9 @@ skills:
       drawer_mass_kg: [0.4, 0.7]      # as CP.yaml
       slide_friction_n: [2.0, 4.0]
       cabinet_x_m: [0.60, 0.68]
-      cabinet_y_m: [-0.05, 0.16]
+      # centred on CP's placements (y 0.10-0.16): trained on [-0.05, 0.16] the v4 recipe reached 0.95 here but
+      # pulled worse inside CP (0.81 task success over 80 episodes against v3's 0.89)
+      cabinet_y_m: [0.06, 0.18]
       cabinet_yaw_rad: [-0.12, 0.12]
       # Learned reach: TCP start 10-20 cm from the handle, in front of (azimuth about the cabinet's front
       # normal) and above it.

@@ -74,8 +74,9 @@ def load_executor_config(path: Path | None = None) -> ExecutorConfig:
     for key in ("safe_height_m", "grasp_height_m", "gain", "tolerance_m", "tolerance_rad"):
         if key in approach:
             vd.number(approach[key], f"{a}.{key}", gt=0)
-    if "max_steps_per_waypoint" in approach:
-        vd.integer(approach["max_steps_per_waypoint"], f"{a}.max_steps_per_waypoint", gt=0)
+    for key in ("max_steps_per_waypoint", "release_max_steps"):
+        if key in approach:
+            vd.integer(approach[key], f"{a}.{key}", gt=0)
     if "handle_offset_m" in approach:
         vd.number_list(approach["handle_offset_m"], f"{a}.handle_offset_m", length=3)
     return ExecutorConfig(

@@ -30,6 +30,20 @@ class PrimitiveRunners:
         return StepRecord(index, "open", "primitive", outcome, steps, contact_forces_n=forces,
                           hand_forces=meter.taken_hand)
 
+    def _release_in_place(self, robot, control) -> str:  # noqa: ANN001 - sim_bridge Robot, RobotControl
+        """Before the approach moves: if the hand still touches an object (a failed pull leaves the fingers
+        clamped on the handle, and the replanned pull's approach starts there), open without moving until the
+        contact ends or the gripper is fully open. Rising while clamped dragged the handle into the pads: 8 crush
+        stops in 20 CP episodes with the no-F_p skills (`vtdp vask run --task CP --no-force-penalty`)."""
+        width_max_m = float(self.world.config.robot.gripper.width_max_m)
+        for _ in range(int(self.config.approach.get("release_max_steps", 20))):
+            if not self.world.last_contacts.hand_contact or robot.target_gripper_width_m() >= width_max_m - 1e-6:
+                break
+            self.world.step(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, control.max_gripper_delta_m]))
+            if self.world.protective_stop:
+                return "protective_stop"
+        return "success"
+
     def _approach(self, index: int, target_object: str, position: np.ndarray, yaw_rad: float,
                   meter: StepMeter) -> StepRecord | None:
         """Scripted helper (NOT a learned skill): Cartesian P-control of the TCP to a learned skill's start pose.
@@ -42,12 +56,18 @@ class PrimitiveRunners:
         if not cfg["enabled"]:
             return None
         robot = self.world.robot
+        control = self.world.config.robot.control
+        outcome = self._release_in_place(robot, control)
+        if outcome != "success":
+            steps, forces = meter.take()
+            return StepRecord(index, APPROACH, "scripted helper", outcome, steps, target_object,
+                              {"tcp_position_m": np.asarray(position, float), "tcp_yaw_rad": yaw_rad}, 0,
+                              forces, meter.taken_hand)
         current = robot.tcp_matrix()[:3, 3]
         safe = max(float(cfg["safe_height_m"]), float(current[2]))
         waypoints = [np.array([current[0], current[1], safe]), np.array([position[0], position[1], safe]),
                      np.asarray(position, float)]
         rotation = tcp_down_rotation(yaw_rad)
-        control = self.world.config.robot.control
         outcome = "success"
         for waypoint in waypoints:
             reached = False
