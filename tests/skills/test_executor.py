@@ -291,3 +291,38 @@ def test_a_move_into_the_op_box_travels_above_the_opened_lid_and_aims_behind_the
         assert max(point[2] for point in points) == pytest.approx(open_top + executor.config.place_clearance_m + hang)
         assert np.allclose(points[0][:2], start[:2]) and np.allclose(points[-1], goal)
         assert np.allclose(executor.move_waypoints(start, goal), executor.move_waypoints(start, goal, None))
+
+
+def test_the_approach_opens_in_place_before_moving_a_hand_that_still_touches_an_object():
+    # Seed 2 stacks with the committed policies (test above): after its Grasp the block is held in the air. A
+    # replanned step's approach from there must first open without moving (a failed pull leaves the fingers on the
+    # handle; rising while clamped dragged it into the pads: 8 crush stops in 20 no-F_p CP episodes).
+    from vtdp_ros.skills.executor.metering import StepMeter
+
+    with SimWorld(seed=2) as world:
+        world.reset(task="OS", seed=2)
+        executor = PlanExecutor(world)
+        result = executor.execute(_plan(OS_PLAN[:1]))
+        assert result.records[-1].outcome == "success" and world.last_contacts.hand_contact
+        trace: list[tuple[np.ndarray, bool, float]] = []
+        original = world.step
+
+        def step(action):
+            trace.append((world.robot.tcp_matrix()[:3, 3].copy(), world.last_contacts.hand_contact,
+                          float(action[6])))
+            return original(action)
+
+        world.step = step
+        meter = StepMeter(world, 0.05)
+        try:
+            start = world.robot.tcp_matrix()[:3, 3].copy()
+            record = executor._approach(0, "block", start + np.array([0.05, 0.0, 0.05]), 0.0, meter)
+        finally:
+            meter.close()
+            world.step = original
+        assert record.outcome == "success"
+        released_at = next(i for i, (_, touching, _) in enumerate(trace) if not touching)
+        assert released_at >= 1  # it did open in place while touching
+        for position, touching, gripper in trace[:released_at]:
+            assert touching and gripper > 0.0 and np.linalg.norm(position - start) < 1e-3  # opening, not moving
+        assert np.linalg.norm(trace[-1][0] - start) > 0.03  # then it approached
