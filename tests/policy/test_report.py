@@ -103,12 +103,15 @@ def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
     """models/policy/vtdp_OS/eval.json, read as a JSON captured from stdout with PyBullet's banner lines first."""
     (tmp_path / "OS").mkdir()
     banner = "pybullet build time: Jan 29 2025 23:17:20\n" * 2
-    (tmp_path / "OS" / "vtdp.json").write_text(banner + (REPO / "models/policy/vtdp_OS/eval.json").read_text())
+    committed = json.loads((REPO / "models/policy/vtdp_OS/eval.json").read_text())
+    (tmp_path / "OS" / "vtdp.json").write_text(banner + json.dumps(committed))
     summary = write_report(tmp_path, vlm_planning=[VASK_RUN])
     text = (tmp_path / "report.md").read_text()
     assert summary["results"]["nominal"] == {"vtdp": ["OS"], "vlm_planning": ["OS"]}
     assert "does not state its mode" in text  # a skills-mode `vask run` JSON carries no "mode": flagged
-    assert "| VT-DP | ours | 0.50 (n=30) | not run |" in text and "| 3.292 (n=30) |" in text
+    # the committed figures, as the tables format them (success to 2 places, force to 3)
+    assert f"| VT-DP | ours | {committed['success_rate']:.2f} (n=30) | not run |" in text
+    assert f"| {committed['avg_contact_force_n']:.3f} (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
 
 
