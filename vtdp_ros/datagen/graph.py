@@ -41,6 +41,7 @@ from vtdp_ros.datagen.generate import _figures
 from vtdp_ros.datagen.recording import DatagenConfig
 
 GRAPH = "config/graphs/sim_datagen.yaml"
+PLANNER_NODE = "vlm_planner"  # the ROS node name of vlm_planner_node in that graph
 FixedPlan = Callable[[str, int, str], SkillPlan]  # (task, seed, episode id) -> plan; tests: no planner process
 
 
@@ -319,6 +320,13 @@ class _Driver:
                 raise TimeoutError(f"datagen --via graph: {what} within {timeout_s:.0f} s")
             self.executor.spin_once(timeout_sec=0.05)
 
+    def _planner_sees_the_camera(self) -> bool:
+        """The planner subscribes to the colour image. In lockstep the cell publishes one frame at a reset and
+        none until something moves, so a planner whose subscription is discovered after the first reset's frame
+        waited its whole image_timeout_s and planned nothing (the first episode of a run, under load)."""
+        infos = self.node.get_subscriptions_info_by_topic(self.T.CAMERA_COLOR.name)
+        return any(info.node_name == PLANNER_NODE for info in infos)
+
     def wait_ready(self, timeout_s: float = 180.0) -> None:
         """Until the recorder and the executor listen to episode events, the executor to plans and privileged
         state, the merger to the camera, the recorder and the executor to the merger, and (with one) the planner
@@ -335,7 +343,8 @@ class _Driver:
                     and node.count_subscribers(T.POLICY_TACTILE.name) >= 2
                     and node.count_publishers(T.POLICY_TACTILE.name) >= 1
                     and node.count_publishers(T.TWIST_CMD.name) >= 2  # executor, our CellClient
-                    and (not self.with_planner or node.count_subscribers(T.PLAN_REQUEST.name) >= 1))
+                    and (not self.with_planner or (node.count_subscribers(T.PLAN_REQUEST.name) >= 1
+                                                   and self._planner_sees_the_camera())))
 
         self.spin_until(ready, timeout_s, "the graph was not ready (recorder, merger, executor, planner)")
         end = time.monotonic() + 1.0  # discovery is seen on one side first: a moment for the others
