@@ -73,11 +73,17 @@ def test_twists_move_the_arm_through_safety_node(realtime: tuple[Launcher, Probe
     def safe_twist_publishers() -> set[str]:
         return {i.node_name for i in probe.node.get_publishers_info_by_topic(T.SAFE_TWIST_CMD.name)}
 
-    # discovery of the probe's new subscription can lag (a clean-clone CI run read an empty set): wait for it, then
-    # the publishers must be exactly safety_node
-    probe.spin_until(lambda: bool(safe_twist_publishers()), 10)
+    def twist_subscribers() -> set[str]:
+        return {i.node_name for i in probe.node.get_subscriptions_info_by_topic(T.TWIST_CMD.name)}
+
+    def names_known(names: set[str]) -> bool:
+        # an endpoint is discovered before its participant's node names arrive; until then rclpy reports the node
+        # as _NODE_NAME_UNKNOWN_ (a clean-clone CI run read {'_NODE_NAME_UNKNOWN_'}; another an empty set)
+        return bool(names) and not any("_NODE_NAME_UNKNOWN_" in n for n in names)
+
+    probe.spin_until(lambda: names_known(safe_twist_publishers()) and names_known(twist_subscribers()), 15)
     assert safe_twist_publishers() == {"safety"}
-    assert "sim_robot" not in {i.node_name for i in probe.node.get_subscriptions_info_by_topic(T.TWIST_CMD.name)}
+    assert "sim_robot" not in twist_subscribers()
     twist = probe.publisher(T.TWIST_CMD)
     assert probe.spin_until(lambda: len(probe.messages[T.TCP_POSE.name]) > 3, 10)
     start = geometry.msg_to_pose(probe.messages[T.TCP_POSE.name][-1])[0]
