@@ -68,6 +68,16 @@ class GraspEnv(SkillEnv):
         tips_below_tcp_m = float(robot.tcp_matrix()[2, 3] - robot.fingertip_pinch_point()[2])
         return np.array([centre[0], centre[1], object_grasp_z_m(centre, self.block.size_m[2]) - tips_below_tcp_m])
 
+    def held_offset_m(self) -> float:
+        """How far the block's centre hangs below the pads' centre (the TCP) along the tool z axis (m).
+
+        Opt-in skill key ``max_held_offset_m``: success also needs the block seated within it. A light F_p grip
+        lets the block slide down the pads while it is lifted: in OS (`vtdp vask run --task OS`, seeds 0-19) the
+        committed Grasp handed blocks over 3.5-26 mm below the TCP (median 15.6), and Move, trained on blocks held
+        at the pads' centre (0.98), kept 0.68 of them with holds drawn 0-28 mm below."""
+        tcp = self.world.robot.tcp_matrix()
+        return float(tcp[:3, 2] @ (self.block.position(self.world) - tcp[:3, 3]))
+
     def grasp_distance_m(self) -> float:
         """D_e: the fingertip pinch point (not the TCP, 15 mm above the tips: a TCP distance pays the policy for
         pushing the tips past a small block, into the table) to the grasp point."""
@@ -89,6 +99,8 @@ class GraspEnv(SkillEnv):
                     + rewards.height_reward(lift_m, self.goal["target_lift_m"], weights["height"], grasped)
                     + rewards.contact_reward(*in_contact, weights["contact"]))
         achieved = grasped and lift_m >= self.goal["target_lift_m"]
+        if family in (None, "block") and "max_held_offset_m" in self.config.extra:
+            achieved = achieved and self.held_offset_m() <= float(self.config.extra["max_held_offset_m"])
         # Carrying the grasped block sideways is fine; pushing it away without holding it is a failure.
         knocked_away = (not grasped and float(np.linalg.norm(position[:2] - self.block_start[:2])) > 0.08) \
             or position[2] < -0.05

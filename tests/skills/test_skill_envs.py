@@ -185,6 +185,33 @@ def test_grasp_distance_is_measured_from_the_fingertip_pinch_point():
         env.close()
 
 
+def test_an_opt_in_seated_hold_is_part_of_grasp_success():
+    """max_held_offset_m: a lifted block hanging low in the pads is not a grasp (Move dropped such hand-overs)."""
+    import dataclasses
+
+    import pybullet as p
+
+    config = without_families(load_skill_config("grasp"))
+    seated = dataclasses.replace(config, extra={**config.extra, "max_held_offset_m": 0.010})
+    for cfg, low_counts in ((config, True), (seated, False)):
+        env = skill_env_classes()["grasp"](config=cfg)
+        try:
+            env.reset(seed=4)
+            env.goal["target_lift_m"] = 0.001   # any lift counts: the hold is what this test is about
+            env.grasped = lambda: True
+            tcp = env.world.robot.tcp_matrix()
+            achieved = {}
+            for below_m in (0.0, 0.020):
+                position = tcp[:3, 3] + below_m * tcp[:3, 2]   # tool z points down
+                p.resetBasePositionAndOrientation(env.block.body_id, position.tolist(), [0, 0, 0, 1],
+                                                  physicsClientId=env.world.client)
+                assert env.held_offset_m() == pytest.approx(below_m, abs=1e-6)
+                achieved[below_m] = env._evaluate()[1]
+            assert achieved[0.0] and achieved[0.020] == low_counts
+        finally:
+            env.close()
+
+
 def test_pushing_into_the_table_ends_the_episode_as_a_protective_stop():
     env = make_skill_env("grasp", force_penalty=False)  # the stop is part of the env in both variants
     try:
