@@ -11,6 +11,10 @@ venv: $(STAMP)
 $(STAMP): requirements.txt requirements-nodeps.txt requirements-dev.txt setup.py
 	@# open3d's import needs Debian's libusb-1.0-0
 	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq libusb-1.0-0)
+	@# a fresh .venv takes ~4.5 GB (torch, open3d, ...); pip's own "No space left on device" comes minutes in
+	@free_kb=$$(df -Pk . | awk 'NR==2 {print $$4}'); test "$$free_kb" -ge 5000000 || \
+	  { echo "make venv: $$((free_kb / 1024)) MB free here; a fresh .venv needs about 5 GB (clear space, then re-run)"; \
+	    test -x $(VPY) || exit 1; }
 	@test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -r requirements.txt
