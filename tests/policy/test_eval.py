@@ -28,6 +28,10 @@ def test_eval_json(checkpoint):
     assert figures["episodes"] == 1 and figures["seeds"] == [500] and figures["inference_hz"] > 0
     assert figures["success_rate"] == 0.0 and figures["avg_success_path_length"] is None  # 5 random steps
     assert isinstance(figures["protective_stops"], int)
+    # the task's sub-goals, in its order: 5 random steps from home grasp nothing
+    assert list(figures["subgoal_reached_rates"]) == ["block_grasped", "block_lifted", "block_above_platform",
+                                                      "block_on_platform"]
+    assert figures["subgoal_reached_rates"]["block_grasped"] == 0.0 and figures["episode_subgoals_reached"] == [[]]
 
 
 def test_eval_refuses_demo_seeds_and_wrong_method(checkpoint):
@@ -100,3 +104,44 @@ def test_an_episode_does_not_depend_on_the_episodes_before_it(checkpoint, monkey
     alone = evaluate_seeds("CP", "vtdp", checkpoint, [501], 30, 1)[0]
     for key in ("steps", "success", "contact_forces_n", "hand_step_means_n", "max_hand_force_n", "protective_stop"):
         assert after_one[key] == alone[key], key
+
+
+def test_summary_counts_the_sub_goals_each_episode_reached():
+    """subgoal_reached_rates: the share of episodes in which each sub-goal held at some step (a funnel of where
+    a policy fails); results without sub-goals (an older caller) leave the keys out rather than report zeros."""
+    from vtdp_ros.eval.closed_loop import summarize
+
+    def episode(seed, reached):
+        return {"seed": seed, "success": all(reached.values()), "steps": 10, "contact_forces_n": [1.0],
+                "hand_step_means_n": [2.0], "max_hand_force_n": 3.0, "protective_stop": None,
+                "predict_s": [0.01], "safety_flags": {}, "subgoals_reached": reached}
+
+    names = ("handle_grasped", "lid_open", "object_grasped", "object_lifted", "object_inside")
+    runs = [dict.fromkeys(names, True), {**dict.fromkeys(names, False), "handle_grasped": True},
+            {**dict.fromkeys(names, False), "handle_grasped": True, "lid_open": True}, dict.fromkeys(names, False)]
+    figures = summarize("OP", "vtdp", [episode(1000 + i, r) for i, r in enumerate(runs)])
+    assert figures["subgoal_reached_rates"] == {"handle_grasped": 0.75, "lid_open": 0.5, "object_grasped": 0.25,
+                                                "object_lifted": 0.25, "object_inside": 0.25}
+    assert figures["episode_subgoals_reached"] == [list(names), ["handle_grasped"], ["handle_grasped", "lid_open"],
+                                                   []]
+    older = [{k: v for k, v in episode(1, runs[0]).items() if k != "subgoals_reached"}]
+    assert "subgoal_reached_rates" not in summarize("OP", "vtdp", older)
+
+
+def test_an_episode_records_the_sub_goals_that_held():
+    from vtdp_ros.eval.closed_loop import note_subgoals
+
+    class Task:
+        def __init__(self):
+            self.now = {"a": False, "b": False}
+
+        def subgoals(self):
+            return dict(self.now)
+
+    task, reached = Task(), {}
+    note_subgoals(task, reached)
+    task.now["a"] = True
+    note_subgoals(task, reached)
+    task.now["a"] = False   # it held once: it stays reached
+    note_subgoals(task, reached)
+    assert reached == {"a": True, "b": False}

@@ -20,7 +20,13 @@ from typing import Any
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads: spinning OpenMP threads collapse here
 
-from vtdp_ros.eval.closed_loop import DEMO_SEEDS, checkpoint_demo_seeds, stop_record, summarize  # noqa: E402
+from vtdp_ros.eval.closed_loop import (  # noqa: E402
+    DEMO_SEEDS,
+    checkpoint_demo_seeds,
+    note_subgoals,
+    stop_record,
+    summarize,
+)
 
 GRAPH = "config/graphs/sim_policy.yaml"
 IN_PROCESS = ("sim_cell",)  # graph processes this evaluator runs itself
@@ -158,7 +164,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             # first step (seen under load: the second episode began with a step of the first one's world)
             self.episode = {"max_steps": max_steps, "steps": 0, "done": False, "success": False, "stop": None,
                             "forces": [], "hand": ForceStatistics(), "flags": collections.Counter(),
-                            "trace": keep_trace, "actions": [], "tcp_m": [], "reset": False}
+                            "trace": keep_trace, "actions": [], "tcp_m": [], "reset": False, "subgoals": {}}
 
         def _on_reset(self, request, response):  # noqa: ANN001, ANN201
             response = super()._on_reset(request, response)
@@ -179,6 +185,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             ep["steps"] += 1
             ep["max_steps"] = ep["max_steps"] or int(world.task.max_steps)
             ep["hand"].add(world.last_contacts)
+            note_subgoals(world.task, ep["subgoals"])
             if self._report is not None:
                 ep["flags"].update(f for f in self._report_flags if not f.startswith("clipped_"))
                 if ep["trace"]:
@@ -205,7 +212,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
                     "hand_step_means_n": list(ep["hand"].contact_step_means_n),
                     "max_hand_force_n": ep["hand"].max_hand_force_n, "protective_stop": ep["stop"],
                     "predict_s": [], "safety_flags": dict(ep["flags"]), "actions": ep["actions"],
-                    "tcp_m": ep["tcp_m"]}
+                    "tcp_m": ep["tcp_m"], "subgoals_reached": ep["subgoals"]}
 
     robot = JudgedRobot()
     nodes = [robot, SimTactileNode(robot), SimDepthCameraNode(robot)]
