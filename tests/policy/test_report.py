@@ -88,11 +88,18 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     assert "| VASK+VT-DP | ours | no contact (n=1) | no contact (n=1) |" in text  # no pad force: not a zero
     assert "| VASK+VT-DP | 1 of 1 | 0 of 1 | not run | not run |" in text  # protective stops
     # where the stops happen, from the eval JSON's protective_stop_causes (the one OS stop of the tiny policy)
-    stop_rows = [line for line in text.split("## Where the protective stops happen")[1].splitlines()
+    stop_section = text.split("## Where the protective stops happen")[1].split("## Where the episodes got to")[0]
+    stop_rows = [line for line in stop_section.splitlines()
                  if line.startswith("| VT-DP | OS |")]
     cause = next(iter(saved["protective_stop_causes"]))
     assert stop_rows == [f"| VT-DP | OS | 1 of 1 | {cause} 1 |"] and cause.split(":")[0] in (
         "hand_object_force", "environment_force")
+    # where the episodes got to: the eval JSON's sub-goal rates in the task's order (OS: 3 steps grasp nothing)
+    subgoal_rows = [line for line in text.split("## Where the episodes got to")[1].splitlines()
+                    if line.startswith("| VT-DP | OS |")]
+    assert saved["subgoal_reached_rates"]["block_grasped"] == 0.0
+    assert subgoal_rows == ["| VT-DP | OS | block_grasped 0.00 -> block_lifted 0.00 -> block_above_platform 0.00 "
+                            "-> block_on_platform 0.00 |"]
     # robustness: nominal -> perturbed, with how many episodes left the training ranges
     assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
     for name in ("success.png", "contact_forces.png"):
@@ -124,6 +131,10 @@ def test_bad_inputs_fail_naming_the_file(results, tmp_path, capsys):
         collect(bad)
     (bad / "OS" / "vtdp.json").write_text(json.dumps({**data, "method": "vtdp", "success_rate": "high"}))
     with pytest.raises(ReportError, match="success_rate: expected a finite number"):
+        collect(bad)
+    (bad / "OS" / "vtdp.json").write_text(json.dumps({**data, "method": "vtdp",
+                                                      "subgoal_reached_rates": {"block_grasped": 1.5}}))
+    with pytest.raises(ReportError, match="subgoal_reached_rates: expected"):
         collect(bad)
     (bad / "OS" / "vtdp.json").write_text("not json")
     with pytest.raises(ReportError, match="not a JSON object"):
