@@ -269,38 +269,38 @@ def table4(nominal: dict[str, Any]) -> list[str]:
     return lines
 
 
-def stop_causes_table(nominal: dict[str, Any]) -> list[str]:
-    """Where the policies' protective stops happen (eval JSONs with ``protective_stop_causes``)."""
+def _per_method_table(nominal: dict[str, Any], has: Any, heading: list[str], cell: Any) -> list[str]:
+    """One row per method and task whose figures ``has(figures)``: "| Method | Task | <cell(figures)> |"."""
     rows = [(method, task, figures) for method in POLICY_METHODS for task, figures in
-            sorted(nominal.get(method, {}).items()) if figures.get("stop_causes") is not None]
+            sorted(nominal.get(method, {}).items()) if has(figures)]
     if not rows:
         return []
-    lines = ["## Where the protective stops happen", "",
-             "Episodes per cause (`<reason>:<robot link>`; hand_object_force: the 40 N crush limit against a movable "
-             "object, environment_force: the 150 N limit against the table or a fixed body).", "",
-             "| Method | Task | Stops | Causes |", "|---|---|---|---|"]
-    for method, task, figures in rows:
+    return heading + [f"| {OUR_LABELS[method].split(' (')[0]} | {task} | {cell(figures)} |"
+                      for method, task, figures in rows] + [""]
+
+
+def stop_causes_table(nominal: dict[str, Any]) -> list[str]:
+    """Where the policies' protective stops happen (eval JSONs with ``protective_stop_causes``; {} reads "none")."""
+    def cell(figures: dict[str, Any]) -> str:
         causes = ", ".join(f"{cause} {n}" for cause, n in figures["stop_causes"].items()) or "none"
-        lines.append(f"| {OUR_LABELS[method].split(' (')[0]} | {task} | {figures.get('protective_stops')} of "
-                     f"{figures['episodes']} | {causes} |")
-    return lines + [""]
+        return f"{figures.get('protective_stops')} of {figures['episodes']} | {causes}"
+
+    heading = ["## Where the protective stops happen", "",
+               "Episodes per cause (`<reason>:<robot link>`; hand_object_force: the 40 N crush limit against a "
+               "movable object, environment_force: the 150 N limit against the table or a fixed body).", "",
+               "| Method | Task | Stops | Causes |", "|---|---|---|---|"]
+    return _per_method_table(nominal, lambda figures: figures.get("stop_causes") is not None, heading, cell)
 
 
 def subgoals_table(nominal: dict[str, Any]) -> list[str]:
     """Where the episodes got to (eval JSONs with ``subgoal_reached_rates``): the share of episodes in which each
     of the task's sub-goals held at some step, in the task's order, so a low success rate reads as a stage."""
-    rows = [(method, task, figures) for method in POLICY_METHODS for task, figures in
-            sorted(nominal.get(method, {}).items()) if figures.get("subgoal_rates")]
-    if not rows:
-        return []
-    lines = ["## Where the episodes got to", "",
-             "Share of the episodes in which each sub-goal of the task held at some control step (the task's "
-             "predicates, in its order; the last one is the task's success condition or part of it).", "",
-             "| Method | Task | Sub-goals reached |", "|---|---|---|"]
-    for method, task, figures in rows:
-        reached = " -> ".join(f"{name} {rate:.2f}" for name, rate in figures["subgoal_rates"].items())
-        lines.append(f"| {OUR_LABELS[method].split(' (')[0]} | {task} | {reached} |")
-    return lines + [""]
+    heading = ["## Where the episodes got to", "",
+               "Share of the episodes in which each sub-goal of the task held at some control step (the task's "
+               "predicates, in its order; the last one is the task's success condition or part of it).", "",
+               "| Method | Task | Sub-goals reached |", "|---|---|---|"]
+    return _per_method_table(nominal, lambda figures: bool(figures.get("subgoal_rates")), heading, lambda figures:
+                             " -> ".join(f"{name} {rate:.2f}" for name, rate in figures["subgoal_rates"].items()))
 
 
 def robustness_table(nominal: dict[str, Any], perturbed: dict[str, Any]) -> list[str]:
