@@ -32,6 +32,7 @@ def test_eval_json(checkpoint):
     assert list(figures["subgoal_reached_rates"]) == ["block_grasped", "block_lifted", "block_above_platform",
                                                       "block_on_platform"]
     assert figures["subgoal_reached_rates"]["block_grasped"] == 0.0 and figures["episode_subgoals_reached"] == [[]]
+    assert figures["subgoal_end_rates"] == dict.fromkeys(figures["subgoal_reached_rates"], 0.0)
 
 
 def test_eval_refuses_demo_seeds_and_wrong_method(checkpoint):
@@ -114,7 +115,8 @@ def test_summary_counts_the_sub_goals_each_episode_reached():
     def episode(seed, reached):
         return {"seed": seed, "success": all(reached.values()), "steps": 10, "contact_forces_n": [1.0],
                 "hand_step_means_n": [2.0], "max_hand_force_n": 3.0, "protective_stop": None,
-                "predict_s": [0.01], "safety_flags": {}, "subgoals_reached": reached}
+                "predict_s": [0.01], "safety_flags": {}, "subgoals_reached": reached,
+                "subgoals_at_end": {**reached, "handle_grasped": False}}
 
     names = ("handle_grasped", "lid_open", "object_grasped", "object_lifted", "object_inside")
     runs = [dict.fromkeys(names, True), {**dict.fromkeys(names, False), "handle_grasped": True},
@@ -124,8 +126,10 @@ def test_summary_counts_the_sub_goals_each_episode_reached():
                                                 "object_lifted": 0.25, "object_inside": 0.25}
     assert figures["episode_subgoals_reached"] == [list(names), ["handle_grasped"], ["handle_grasped", "lid_open"],
                                                    []]
-    older = [{k: v for k, v in episode(1, runs[0]).items() if k != "subgoals_reached"}]
-    assert "subgoal_reached_rates" not in summarize("OP", "vtdp", older)
+    # at the end: the handle let go in every episode, the rest as reached
+    assert figures["subgoal_end_rates"] == {**figures["subgoal_reached_rates"], "handle_grasped": 0.0}
+    older = [{k: v for k, v in episode(1, runs[0]).items() if k not in ("subgoals_reached", "subgoals_at_end")}]
+    assert not {"subgoal_reached_rates", "subgoal_end_rates"} & set(summarize("OP", "vtdp", older))
 
 
 def test_an_episode_records_the_sub_goals_that_held():
@@ -141,7 +145,7 @@ def test_an_episode_records_the_sub_goals_that_held():
     task, reached = Task(), {}
     note_subgoals(task, reached)
     task.now["a"] = True
-    note_subgoals(task, reached)
+    assert note_subgoals(task, reached) == {"a": True, "b": False}
     task.now["a"] = False   # it held once: it stays reached
-    note_subgoals(task, reached)
+    assert note_subgoals(task, reached) == {"a": False, "b": False}   # what holds now
     assert reached == {"a": True, "b": False}

@@ -99,7 +99,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     runner = PolicyRunner(policy, n_action_steps)
     runner.reset(generator=generator)
     contact_forces, hand, predict_s, flags = [], ForceStatistics(), runner.predict_s, collections.Counter()
-    steps, success, stop, reached = 0, False, None, {}
+    steps, success, stop, reached, at_end = 0, False, None, {}, {}
     while steps < max_steps:
         obs, forces = observer.observe()
         contact_forces += [f for f in forces if f > contact_threshold_n]  # the true forces, never the noisy ones
@@ -109,7 +109,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         flags.update(f for f in report.flags if not f.startswith("clipped_"))
         steps += 1
         hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)
-        note_subgoals(world.task, reached)
+        at_end = note_subgoals(world.task, reached)
         if world.protective_stop_event is not None:  # latched: the robot holds until reset, the episode ends
             stop = stop_record(world, steps)
             break
@@ -119,7 +119,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     result = {"seed": seed, "success": success, "steps": steps, "contact_forces_n": contact_forces,
               "hand_step_means_n": list(hand.contact_step_means_n), "max_hand_force_n": hand.max_hand_force_n,
               "protective_stop": stop, "predict_s": predict_s, "safety_flags": dict(flags),
-              "subgoals_reached": reached}
+              "subgoals_reached": reached, "subgoals_at_end": at_end}
     if perturbed is not None:
         from vtdp_ros.eval.perturbation import out_of_range
 
@@ -127,11 +127,14 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     return result
 
 
-def note_subgoals(task: Any, reached: dict[str, bool]) -> None:
+def note_subgoals(task: Any, reached: dict[str, bool]) -> dict[str, bool]:
     """Marks in ``reached`` every sub-goal of the task's predicate (sim_bridge.tasks: e.g. OP handle_grasped,
-    lid_open, object_grasped, object_lifted, object_inside) that holds now: an episode's funnel, where it got to."""
-    for name, holds in task.subgoals().items():
-        reached[name] = reached.get(name, False) or bool(holds)
+    lid_open, object_grasped, object_lifted, object_inside) that holds now: an episode's funnel, where it got to.
+    Returns the sub-goals as they hold now (the last call's: the episode's end state)."""
+    now = {name: bool(holds) for name, holds in task.subgoals().items()}
+    for name, holds in now.items():
+        reached[name] = reached.get(name, False) or holds
+    return now
 
 
 def stop_record(world: Any, steps: int) -> dict[str, Any]:
@@ -276,6 +279,13 @@ def summarize(task: str, method: str, results: list[dict[str, Any]], perturbatio
             name: round(sum(bool(r["subgoals_reached"].get(name)) for r in results) / len(results), 4)
             for name in names}
         figures["episode_subgoals_reached"] = [[n for n in names if r["subgoals_reached"].get(n)] for r in results]
+    # as the episodes ended (a sub-goal true from the start, PB's ball_in_cup, reads as reached in every episode;
+    # at the end it says whether it was kept)
+    if results and all("subgoals_at_end" in r for r in results):
+        names = list(dict.fromkeys(name for r in results for name in r["subgoals_at_end"]))
+        figures["subgoal_end_rates"] = {
+            name: round(sum(bool(r["subgoals_at_end"].get(name)) for r in results) / len(results), 4)
+            for name in names}
     if perturbation is not None:
         from vtdp_ros.eval.perturbation import PerturbedTask
 

@@ -164,7 +164,8 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             # first step (seen under load: the second episode began with a step of the first one's world)
             self.episode = {"max_steps": max_steps, "steps": 0, "done": False, "success": False, "stop": None,
                             "forces": [], "hand": ForceStatistics(), "flags": collections.Counter(),
-                            "trace": keep_trace, "actions": [], "tcp_m": [], "reset": False, "subgoals": {}}
+                            "trace": keep_trace, "actions": [], "tcp_m": [], "reset": False, "subgoals": {},
+                            "subgoals_now": {}}
 
         def _on_reset(self, request, response):  # noqa: ANN001, ANN201
             response = super()._on_reset(request, response)
@@ -185,7 +186,7 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
             ep["steps"] += 1
             ep["max_steps"] = ep["max_steps"] or int(world.task.max_steps)
             ep["hand"].add(world.last_contacts)
-            note_subgoals(world.task, ep["subgoals"])
+            ep["subgoals_now"] = note_subgoals(world.task, ep["subgoals"])
             if self._report is not None:
                 ep["flags"].update(f for f in self._report_flags if not f.startswith("clipped_"))
                 if ep["trace"]:
@@ -212,7 +213,8 @@ def _build(world: Any, context: Any, executor: Any, contact_threshold_n: float) 
                     "hand_step_means_n": list(ep["hand"].contact_step_means_n),
                     "max_hand_force_n": ep["hand"].max_hand_force_n, "protective_stop": ep["stop"],
                     "predict_s": [], "safety_flags": dict(ep["flags"]), "actions": ep["actions"],
-                    "tcp_m": ep["tcp_m"], "subgoals_reached": ep["subgoals"]}
+                    "tcp_m": ep["tcp_m"], "subgoals_reached": ep["subgoals"],
+                    "subgoals_at_end": ep["subgoals_now"]}
 
     robot = JudgedRobot()
     nodes = [robot, SimTactileNode(robot), SimDepthCameraNode(robot)]
