@@ -240,6 +240,12 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
     return {**summarize(task, method, results, perturbation), "n_action_steps": executed}
 
 
+def _subgoal_shares(results: list[dict[str, Any]], key: str) -> dict[str, float]:
+    """Sub-goal -> share of the episodes whose ``result[key]`` marks it true, in the task's order."""
+    names = dict.fromkeys(name for r in results for name in r[key])
+    return {name: round(sum(bool(r[key].get(name)) for r in results) / len(results), 4) for name in names}
+
+
 def summarize(task: str, method: str, results: list[dict[str, Any]], perturbation: Any = None) -> dict[str, Any]:
     successes = [r for r in results if r["success"]]
     forces = [f for r in results for f in r["contact_forces_n"]]
@@ -274,18 +280,13 @@ def summarize(task: str, method: str, results: list[dict[str, Any]], perturbatio
     # where the episodes got to: the share of episodes in which each of the task's sub-goals held at some control
     # step (in the task's order), and per episode (seed order) the sub-goals reached
     if results and all("subgoals_reached" in r for r in results):
-        names = list(dict.fromkeys(name for r in results for name in r["subgoals_reached"]))
-        figures["subgoal_reached_rates"] = {
-            name: round(sum(bool(r["subgoals_reached"].get(name)) for r in results) / len(results), 4)
-            for name in names}
+        figures["subgoal_reached_rates"] = _subgoal_shares(results, "subgoals_reached")
+        names = list(figures["subgoal_reached_rates"])
         figures["episode_subgoals_reached"] = [[n for n in names if r["subgoals_reached"].get(n)] for r in results]
     # as the episodes ended (a sub-goal true from the start, PB's ball_in_cup, reads as reached in every episode;
     # at the end it says whether it was kept)
     if results and all("subgoals_at_end" in r for r in results):
-        names = list(dict.fromkeys(name for r in results for name in r["subgoals_at_end"]))
-        figures["subgoal_end_rates"] = {
-            name: round(sum(bool(r["subgoals_at_end"].get(name)) for r in results) / len(results), 4)
-            for name in names}
+        figures["subgoal_end_rates"] = _subgoal_shares(results, "subgoals_at_end")
     if perturbation is not None:
         from vtdp_ros.eval.perturbation import PerturbedTask
 
