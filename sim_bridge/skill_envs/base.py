@@ -195,12 +195,48 @@ class SkillEnv(gym.Env):
         if self._slow_zone_m is not None and self.hand_near_other_body(self._slow_zone_m):
             scale = scale * self._slow_scale
         full[self.axis_index] = np.clip(action, -1.0, 1.0) * scale
+        if self.gripper_force_target_range_n() is not None:
+            full[6] = self._force_target_width_delta_m(float(action[self.config.action_axes.index("ac")]))
         if self.config.extra.get("gripper_close_only"):
             # Opt-in (skill key): the grip may tighten, never open. A held skill that opens lowers its force
             # penalty until the object drops (a PB Rotate from light hand-over grips opened to 64 mm of a
             # 60 mm cup); releasing is the Open primitive's job.
             full[6] = min(full[6], 0.0)
         return full
+
+    def gripper_force_target_range_n(self) -> tuple[float, float] | None:
+        """Opt-in skill keys ``gripper_target_min_n`` + ``gripper_target_max_n``: the gripper axis asks for a mean
+        pad normal force (GelSight-measured) in that range instead of a width step; None when off."""
+        extra = self.config.extra
+        if "gripper_target_max_n" not in extra:
+            return None
+        low_n, high_n = float(extra.get("gripper_target_min_n", 0.0)), float(extra["gripper_target_max_n"])
+        if not high_n > low_n:
+            raise ValueError(f"skill_training.yaml: skills.{self.skill_name}: gripper_target_min_n ({low_n}) must be "
+                             f"below gripper_target_max_n ({high_n})")
+        if "ac" not in self.config.action_axes:
+            raise ValueError(f"skill_training.yaml: skills.{self.skill_name}: gripper_target_max_n needs the ac axis")
+        return low_n, high_n
+
+    def gripper_target_force_n(self, ac: float) -> float:
+        """The mean pad force the gripper axis value ``ac`` in [-1, 1] asks for (force-target mode)."""
+        low_n, high_n = self.gripper_force_target_range_n()
+        return low_n + (float(np.clip(ac, -1.0, 1.0)) + 1.0) / 2.0 * (high_n - low_n)
+
+    def gripper_action_for_force(self, target_n: float) -> float:
+        """Inverse of :meth:`gripper_target_force_n` (clipped to the range): what a solver commands for a grip."""
+        low_n, high_n = self.gripper_force_target_range_n()
+        return float(np.clip(2.0 * (target_n - low_n) / (high_n - low_n) - 1.0, -1.0, 1.0))
+
+    def _force_target_width_delta_m(self, ac: float) -> float:
+        """Force-target mode: a proportional width step towards the asked pad force, at most the gripper's per-step
+        bound. Why: with a width step clipped at 0 (``gripper_close_only``) half of the axis does nothing, and the
+        SAC Rotate sat in that half (ac +0.2..+0.7 in every step of a traced pour), never tightening the 3-4 N
+        hand-over grip that lets a tipping cup slip; a target force has no dead half and holds by itself."""
+        error_n = self.gripper_target_force_n(ac) - float(np.mean(self.pad_normal_forces()))
+        gain_m_per_n = float(self.config.extra.get("gripper_force_gain_m_per_n", 0.001))
+        bound_m = self.action_scale[self.config.action_axes.index("ac")]
+        return float(np.clip(-gain_m_per_n * error_n, -bound_m, bound_m))
 
     def hand_near_other_body(self, distance_m: float) -> bool:
         """Any link from the wrist out (wrists, flange, gripper body, fingers, pads) within ``distance_m`` of

@@ -376,6 +376,10 @@ class RotateEnv(HeldObjectSkillEnv):
     def object_angle_rad(self) -> float:
         return self._angle_about_axis(self.block.pose(self.world)[:3, :3], self.object_rotation_start)
 
+    def gripper_angle_rad(self) -> float:
+        """How far the grip has turned about the rotation axis since the start."""
+        return self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
+
     def _observe_task(self) -> np.ndarray:
         object_angle = self.object_angle_rad()
         gripper_angle = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)

@@ -312,13 +312,16 @@ class RotateOracle:
     or a squeeze of ``cup_max_squeeze_m`` (a pad that lost the cup must not close the hand to zero width)."""
 
     def __init__(self, env, speed: float = 1.0, slow_rad: float = 0.25, cup_min_pad_n: float = 5.0,
-                 tighten_step_m: float = 0.002, cup_max_squeeze_m: float = 0.03) -> None:
+                 tighten_step_m: float = 0.002, cup_max_squeeze_m: float = 0.03, cup_pour_pad_n: float = 6.0,
+                 pour_n_per_rad_lag: float = 40.0) -> None:
         self.env = env
         self.speed = speed
         self.slow_rad = slow_rad
         self.cup_min_pad_n = cup_min_pad_n
         self.tighten_step_m = tighten_step_m
         self.cup_max_squeeze_m = cup_max_squeeze_m   # 30 mm: ~9 N per finger through the compliant drive
+        self.cup_pour_pad_n = cup_pour_pad_n   # force-target gripper mode: the grip asked for a cup
+        self.pour_n_per_rad_lag = pour_n_per_rad_lag
 
     def reset(self) -> None:
         pass
@@ -330,6 +333,22 @@ class RotateOracle:
         squeeze_m = env.block.size_m[1] - env.world.robot.target_gripper_width_m()
         # only where the set-up draws light cup grips: the committed recipe's demos stay as they were
         light_grips = "cup_grip_n" in env.config.randomization
+        if env.gripper_force_target_range_n() is not None and "ac" in axes:
+            # force-target gripper: a cup is held at the pour grip throughout (the grip re-tightens as the cup
+            # tips), any other object at the range's floor (no squeeze added)
+            target_n = 0.0
+            if _family(env) == "cup":
+                # slip-reactive: the grip rises with the cup's lag behind the turn, and the turn waits while
+                # the cup lags (the gel's torsional hold is proportional to the normal force)
+                lag_rad = abs(env.gripper_angle_rad() - env.object_angle_rad())
+                target_n = self.cup_pour_pad_n + self.pour_n_per_rad_lag * max(0.0, lag_rad - 0.03)
+                action[axes.index("ac")] = env.gripper_action_for_force(target_n)
+                if ((float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n or lag_rad > 0.12)
+                        and squeeze_m < self.cup_max_squeeze_m):
+                    return np.clip(action, -1.0, 1.0)   # tighten first, without turning
+            else:
+                action[axes.index("ac")] = env.gripper_action_for_force(target_n)
+            light_grips = False
         light_pinch = (float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n
                        and squeeze_m < self.cup_max_squeeze_m)
         if light_grips and _family(env) == "cup" and "ac" in axes and light_pinch:
@@ -337,7 +356,13 @@ class RotateOracle:
             return np.clip(action, -1.0, 1.0)
         error_rad = env.goal["angle_rad"] - env.object_angle_rad()
         fraction = float(np.clip(error_rad / self.slow_rad, -1.0, 1.0))
-        action[axes.index(env.rotation_axis_name)] = self.speed * fraction
+        speed = self.speed
+        if _family(env) == "cup" and "solver_cup_turn_speed" in env.config.extra:
+            # opt-in skill key: a cup turned at the full 0.05 rad/step lags the grip by 0.3-0.5 rad at 0.9 rad (the
+            # cup and its ball lag the pinch; 6 of 12 pours to -1.8 rad); at 0.4 of it the lag stays below 0.03
+            # and 9 of 12 pour (RotateEnv, committed set-up, seeds 3,000,000+)
+            speed = float(env.config.extra["solver_cup_turn_speed"])
+        action[axes.index(env.rotation_axis_name)] = speed * fraction
         return np.clip(action, -1.0, 1.0)
 
 

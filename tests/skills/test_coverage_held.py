@@ -331,3 +331,54 @@ def test_goal_range_weights_are_checked_against_their_ranges_at_load():
     entry["randomization"]["goal_angle_range_weights"] = [-1.0] * len(ranges)
     with pytest.raises(ConfigError, match="goal_angle_range_weights"):
         _check_training_values(config["defaults"], entry, "skills.rotate")
+
+
+def test_force_target_gripper_asks_for_a_pad_force_and_never_opens_with_close_only():
+    env = rotate_env("cup")
+    env.config.extra.update({"gripper_close_only": 1, "gripper_target_min_n": 2.0, "gripper_target_max_n": 14.0,
+                             "gripper_force_gain_m_per_n": 0.003})
+    try:
+        env.reset(seed=0, options={"object_family": "cup", "angle_rad": -1.0})
+        ac = env.config.action_axes.index("ac")
+        assert env.gripper_target_force_n(-1.0) == pytest.approx(2.0)
+        assert env.gripper_target_force_n(1.0) == pytest.approx(14.0)
+        assert env.gripper_action_for_force(8.0) == pytest.approx(0.0)
+        assert env.gripper_action_for_force(99.0) == 1.0   # clipped to the range
+        pad_n = float(np.mean(env.pad_normal_forces()))
+        assert 1.0 < pad_n < 13.0
+        action = np.zeros(len(env.config.action_axes))
+        action[ac] = env.gripper_action_for_force(pad_n + 2.0)
+        # 2 N short -> a 6 mm step, bounded by the gripper's per-step bound
+        bound_m = env.action_scale[ac]
+        assert env.command(action)[6] == pytest.approx(-min(0.006, bound_m))
+        action[ac] = -1.0   # asks for less than the pads read: hold (close-only never opens)
+        assert env.command(action)[6] == 0.0
+        width_m = env.world.robot.target_gripper_width_m()
+        action[ac] = 1.0
+        for _ in range(4):
+            env.step(action)
+        assert env.world.robot.target_gripper_width_m() < width_m
+        assert float(np.mean(env.pad_normal_forces())) > pad_n + 1.0   # the grip did tighten
+        env.config.extra["gripper_target_min_n"] = 15.0
+        with pytest.raises(ValueError, match="gripper_target_min_n"):
+            env.command(action)
+    finally:
+        env.close()
+
+
+def test_slow_cup_solver_pours_where_the_full_speed_turn_lets_the_cup_lag():
+    # The committed Rotate env, seed 3,000,002, cup upright, -1.8 rad: at the full 0.05 rad/step the cup lags the
+    # grip by 0.3 rad at 0.9 rad and times out; at 0.4 of it (skill key solver_cup_turn_speed) it pours
+    results = {}
+    for speed in (None, 0.4):
+        env = RotateEnv(config=load_skill_config("rotate"))
+        env.config.max_steps = 130
+        if speed is not None:
+            env.config.extra["solver_cup_turn_speed"] = speed
+        try:
+            info = run(env, 3_000_002, {"object_family": "cup", "angle_rad": -1.8, "start_tilt_rad": 0.0})
+            results[speed] = (bool(info.get("is_success")), env.steps)
+        finally:
+            env.close()
+    assert results[None][0] is False
+    assert results[0.4][0] is True and results[0.4][1] > 80   # slower: ~95 steps for 1.8 rad
