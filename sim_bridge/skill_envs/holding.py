@@ -376,6 +376,30 @@ class RotateEnv(HeldObjectSkillEnv):
     def object_angle_rad(self) -> float:
         return self._angle_about_axis(self.block.pose(self.world)[:3, :3], self.object_rotation_start)
 
+    WRIST_LINKS = ("wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+    def wrist_clearance_m(self) -> float:
+        """Height of the lowest point of the wrist links above the table top (z = 0), from forward kinematics and
+        the links' collision boxes: what a pour-angle turn uses up (PB: wrist_2_link met the table at 181-310 N)."""
+        robot = self.world.robot
+        lowest_m = min(p.getAABB(robot.body_id, robot.link_index[name], physicsClientId=self.world.client)[0][2]
+                       for name in self.WRIST_LINKS)
+        return float(lowest_m)
+
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """Opt-in ``max_overturn_rad``: the turn stops (that component only) once the grip is this far past the
+        goal angle in the goal's direction; a cup lagging in the pinch then times out instead of the wrist
+        meeting the table."""
+        full = super().command(action)
+        limit_rad = self.config.extra.get("max_overturn_rad")
+        if limit_rad is not None and self.goal:
+            goal_rad = float(self.goal["angle_rad"])
+            column = 3 + self.rotation_axis_column
+            past_rad = np.sign(goal_rad) * (self.gripper_angle_rad() - goal_rad)
+            if past_rad > float(limit_rad) and np.sign(full[column]) == np.sign(goal_rad):
+                full[column] = 0.0
+        return full
+
     def gripper_angle_rad(self) -> float:
         """How far the grip has turned about the rotation axis since the start."""
         return self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
@@ -386,6 +410,8 @@ class RotateEnv(HeldObjectSkillEnv):
         angles = [self.goal["angle_rad"] - object_angle, object_angle, gripper_angle - object_angle]
         if self.config.extra.get("tilt_observation"):   # opt-in: how far from upright the grip is now
             angles.append(self.tcp_tilt_rad())
+        if self.config.extra.get("wrist_clearance_observation"):   # opt-in: how near the wrist is to the table
+            angles.append(self.wrist_clearance_m())
         return self._with_family(np.concatenate([angles, self._held_object_offset()]))
 
     def _evaluate(self) -> tuple[float, bool, bool]:

@@ -382,3 +382,26 @@ def test_slow_cup_solver_pours_where_the_full_speed_turn_lets_the_cup_lag():
             env.close()
     assert results[None][0] is False
     assert results[0.4][0] is True and results[0.4][1] > 80   # slower: ~95 steps for 1.8 rad
+
+
+def test_max_overturn_stops_the_turn_past_the_goal_and_wrist_clearance_is_observed():
+    env = RotateEnv(config=load_skill_config("rotate"))
+    try:
+        env.reset(seed=5, options={"object_family": "cup", "angle_rad": -1.0, "start_tilt_rad": 0.0})
+        size = env.observation_space.shape[0]
+        clearance0_m = env.wrist_clearance_m()
+        assert clearance0_m > 0.05
+        turn = np.zeros(len(env.config.action_axes))
+        turn[env.config.action_axes.index(env.rotation_axis_name)] = -1.0
+        for _ in range(25):
+            env.step(turn)
+        assert env.gripper_angle_rad() < -1.1           # past the goal: without the key the turn goes on
+        assert env.wrist_clearance_m() < clearance0_m    # a pour-direction turn lowers the wrist
+        column = 3 + env.rotation_axis_column
+        env.config.extra["max_overturn_rad"] = 0.05
+        assert env.command(turn)[column] == 0.0          # further past the goal: removed
+        assert env.command(-turn)[column] > 0.0          # back towards it: allowed
+        env.config.extra["wrist_clearance_observation"] = 1
+        assert env._observation().shape[0] == size + 1
+    finally:
+        env.close()
