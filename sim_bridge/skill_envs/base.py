@@ -231,7 +231,7 @@ class SkillEnv(gym.Env):
     def _force_target_width_delta_m(self, ac: float) -> float:
         """Force-target mode: a proportional width step towards the asked pad force, at most the gripper's per-step
         bound. Why: with a width step clipped at 0 (``gripper_close_only``) half of the axis does nothing, and the
-        SAC Rotate sat in that half (ac +0.2..+0.7 in every step of a traced pour), never tightening the 3-4 N
+        SAC Rotate sat in that half (ac +0.15..+0.67 at every step of four traced pours), never tightening the 3-4 N
         hand-over grip that lets a tipping cup slip; a target force has no dead half and holds by itself."""
         error_n = self.gripper_target_force_n(ac) - float(np.mean(self.pad_normal_forces()))
         gain_m_per_n = float(self.config.extra.get("gripper_force_gain_m_per_n", 0.001))

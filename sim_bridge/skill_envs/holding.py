@@ -406,8 +406,7 @@ class RotateEnv(HeldObjectSkillEnv):
 
     def _observe_task(self) -> np.ndarray:
         object_angle = self.object_angle_rad()
-        gripper_angle = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
-        angles = [self.goal["angle_rad"] - object_angle, object_angle, gripper_angle - object_angle]
+        angles = [self.goal["angle_rad"] - object_angle, object_angle, self.gripper_angle_rad() - object_angle]
         if self.config.extra.get("tilt_observation"):   # opt-in: how far from upright the grip is now
             angles.append(self.tcp_tilt_rad())
         if self.config.extra.get("wrist_clearance_observation"):   # opt-in: how near the wrist is to the table
@@ -423,7 +422,7 @@ class RotateEnv(HeldObjectSkillEnv):
         if weights.get("slip_per_rad"):
             # Opt-in: the F_p policy turned the grip to the pour angle with the cup lagging 0.3-0.6 rad at
             # 3-4.5 N a pad (PB: 9 of 25 pours); a cost where the slip grows puts the credit on that step.
-            gripper_rad = self._angle_about_axis(self.world.robot.tcp_matrix()[:3, :3], self.tcp_rotation_start)
+            gripper_rad = self.gripper_angle_rad()
             slip_rad = abs(gripper_rad - self.object_angle_rad())
             previous_rad = getattr(self, "slip_rad", slip_rad)   # a bound env (executor) starts at its first step
             progress += rewards.slip_penalty(slip_rad - previous_rad, weights["slip_per_rad"])

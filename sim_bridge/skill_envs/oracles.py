@@ -337,17 +337,15 @@ class RotateOracle:
             # force-target gripper: a cup is held at the pour grip throughout (the grip re-tightens as the cup
             # tips), any other object at the range's floor (no squeeze added)
             target_n = 0.0
+            lag_rad = 0.0
             if _family(env) == "cup":
-                # slip-reactive: the grip rises with the cup's lag behind the turn, and the turn waits while
-                # the cup lags (the gel's torsional hold is proportional to the normal force)
+                # slip-reactive: a cup that lags the turn is gripped harder, and the turn waits meanwhile
                 lag_rad = abs(env.gripper_angle_rad() - env.object_angle_rad())
                 target_n = self.cup_pour_pad_n + self.pour_n_per_rad_lag * max(0.0, lag_rad - 0.03)
-                action[axes.index("ac")] = env.gripper_action_for_force(target_n)
-                if ((float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n or lag_rad > 0.12)
-                        and squeeze_m < self.cup_max_squeeze_m):
-                    return np.clip(action, -1.0, 1.0)   # tighten first, without turning
-            else:
-                action[axes.index("ac")] = env.gripper_action_for_force(target_n)
+            action[axes.index("ac")] = env.gripper_action_for_force(target_n)
+            if (_family(env) == "cup" and squeeze_m < self.cup_max_squeeze_m
+                    and (float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n or lag_rad > 0.12)):
+                return np.clip(action, -1.0, 1.0)   # tighten first, without turning
             light_grips = False
         light_pinch = (float(np.mean(env.pad_normal_forces())) < self.cup_min_pad_n
                        and squeeze_m < self.cup_max_squeeze_m)
