@@ -212,3 +212,44 @@ def test_a_constant_action_dimension_maps_back_to_its_constant_whatever_the_netw
     assert np.allclose(back[1, [0, 1, 2, 5, 6]], action.max(0)[[0, 1, 2, 5, 6]], atol=1e-7)
     normalized = policy.normalizer.normalize("action", torch.as_tensor(action, dtype=torch.float32))
     assert float(normalized.abs().max()) <= 1.0 + 1e-4   # the training targets stay in the diffusion range
+
+
+def test_gripper_target_action_trains_on_widths_and_runs_as_the_delta_that_reaches_them(tmp_path):
+    from vtdp_ros.policy.checkpoint import load_policy
+    from vtdp_ros.policy.dataset import gripper_targets_from_deltas, load_replay, robot_limits
+    from vtdp_ros.policy.runner import PolicyRunner
+
+    with pytest.raises(PolicyConfigError, match="gripper_action"):
+        config_from_dict({"gripper_action": "absolute"})
+    # the executed deltas integrate per episode from the open gripper: each episode restarts at the initial width
+    deltas = np.zeros((5, 7), np.float32)
+    deltas[:, 6] = [-0.01, -0.01, 0.005, -0.02, 0.01]
+    targets = gripper_targets_from_deltas(deltas, np.array([3, 5]), 0.085)
+    np.testing.assert_allclose(targets[:, 6], [0.075, 0.065, 0.070, 0.065, 0.075], atol=1e-7)
+    np.testing.assert_array_equal(targets[:, :6], deltas[:, :6])
+
+    data = _tiny_dataset(tmp_path / "tiny.zarr")
+    config = dataclasses.replace(TINY, gripper_action="target")
+    train(config, data, tmp_path / "run", epochs=1, progress=False, log=lambda *_: None)
+    policy = load_policy(tmp_path / "run" / "policy.safetensors")
+    assert policy.config.gripper_action == "target"  # travels in the checkpoint
+    # the normalizer spans the widths the demos' targets reach, not the per-step deltas
+    replay = load_replay(data, ["action"])
+    widths = gripper_targets_from_deltas(replay.data["action"], replay.episode_ends,
+                                         robot_limits()["initial_target_m"])[:, 6]
+    lo = float(policy.normalizer.unnormalize("action", -torch.ones(7))[6])
+    hi = float(policy.normalizer.unnormalize("action", torch.ones(7))[6])
+    assert lo == pytest.approx(widths.min(), abs=1e-5) and hi == pytest.approx(widths.max(), abs=1e-5)
+
+    obs = {k: v[0, 0].numpy() for k, v in _obs(policy.config).items()}
+    runner = PolicyRunner(policy)
+    runner.reset(3)
+    with pytest.raises(ValueError, match="gripper_target_m"):
+        runner.act(obs)
+    runner.reset(3)
+    first = runner.act(obs, 0.05)
+    runner.reset(3)
+    again = runner.act(obs, 0.03)  # same sample: the same target, so the delta differs by the current width
+    assert first[6] - again[6] == pytest.approx(0.03 - 0.05, abs=1e-9)
+    np.testing.assert_array_equal(first[:6], again[:6])
+    assert lo - 1e-3 <= first[6] + 0.05 <= hi + 1e-3

@@ -105,7 +105,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
         contact_forces += [f for f in forces if f > contact_threshold_n]  # the true forces, never the noisy ones
         if noise is not None:
             obs = noise(obs)
-        report = command(core, runner.act(obs))
+        report = command(core, runner.act(obs, float(core.world.robot.target_gripper_width_m())))
         flags.update(f for f in report.flags if not f.startswith("clipped_"))
         steps += 1
         hand.add(world.last_contacts)  # whole-hand contacts of this control step (sim_bridge.contacts)

@@ -178,7 +178,7 @@ class PolicyNode(Node):
             self.waiting = None
             self._start_episode(self.resets.pop(0))
         self.last_stamp = stamp
-        self._execute(self.runner.act(obs), stamp)
+        self._execute(self.runner.act(obs, self.gripper.target_m), stamp)
 
     def _start_episode(self, seed: int) -> None:
         self.runner.reset(seed)
@@ -204,7 +204,7 @@ class PolicyNode(Node):
         if stale or self.latest is None:
             self._hold(stale or ["observation"])
             return
-        action = self.runner.act(self.latest[1])
+        action = self.runner.act(self.latest[1], self.gripper.target_m)
         if self.pair_newest:  # hardware: an inference that outlasted the observation's freshness must not move
             late = stale_parts(self.assembler.newest, now_ns(self), self.stale_ms)
             if late:

@@ -23,6 +23,10 @@ METHOD_OBS_KEYS: dict[str, tuple[str, ...]] = {
 
 
 CLOUD_FRAMES = ("base", "tcp")
+# "delta": the gripper action is the step's change of the width target (every checkpoint before 2026-12-25);
+# "target": the absolute width target itself (diffusion_policy's position-control finding, applied to the one
+# action whose integrated value the observation does not show: the gripper's commanded width)
+GRIPPER_ACTIONS = ("delta", "target")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +87,7 @@ class PolicyConfig:
     n_obs_steps: int = 2
     n_pred_actions: int = 5      # actions of the chunk from the current step on that the policy commits to
     n_action_steps: int = 2      # of which this many execute before the next prediction
+    gripper_action: str = "delta"  # GRIPPER_ACTIONS; the runner turns a target back into the step's delta
     encoder: EncoderConfig = EncoderConfig()
     transformer: TransformerConfig = TransformerConfig()
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -103,6 +108,8 @@ class PolicyConfig:
         need(1 <= self.n_pred_actions <= self.horizon - self.n_obs_steps + 1, "n_pred_actions",
              "must be in [1, horizon - n_obs_steps + 1]")
         need(1 <= self.n_action_steps <= self.n_pred_actions, "n_action_steps", "must be in [1, n_pred_actions]")
+        need(self.gripper_action in GRIPPER_ACTIONS, "gripper_action",
+             f"one of {list(GRIPPER_ACTIONS)}, got {self.gripper_action!r}")
         t = self.transformer
         need(t.n_emb > 0 and t.n_heads > 0 and t.n_emb % t.n_heads == 0, "transformer.n_emb",
              "must be a positive multiple of n_heads")

@@ -109,6 +109,17 @@ def recover_actions(linear_mps: np.ndarray, angular_radps: np.ndarray, gripper_t
     return actions.astype(np.float32)
 
 
+def gripper_targets_from_deltas(action: np.ndarray, episode_ends: np.ndarray, initial_target_m: float) -> np.ndarray:
+    """(T, 7) actions with the gripper column turned from the step's executed change of the width target into
+    the target after the step (each episode starts from ``initial_target_m``, the open gripper at reset)."""
+    action = np.array(action, np.float32, copy=True)
+    start = 0
+    for end in np.asarray(episode_ends, np.int64):
+        action[start:end, 6] = initial_target_m + np.cumsum(action[start:end, 6], dtype=np.float64)
+        start = int(end)
+    return action
+
+
 @dataclass
 class Episode:
     """One episode's arrays (all with the same leading T)."""

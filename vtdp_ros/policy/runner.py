@@ -50,8 +50,16 @@ class PolicyRunner:
         self.queue = []
         self.generator = generator if generator is not None else torch.Generator().manual_seed(int(generator_seed or 0))
 
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """The (7,) action of this control step for the newest observation."""
+    def act(self, obs: dict[str, np.ndarray], gripper_target_m: float | None = None) -> np.ndarray:
+        """The (7,) relative action of this control step for the newest observation.
+
+        ``gripper_target_m``: the gripper's commanded width now (the robot's in-process, GripperTarget's in
+        policy_node); needed by a checkpoint whose gripper action is the absolute target (config.gripper_action
+        "target"), which returns as the delta that reaches it, so callers always execute a delta."""
+        absolute = self.policy.config.gripper_action == "target"
+        if absolute and gripper_target_m is None:
+            raise ValueError("this checkpoint's gripper action is the absolute width target: pass the current "
+                             "gripper_target_m")
         missing = [k for k in self.obs_keys if k not in obs]
         if missing:
             raise ValueError(f"observation lacks {missing} (the policy reads {list(self.obs_keys)})")
@@ -67,7 +75,11 @@ class PolicyRunner:
             self.predict_s.append(time.perf_counter() - started)
             key = "action" if self.n_action_steps == self.policy.config.n_action_steps else "chunk"
             self.queue = list(out[key][0, : self.n_action_steps].cpu().numpy())
-        return np.asarray(self.queue.pop(0), np.float64)
+        action = np.asarray(self.queue.pop(0), np.float64)
+        if absolute:
+            action = action.copy()
+            action[6] = action[6] - float(gripper_target_m)
+        return action
 
 
 @dataclass

@@ -19,7 +19,14 @@ import torch
 
 from vtdp_ros.policy.checkpoint import load_training_state, save_checkpoint
 from vtdp_ros.policy.config import PolicyConfig
-from vtdp_ros.policy.dataset import SequenceSampler, episode_seeds, load_replay, split_episodes
+from vtdp_ros.policy.dataset import (
+    SequenceSampler,
+    episode_seeds,
+    gripper_targets_from_deltas,
+    load_replay,
+    robot_limits,
+    split_episodes,
+)
 from vtdp_ros.policy.policy import EMA, DiffusionPolicy, make_policy, parameter_count
 
 
@@ -30,6 +37,9 @@ def to_torch(batch: dict[str, np.ndarray], device: str) -> dict[str, torch.Tenso
 def make_samplers(config: PolicyConfig, data: Path) -> tuple[SequenceSampler, SequenceSampler | None, Any]:
     keys = [*config.obs_keys, "action"]
     replay = load_replay(data, keys)
+    if config.gripper_action == "target":  # the stores keep the executed deltas (data/action is the contract)
+        replay.data["action"] = gripper_targets_from_deltas(replay.data["action"], replay.episode_ends,
+                                                            robot_limits()["initial_target_m"])
     train_eps, val_eps = split_episodes(replay.n_episodes, config.train.val_ratio, config.train.seed)
     pads = {"horizon": config.horizon, "pad_before": config.n_obs_steps - 1, "pad_after": config.n_action_steps - 1,
             "keys": keys}
