@@ -28,11 +28,11 @@ SEED = 1000  # above the demo seeds
 STEPS = 9  # per episode: 4.5 chunks of 2 actions, so the second episode starts mid-chunk
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def _tiny_checkpoint(folder: Path, gripper_action: str = "delta") -> Path:
+    import dataclasses
+
     from vtdp_ros.policy.train import train
 
-    folder = tmp_path_factory.mktemp("policy")
     rng = np.random.default_rng(0)
     episodes = []
     for e in range(4):
@@ -44,8 +44,14 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
         cloud = rng.uniform([0.2, -0.3, 0.0], [0.8, 0.3, 0.4], (steps, 256, 3)).astype(np.float32)
         episodes.append(Episode(f"e{e}", e, "stack", cloud, cloud[:, :128].copy(), state, action, ["grasp"] * steps))
     write_zarr(episodes, folder / "tiny.zarr")
-    train(TINY, folder / "tiny.zarr", folder / "run", epochs=1, progress=False, log=lambda *_: None)
+    config = dataclasses.replace(TINY, gripper_action=gripper_action)
+    train(config, folder / "tiny.zarr", folder / "run", epochs=1, progress=False, log=lambda *_: None)
     return folder / "run" / "policy.safetensors"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _tiny_checkpoint(tmp_path_factory.mktemp("policy"))
 
 
 # ---- the ROS-free core -----------------------------------------------------------------------------
@@ -135,6 +141,19 @@ def test_graph_episodes_match_inprocess(checkpoint: Path, ros_domain: int) -> No
     assert all(out["same_figures"].values()), out["same_figures"]
     assert out["graph"]["seeds"] == [SEED, SEED + 1] and out["graph"]["dropped_commands"] >= 1
     assert out["graph"]["via"] == "graph" and out["graph"]["inference_hz"] > 0 and out["graph_wall_s"] < 120
+
+
+def test_graph_matches_inprocess_with_a_gripper_target_checkpoint(tmp_path: Path, ros_domain: int) -> None:
+    """gripper_action "target": policy_node turns the predicted width into the delta with its tracked target, the
+    in-process loop with the robot's; the same commands and trajectory both ways (two episodes: the tracked target
+    restarts with the second)."""
+    from vtdp_ros.eval.graph_eval import compare_paths
+
+    out = compare_paths("OS", "vtdp", _tiny_checkpoint(tmp_path, "target"), SEED, STEPS, threads=1, episodes=2)
+    assert out["graph_episode_steps"] == [STEPS, STEPS] and out["inprocess_steps"] == 2 * STEPS
+    assert out["max_action_diff"] <= 1e-9 and out["max_tcp_diff_m"] <= 1e-9, out
+    widths = np.array(out["trace"]["graph"]["actions"])[:, 6]
+    assert np.ptp(widths) > 1e-4, "the gripper commands did not change: the comparison is empty"
 
 
 # ---- stale observations, bad checkpoints ---------------------------------------------------------------

@@ -253,3 +253,8 @@ def test_gripper_target_action_trains_on_widths_and_runs_as_the_delta_that_reach
     assert first[6] - again[6] == pytest.approx(0.03 - 0.05, abs=1e-9)
     np.testing.assert_array_equal(first[:6], again[:6])
     assert lo - 1e-3 <= first[6] + 0.05 <= hi + 1e-3
+    # policy_node's path: its tracked target turns the delta back into the predicted width on the gripper topic
+    from vtdp_ros.policy.runner import GripperTarget
+
+    tracker = GripperTarget(initial_m=0.03, width_min_m=0.0, width_max_m=0.085, max_delta_m=0.002)
+    assert tracker.command(float(again[6])) == pytest.approx(0.03 + again[6], abs=1e-12)
