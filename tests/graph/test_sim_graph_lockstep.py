@@ -71,6 +71,15 @@ def test_sensors_publish_at_declared_rates_in_sim_time(lockstep: tuple[Launcher,
     specs = [s for g in PUBLISHED_GROUPS for s in T.GROUPS[g] if s.name != T.CAMERA_EXTRINSICS.name]
     twist_pub = probe.publisher(T.TWIST_CMD)
     _wait_merger(probe)
+    # every stream delivering before the measured window: the probe's readers can match a topic's writer side
+    # a moment after get_publisher_count() says matched (a clean-clone CI run once got no /joint_states at all)
+    streams = [s for s in specs if s != T.CLOCK]
+    counts = {spec.name: len(probe.headers[spec.name]) for spec in streams}
+    for _ in range(40):
+        _step(probe, twist_pub, [0.0, 0.0, 0.0])
+        if all(len(probe.headers[spec.name]) > counts[spec.name] for spec in streams):
+            break
+    _wait_merger(probe)
     before = {spec.name: len(probe.headers[spec.name]) for spec in specs}
     clocks_before = len(probe.messages[T.CLOCK.name])
     for _ in range(30):  # 1.5 s of sim time
