@@ -75,10 +75,9 @@ class PolicyRunner:
             self.predict_s.append(time.perf_counter() - started)
             key = "action" if self.n_action_steps == self.policy.config.n_action_steps else "chunk"
             self.queue = list(out[key][0, : self.n_action_steps].cpu().numpy())
-        action = np.asarray(self.queue.pop(0), np.float64)
+        action = np.asarray(self.queue.pop(0), np.float64)  # a row popped from the queue: ours to change
         if absolute:
-            action = action.copy()
-            action[6] = action[6] - float(gripper_target_m)
+            action[6] -= float(gripper_target_m)
         return action
 
 
