@@ -258,3 +258,59 @@ def test_gripper_target_action_trains_on_widths_and_runs_as_the_delta_that_reach
 
     tracker = GripperTarget(initial_m=0.03, width_min_m=0.0, width_max_m=0.085, max_delta_m=0.002)
     assert tracker.command(float(again[6])) == pytest.approx(0.03 + again[6], abs=1e-12)
+
+
+class _ChunkSource(torch.nn.Module):
+    """Stands in for a policy where only the runner's arithmetic is under test: prediction k returns the chunk
+    whose action j is 10 * k + j in every dimension."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weight = torch.nn.Parameter(torch.zeros(1))
+        self.config = dataclasses.replace(TINY, n_pred_actions=5, n_action_steps=2)
+        self.predictions = 0
+
+    def predict_action(self, obs, generator=None):
+        chunk = (10.0 * self.predictions + torch.arange(5.0))[None, :, None].expand(1, 5, 7).clone()
+        self.predictions += 1
+        return {"chunk": chunk, "action": chunk[:, :2]}
+
+
+def test_temporal_ensemble_averages_every_prediction_that_covers_the_step():
+    from vtdp_ros.policy.runner import PolicyRunner
+
+    source = _ChunkSource()
+    obs = {k: v[0, 0].numpy() for k, v in _obs(source.config).items()}
+    decay = 0.5
+    runner = PolicyRunner(source, temporal_ensemble=decay)
+    runner.reset(0)
+    executed = [runner.act(obs)[0] for _ in range(6)]
+    assert source.predictions == 3  # as often as without ensembling: steps 0, 2, 4
+
+    def mean(values):  # oldest prediction first, weight exp(-m * i)
+        w = np.exp(-decay * np.arange(len(values)))
+        return float((w * np.array(values)).sum() / w.sum())
+
+    # step t: prediction k (made at step 2k) contributes its action t - 2k while that is < 5
+    expected = [0, 1, mean([2, 10]), mean([3, 11]), mean([4, 12, 20]), mean([13, 21])]
+    np.testing.assert_allclose(executed, expected, atol=1e-12)
+    runner.replan()  # what policy_node does on stale observations: no earlier chunk is averaged in
+    assert runner.act(obs)[0] == pytest.approx(30.0)
+    with pytest.raises(ValueError, match="temporal_ensemble"):
+        PolicyRunner(source, temporal_ensemble=-1.0)
+    with pytest.raises(ValueError, match="temporal_ensemble"):
+        PolicyRunner(source, temporal_ensemble=float("nan"))
+
+
+def test_temporal_ensemble_with_one_prediction_per_step_changes_nothing(tmp_path):
+    """Executing the whole chunk (n_action_steps = n_pred_actions), each step has one covering prediction: the
+    ensemble of a real policy is then exactly the plain runner."""
+    from vtdp_ros.policy.runner import PolicyRunner
+
+    policy = make_policy(TINY, SHAPES).eval()
+    obs = {k: v[0, 0].numpy() for k, v in _obs(TINY).items()}
+    plain, ensembled = PolicyRunner(policy, TINY.n_pred_actions), PolicyRunner(policy, TINY.n_pred_actions, 0.0)
+    plain.reset(7)
+    ensembled.reset(7)
+    for _ in range(2 * TINY.n_pred_actions):
+        np.testing.assert_allclose(ensembled.act(obs), plain.act(obs), atol=1e-12)

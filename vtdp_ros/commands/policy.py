@@ -44,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--n-action-steps", type=arguments.positive_int, default=None,
                     help="actions executed of each predicted chunk (default: the checkpoint's; 1..its predicted "
                          "actions; in-process only)")
+    ev.add_argument("--temporal-ensemble", type=arguments.nonnegative_float, default=None, metavar="M",
+                    help="execute each step's weighted mean over every prediction that covers it (ACT's temporal "
+                         "ensembling, weight exp(-M*i), i = 0 the oldest; predictions as often as without; "
+                         "default: off; in-process only)")
     ev.add_argument("--workers", type=arguments.positive_int, default=1,
                     help="processes sharing the episodes (same results)")
     ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
@@ -125,11 +129,14 @@ def _eval(args: argparse.Namespace) -> int:
             raise ValueError("--perturb runs in-process only: drop --via graph")
         if getattr(args, "n_action_steps", None) is not None:
             raise ValueError("--n-action-steps runs in-process only: drop --via graph")
+        if getattr(args, "temporal_ensemble", None) is not None:
+            raise ValueError("--temporal-ensemble runs in-process only: drop --via graph")
         figures = evaluate_graph(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
                                  args.threads)
     else:
         figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
-                           args.threads, args.workers, perturbation, getattr(args, "n_action_steps", None))
+                           args.threads, args.workers, perturbation, getattr(args, "n_action_steps", None),
+                           getattr(args, "temporal_ensemble", None))
     if save_path is not None:
         figures["checkpoint"] = str(args.checkpoint)
         save_path.parent.mkdir(parents=True, exist_ok=True)

@@ -74,7 +74,8 @@ def command(core: Any, action7: np.ndarray) -> Any:
 
 def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
                 max_steps: int | None, contact_threshold_n: float, generator: torch.Generator,
-                perturbed: Any = None, n_action_steps: int | None = None) -> dict[str, Any]:
+                perturbed: Any = None, n_action_steps: int | None = None,
+                temporal_ensemble: float | None = None) -> dict[str, Any]:
     """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out.
 
     ``perturbed`` (PerturbedTask, ``--perturb``): the scene from the widened task config and noisy observations."""
@@ -96,7 +97,7 @@ def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task
     from vtdp_ros.policy.runner import PolicyRunner
 
     # history (edge-padded at the start), chunking and timing: the same code as policy_node
-    runner = PolicyRunner(policy, n_action_steps)
+    runner = PolicyRunner(policy, n_action_steps, temporal_ensemble)
     runner.reset(generator=generator)
     contact_forces, hand, predict_s, flags = [], ForceStatistics(), runner.predict_s, collections.Counter()
     steps, success, stop, reached, at_end = 0, False, None, {}, {}
@@ -170,7 +171,8 @@ def _load_checked(method: str, checkpoint: Path) -> Any:
 
 
 def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
-                   threads: int, perturbation: Any = None, n_action_steps: int | None = None) -> list[dict[str, Any]]:
+                   threads: int, perturbation: Any = None, n_action_steps: int | None = None,
+                   temporal_ensemble: float | None = None) -> list[dict[str, Any]]:
     """Per-episode results of the given scene seeds (a fresh world and sampling noise seeded per episode, so an
     episode's result does not depend on the episodes before it, nor on how the seeds are split among workers)."""
     from sim_bridge.world import SimWorld
@@ -194,7 +196,7 @@ def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], m
             core = SimCellCore(world, load_safety(), "lockstep")
             results.append(run_episode(world, core, policy, datagen.merger, task, seed, max_steps,
                                        datagen.contact_threshold_n, torch.Generator().manual_seed(seed), perturbed,
-                                       n_action_steps))
+                                       n_action_steps, temporal_ensemble))
     return results
 
 
@@ -204,7 +206,7 @@ def _worker(args: tuple) -> list[dict[str, Any]]:
 
 def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
              threads: int = 2, workers: int = 1, perturbation: Any = None,
-             n_action_steps: int | None = None) -> dict[str, Any]:
+             n_action_steps: int | None = None, temporal_ensemble: float | None = None) -> dict[str, Any]:
     """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks;
     ``perturbation``: a vtdp_ros.eval.perturbation.Perturbation, described under the JSON's "perturbation")."""
     overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
@@ -216,7 +218,7 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
     policy = _load_checked(method, checkpoint)  # fail before starting anything
     from vtdp_ros.policy.runner import PolicyRunner
 
-    executed = PolicyRunner(policy, n_action_steps).n_action_steps  # a bad --n-action-steps fails here
+    executed = PolicyRunner(policy, n_action_steps, temporal_ensemble).n_action_steps  # bad options fail here
     trained = sorted(set(range(seed, seed + episodes)) & set(checkpoint_demo_seeds(checkpoint)))
     if trained:
         raise ValueError(f"--seed {seed}: evaluation seeds {trained[0]}..{trained[-1]} include scene seeds of "
@@ -228,16 +230,18 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
 
         PerturbedTask.build(task, perturbation)  # a perturbation that breaks the task config fails here
     if workers == 1:
-        results = evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads, perturbation, n_action_steps)
+        results = evaluate_seeds(task, method, checkpoint, seeds, max_steps, threads, perturbation, n_action_steps,
+                                 temporal_ensemble)
     else:
         import multiprocessing
 
         blocks = [b.tolist() for b in np.array_split(np.array(seeds), min(workers, episodes))]
         with multiprocessing.get_context("spawn").Pool(len(blocks)) as pool:
             parts = pool.map(_worker, [(task, method, checkpoint, b, max_steps, threads, perturbation,
-                                        n_action_steps) for b in blocks])
+                                        n_action_steps, temporal_ensemble) for b in blocks])
         results = [r for part in parts for r in part]
-    return {**summarize(task, method, results, perturbation), "n_action_steps": executed}
+    return {**summarize(task, method, results, perturbation), "n_action_steps": executed,
+            "temporal_ensemble": temporal_ensemble}
 
 
 def _subgoal_shares(results: list[dict[str, Any]], key: str) -> dict[str, float]:

@@ -50,7 +50,8 @@ class PolicyNode(Node):
         super().__init__("policy")
         p = declare(self, {"checkpoint": "", "mode": "lockstep", "control_hz": 20.0, "n_action_steps": 0,
                            "stale_observation_ms": 200.0, "device": "cpu", "threads": 1, "seed": 0,
-                           "diagnostics_period_s": 0.5, "observation_pairing": "stamp", "proprio_alignment": ""})
+                           "diagnostics_period_s": 0.5, "observation_pairing": "stamp", "proprio_alignment": "",
+                           "temporal_ensemble": -1.0})
         if p["observation_pairing"] not in ("stamp", "newest"):
             raise ValueError(f"parameter observation_pairing: expected 'stamp' or 'newest', got "
                              f"{p['observation_pairing']!r}")
@@ -88,7 +89,9 @@ class PolicyNode(Node):
         if "img" in policy.config.obs_keys:
             raise ValueError(f"{p['checkpoint']}: method {policy.config.method} reads RGB; policy_node serves the "
                              "point-cloud methods (vtdp, dp3)")
-        self.runner = PolicyRunner(policy, int(p["n_action_steps"]) or None)
+        # temporal_ensemble: ACT's weight decay m >= 0 over the predictions covering a step; < 0: off
+        ensemble = float(p["temporal_ensemble"])
+        self.runner = PolicyRunner(policy, int(p["n_action_steps"]) or None, ensemble if ensemble >= 0 else None)
         self.runner.reset(int(p["seed"]))
         self.gripper = GripperTarget.from_config()
         self.assembler = ObservationAssembler()
@@ -215,7 +218,7 @@ class PolicyNode(Node):
 
     def _hold(self, parts: list[str]) -> None:
         """Zero twist, gripper held at its target, STALE; the action queue is dropped."""
-        self.runner.queue = []  # re-plan from a fresh observation once it is back
+        self.runner.replan()  # from a fresh observation once it is back
         self._set_stale(parts)
         self._gripper.publish(geometry.joint_state_to_msg([T.GRIPPER_JOINT], [self.gripper.target_m],
                                                           stamp_ns=now_ns(self)))

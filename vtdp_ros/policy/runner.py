@@ -5,6 +5,12 @@ The in-process closed loop (vtdp_ros.eval.closed_loop.run_episode) and policy_no
 observation of an episode fills the whole history (edge padding, as the sampler pads an episode's first
 window); a chunk of ``n_action_steps`` actions is predicted when the queue is empty and executed one per
 control step; the sampling noise comes from a generator seeded with the episode's scene seed.
+
+Optional temporal ensembling (ACT, Zhao et al. 2023): each prediction's whole chunk (``n_pred_actions``) is kept,
+and a step executes the weighted mean of every kept chunk's action for that step, weight exp(-m * i) with i = 0
+for the oldest prediction. Predictions stay as often as without it (every ``n_action_steps`` steps); what changes
+is that one outlying sample (a wide gripper width mid-carry) is averaged with the one or two earlier predictions
+of the same step instead of executing alone.
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ PARTS = ("tcp_pose", "gripper", *(f"wrench_{side}" for side in T.PAD_SIDES), "po
 class PolicyRunner:
     """History of the last ``n_obs_steps`` observations and the queue of actions still to execute."""
 
-    def __init__(self, policy: Any, n_action_steps: int | None = None) -> None:
+    def __init__(self, policy: Any, n_action_steps: int | None = None,
+                 temporal_ensemble: float | None = None) -> None:
         self.policy = policy
         config = policy.config
         self.n_obs_steps = int(config.n_obs_steps)
@@ -36,6 +43,11 @@ class PolicyRunner:
             raise ValueError(f"n_action_steps must be 1..{config.n_pred_actions} (the checkpoint's predicted "
                              f"actions), got {steps}")
         self.n_action_steps = steps
+        if temporal_ensemble is not None and not (np.isfinite(temporal_ensemble) and temporal_ensemble >= 0):
+            raise ValueError(f"temporal_ensemble is the weight decay m >= 0 (None: off), got {temporal_ensemble}")
+        self.temporal_ensemble = None if temporal_ensemble is None else float(temporal_ensemble)
+        self.chunks: collections.deque = collections.deque()  # (first step, (n_pred, 7) chunk), oldest first
+        self.step = 0
         self.obs_keys = tuple(config.obs_keys)
         self.device = next(policy.parameters()).device
         self.history: collections.deque = collections.deque(maxlen=self.n_obs_steps)
@@ -47,7 +59,8 @@ class PolicyRunner:
         """A new episode: empty history and queue; sampling noise from ``generator`` or a generator seeded with
         the episode's seed."""
         self.history.clear()
-        self.queue = []
+        self.replan()
+        self.step = 0
         self.generator = generator if generator is not None else torch.Generator().manual_seed(int(generator_seed or 0))
 
     def act(self, obs: dict[str, np.ndarray], gripper_target_m: float | None = None) -> np.ndarray:
@@ -75,10 +88,28 @@ class PolicyRunner:
             self.predict_s.append(time.perf_counter() - started)
             key = "action" if self.n_action_steps == self.policy.config.n_action_steps else "chunk"
             self.queue = list(out[key][0, : self.n_action_steps].cpu().numpy())
+            if self.temporal_ensemble is not None:
+                self.chunks.append((self.step, out["chunk"][0].cpu().numpy().astype(np.float64)))
         action = np.asarray(self.queue.pop(0), np.float64)  # a row popped from the queue: ours to change
+        if self.temporal_ensemble is not None:
+            action = self._ensembled()
+        self.step += 1
         if absolute:
             action[6] -= float(gripper_target_m)
         return action
+
+    def replan(self) -> None:
+        """Drop the queued actions (and the kept chunks): the next step predicts from a fresh observation."""
+        self.queue = []
+        self.chunks.clear()
+
+    def _ensembled(self) -> np.ndarray:
+        """Weighted mean over the kept chunks of their action for this step (ACT's exp(-m * i), oldest i = 0)."""
+        while self.chunks and self.step - self.chunks[0][0] >= len(self.chunks[0][1]):
+            self.chunks.popleft()  # predictions whose chunk ended before this step
+        rows = np.stack([chunk[self.step - first] for first, chunk in self.chunks])
+        weights = np.exp(-float(self.temporal_ensemble) * np.arange(len(rows)))
+        return (weights[:, None] * rows).sum(axis=0) / weights.sum()
 
 
 @dataclass
