@@ -28,7 +28,7 @@ SEED = 1000  # above the demo seeds
 STEPS = 9  # per episode: 4.5 chunks of 2 actions, so the second episode starts mid-chunk
 
 
-def _tiny_checkpoint(folder: Path, gripper_action: str = "delta") -> Path:
+def _tiny_checkpoint(folder: Path, gripper_action: str = "delta", temporal_ensemble: float | None = None) -> Path:
     import dataclasses
 
     from vtdp_ros.policy.train import train
@@ -44,7 +44,7 @@ def _tiny_checkpoint(folder: Path, gripper_action: str = "delta") -> Path:
         cloud = rng.uniform([0.2, -0.3, 0.0], [0.8, 0.3, 0.4], (steps, 256, 3)).astype(np.float32)
         episodes.append(Episode(f"e{e}", e, "stack", cloud, cloud[:, :128].copy(), state, action, ["grasp"] * steps))
     write_zarr(episodes, folder / "tiny.zarr")
-    config = dataclasses.replace(TINY, gripper_action=gripper_action)
+    config = dataclasses.replace(TINY, gripper_action=gripper_action, temporal_ensemble=temporal_ensemble)
     train(config, folder / "tiny.zarr", folder / "run", epochs=1, progress=False, log=lambda *_: None)
     return folder / "run" / "policy.safetensors"
 
@@ -146,10 +146,11 @@ def test_graph_episodes_match_inprocess(checkpoint: Path, ros_domain: int) -> No
 def test_graph_matches_inprocess_with_a_gripper_target_checkpoint(tmp_path: Path, ros_domain: int) -> None:
     """gripper_action "target": policy_node turns the predicted width into the delta with its tracked target, the
     in-process loop with the robot's; the same commands and trajectory both ways (two episodes: the tracked target
-    restarts with the second)."""
+    restarts with the second). The checkpoint also ensembles its predictions (temporal_ensemble, its config's
+    setting: both paths' default), so the kept chunks restart with the episode too."""
     from vtdp_ros.eval.graph_eval import compare_paths
 
-    out = compare_paths("OS", "vtdp", _tiny_checkpoint(tmp_path, "target"), SEED, STEPS, threads=1, episodes=2)
+    out = compare_paths("OS", "vtdp", _tiny_checkpoint(tmp_path, "target", 0.0), SEED, STEPS, threads=1, episodes=2)
     assert out["graph_episode_steps"] == [STEPS, STEPS] and out["inprocess_steps"] == 2 * STEPS
     assert out["max_action_diff"] <= 1e-9 and out["max_tcp_diff_m"] <= 1e-9, out
     widths = np.array(out["trace"]["graph"]["actions"])[:, 6]
@@ -246,7 +247,8 @@ def test_rgb_checkpoint_is_refused(tmp_path: Path, ros_domain: int) -> None:
     assert done.returncode == 2 and "reads RGB" in done.stderr and "Traceback" not in done.stderr, done.stderr
 
 
-@pytest.mark.parametrize("param", ["mode:=fast", "device:=tpu", "stale_observation_ms:=0.0"])
+@pytest.mark.parametrize("param", ["mode:=fast", "device:=tpu", "stale_observation_ms:=0.0",
+                                   "temporal_ensemble:=-2"])
 def test_bad_parameter_is_one_error_line_and_exit_2(param: str, checkpoint: Path, ros_domain: int) -> None:
     done = subprocess.run(_node_argv(f"checkpoint:={checkpoint}", param), cwd=REPO, capture_output=True, text=True,
                           timeout=120)

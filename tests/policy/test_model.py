@@ -314,3 +314,39 @@ def test_temporal_ensemble_with_one_prediction_per_step_changes_nothing(tmp_path
     ensembled.reset(7)
     for _ in range(2 * TINY.n_pred_actions):
         np.testing.assert_allclose(ensembled.act(obs), plain.act(obs), atol=1e-12)
+
+
+def test_temporal_ensemble_travels_in_the_checkpoint_and_set_inference_changes_only_that(tmp_path):
+    """The setting is part of the config (default off), a copy made by `vtdp policy set-inference` has the same
+    tensors and runs ensembled by default; the runner's argument overrides it either way."""
+    from vtdp_ros.cli import main
+    from vtdp_ros.policy.checkpoint import read_checkpoint
+    from vtdp_ros.policy.runner import PolicyRunner
+
+    assert config_from_dict({}).temporal_ensemble is None
+    assert config_from_dict({"temporal_ensemble": 0}).temporal_ensemble == 0.0
+    for bad in (-0.5, "fast", True):
+        with pytest.raises(PolicyConfigError, match="temporal_ensemble"):
+            config_from_dict({"temporal_ensemble": bad})
+    torch.manual_seed(0)
+    policy = make_policy(TINY, SHAPES).eval()
+    source = save_checkpoint(tmp_path / "plain.safetensors", policy, policy, info={"demo_seeds": [1, 2]}, fp16=True)
+    out = tmp_path / "ensembled.safetensors"
+    assert main(["policy", "set-inference", "--checkpoint", str(source), "--out", str(out),
+                 "--temporal-ensemble", "0.25"]) == 0
+    (meta_a, tensors_a), (meta_b, tensors_b) = read_checkpoint(source), read_checkpoint(out)
+    assert tensors_a.keys() == tensors_b.keys()
+    assert all(torch.equal(tensors_a[k], tensors_b[k]) for k in tensors_a)
+    assert meta_b["config"] == {**meta_a["config"], "temporal_ensemble": 0.25}
+    assert meta_b["info"]["demo_seeds"] == [1, 2] and json.loads(out.with_suffix(".json").read_text()) == meta_b
+    assert PolicyRunner(load_policy(out)).temporal_ensemble == 0.25  # the checkpoint's, by default
+    assert PolicyRunner(load_policy(out), temporal_ensemble=None).temporal_ensemble is None
+    assert PolicyRunner(load_policy(source)).temporal_ensemble is None
+    # refused: overwriting the source, a bad value; nothing is written
+    assert main(["policy", "set-inference", "--checkpoint", str(source), "--out", str(source),
+                 "--temporal-ensemble", "off"]) != 0
+    with pytest.raises(SystemExit):
+        main(["policy", "set-inference", "--checkpoint", str(source), "--out", str(tmp_path / "x.safetensors"),
+              "--temporal-ensemble", "-1"])
+    assert not (tmp_path / "x.safetensors").exists()
+    assert read_checkpoint(source)[0] == meta_a

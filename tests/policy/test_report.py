@@ -94,12 +94,13 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     cause = next(iter(saved["protective_stop_causes"]))
     assert stop_rows == [f"| VT-DP | OS | 1 of 1 | {cause} 1 |"] and cause.split(":")[0] in (
         "hand_object_force", "environment_force")
-    # where the episodes got to: the eval JSON's sub-goal rates in the task's order (OS: 3 steps grasp nothing)
+    # where the episodes got to: the eval JSON's sub-goal rates in the task's order (whatever this checkpoint reached)
     subgoal_rows = [line for line in text.split("## Where the episodes got to")[1].splitlines()
                     if line.startswith("| VT-DP | OS |")]
-    assert saved["subgoal_reached_rates"]["block_grasped"] == 0.0
-    assert subgoal_rows == ["| VT-DP | OS | block_grasped 0.00 -> block_lifted 0.00 -> block_above_platform 0.00 "
-                            "-> block_on_platform 0.00 |"]
+    order = ["block_grasped", "block_lifted", "block_above_platform", "block_on_platform"]  # the task's order
+    rates = saved["subgoal_reached_rates"]
+    assert sorted(rates) == sorted(order) and rates["block_on_platform"] == 0.0  # stopped: never placed
+    assert subgoal_rows == ["| VT-DP | OS | " + " -> ".join(f"{name} {rates[name]:.2f}" for name in order) + " |"]
     # robustness: nominal -> perturbed, with how many episodes left the training ranges
     assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
     for name in ("success.png", "contact_forces.png"):

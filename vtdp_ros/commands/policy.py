@@ -44,10 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--n-action-steps", type=arguments.positive_int, default=None,
                     help="actions executed of each predicted chunk (default: the checkpoint's; 1..its predicted "
                          "actions; in-process only)")
-    ev.add_argument("--temporal-ensemble", type=arguments.nonnegative_float, default=None, metavar="M",
+    ev.add_argument("--temporal-ensemble", type=_temporal_ensemble, default="checkpoint", metavar="M|off",
                     help="execute each step's weighted mean over every prediction that covers it (ACT's temporal "
-                         "ensembling, weight exp(-M*i), i = 0 the oldest; predictions as often as without; "
-                         "default: off; in-process only)")
+                         "ensembling, weight exp(-M*i), i = 0 the oldest; predictions as often as without); off: "
+                         "each chunk's own actions (default: the checkpoint's config.temporal_ensemble; in-process "
+                         "only)")
     ev.add_argument("--workers", type=arguments.positive_int, default=1,
                     help="processes sharing the episodes (same results)")
     ev.add_argument("--via", choices=["inprocess", "graph"], default="inprocess",
@@ -66,6 +67,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=_eval)
 
+    infer = sub.add_parser("set-inference", help="a copy of a checkpoint with other inference settings (same "
+                                                 "weights, normalizer and training info)")
+    infer.add_argument("--checkpoint", type=arguments.existing_file, required=True, help="policy .safetensors")
+    infer.add_argument("--out", type=arguments.output_file, required=True, help="the new .safetensors (+ its .json)")
+    infer.add_argument("--temporal-ensemble", type=_temporal_ensemble, required=True, metavar="M|off",
+                       help="config.temporal_ensemble of the copy: the weight decay M >= 0, or off")
+    infer.set_defaults(func=_set_inference)
+
     report = sub.add_parser("report", help="the paper's Tables 3 and 4 beside ours (markdown) and plots, from "
                                            "saved eval JSONs")
     report.add_argument("--results", type=arguments.existing_dir, default=Path("results/policy"),
@@ -78,6 +87,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                              "<results>/<task>/vlm_planning.json)")
     report.add_argument("--json", action="store_true", help="print one JSON object")
     report.set_defaults(func=_report)
+
+
+def _temporal_ensemble(text: str) -> float | str | None:
+    """``off`` -> None; ``checkpoint`` (the default) -> the checkpoint's setting; otherwise the weight decay, a
+    finite number >= 0. (argparse passes a string default through this too.)"""
+    word = text.strip().lower()
+    if word in ("off", "checkpoint"):
+        return None if word == "off" else "checkpoint"
+    return arguments.nonnegative_float(text)
+
+
+def _set_inference(args: argparse.Namespace) -> int:
+    from vtdp_ros.policy.checkpoint import write_inference_settings
+
+    if Path(args.out).resolve() == Path(args.checkpoint).resolve():
+        raise ValueError("--out must differ from --checkpoint (the source is never overwritten)")
+    if args.temporal_ensemble == "checkpoint":
+        raise ValueError("--temporal-ensemble: give the new setting, a weight decay M >= 0 or off")
+    path = write_inference_settings(args.checkpoint, args.out, temporal_ensemble=args.temporal_ensemble)
+    print(f"{path}: temporal_ensemble {args.temporal_ensemble} (weights of {args.checkpoint})")
+    return 0
 
 
 def _device(name: str) -> str:
@@ -129,14 +159,14 @@ def _eval(args: argparse.Namespace) -> int:
             raise ValueError("--perturb runs in-process only: drop --via graph")
         if getattr(args, "n_action_steps", None) is not None:
             raise ValueError("--n-action-steps runs in-process only: drop --via graph")
-        if getattr(args, "temporal_ensemble", None) is not None:
+        if getattr(args, "temporal_ensemble", "checkpoint") != "checkpoint":
             raise ValueError("--temporal-ensemble runs in-process only: drop --via graph")
         figures = evaluate_graph(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
                                  args.threads)
     else:
         figures = evaluate(args.task, args.method, args.checkpoint, args.episodes, args.seed, args.max_steps,
                            args.threads, args.workers, perturbation, getattr(args, "n_action_steps", None),
-                           getattr(args, "temporal_ensemble", None))
+                           getattr(args, "temporal_ensemble", "checkpoint"))
     if save_path is not None:
         figures["checkpoint"] = str(args.checkpoint)
         save_path.parent.mkdir(parents=True, exist_ok=True)

@@ -75,7 +75,7 @@ def command(core: Any, action7: np.ndarray) -> Any:
 def run_episode(world: Any, core: Any, policy: Any, observer_settings: Any, task: str, seed: int,
                 max_steps: int | None, contact_threshold_n: float, generator: torch.Generator,
                 perturbed: Any = None, n_action_steps: int | None = None,
-                temporal_ensemble: float | None = None) -> dict[str, Any]:
+                temporal_ensemble: float | str | None = "checkpoint") -> dict[str, Any]:
     """One seeded episode until the task predicate holds or ``max_steps`` (default: the task's) run out.
 
     ``perturbed`` (PerturbedTask, ``--perturb``): the scene from the widened task config and noisy observations."""
@@ -172,7 +172,7 @@ def _load_checked(method: str, checkpoint: Path) -> Any:
 
 def evaluate_seeds(task: str, method: str, checkpoint: Path, seeds: list[int], max_steps: int | None,
                    threads: int, perturbation: Any = None, n_action_steps: int | None = None,
-                   temporal_ensemble: float | None = None) -> list[dict[str, Any]]:
+                   temporal_ensemble: float | str | None = "checkpoint") -> list[dict[str, Any]]:
     """Per-episode results of the given scene seeds (a fresh world and sampling noise seeded per episode, so an
     episode's result does not depend on the episodes before it, nor on how the seeds are split among workers)."""
     from sim_bridge.world import SimWorld
@@ -206,7 +206,7 @@ def _worker(args: tuple) -> list[dict[str, Any]]:
 
 def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int, max_steps: int | None = None,
              threads: int = 2, workers: int = 1, perturbation: Any = None,
-             n_action_steps: int | None = None, temporal_ensemble: float | None = None) -> dict[str, Any]:
+             n_action_steps: int | None = None, temporal_ensemble: float | str | None = "checkpoint") -> dict[str, Any]:
     """The eval JSON of ``vtdp policy eval`` (``workers`` processes share the seeds in contiguous blocks;
     ``perturbation``: a vtdp_ros.eval.perturbation.Perturbation, described under the JSON's "perturbation")."""
     overlap = sorted(set(range(seed, seed + episodes)) & set(DEMO_SEEDS))
@@ -218,7 +218,8 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
     policy = _load_checked(method, checkpoint)  # fail before starting anything
     from vtdp_ros.policy.runner import PolicyRunner
 
-    executed = PolicyRunner(policy, n_action_steps, temporal_ensemble).n_action_steps  # bad options fail here
+    probe = PolicyRunner(policy, n_action_steps, temporal_ensemble)  # bad options fail here
+    executed, ensemble = probe.n_action_steps, probe.temporal_ensemble
     trained = sorted(set(range(seed, seed + episodes)) & set(checkpoint_demo_seeds(checkpoint)))
     if trained:
         raise ValueError(f"--seed {seed}: evaluation seeds {trained[0]}..{trained[-1]} include scene seeds of "
@@ -241,7 +242,7 @@ def evaluate(task: str, method: str, checkpoint: Path, episodes: int, seed: int,
                                         n_action_steps, temporal_ensemble) for b in blocks])
         results = [r for part in parts for r in part]
     return {**summarize(task, method, results, perturbation), "n_action_steps": executed,
-            "temporal_ensemble": temporal_ensemble}
+            "temporal_ensemble": ensemble}
 
 
 def _subgoal_shares(results: list[dict[str, Any]], key: str) -> dict[str, float]:

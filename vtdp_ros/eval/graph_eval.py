@@ -77,11 +77,13 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
                     supervisor.start(process, params_file)
             figures = _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
                            episode_end)
-            # what policy_node executes of each chunk (its parameter; 0: the checkpoint's), by policy_node's own rule
+            # what policy_node executes of each chunk (its parameters; 0 / '': the checkpoint's), by its own rules
+            from vtdp_ros.nodes.policy_node import _temporal_ensemble
             from vtdp_ros.policy.runner import PolicyRunner
 
-            executed = PolicyRunner(policy, int(parameters["policy"].get("n_action_steps", 0)) or None).n_action_steps
-            return {**figures, "n_action_steps": executed}
+            probe = PolicyRunner(policy, int(parameters["policy"].get("n_action_steps", 0)) or None,
+                                 _temporal_ensemble(str(parameters["policy"].get("temporal_ensemble", ""))))
+            return {**figures, "n_action_steps": probe.n_action_steps, "temporal_ensemble": probe.temporal_ensemble}
         finally:
             supervisor.shutdown(config.shutdown_grace_s)
             if lease is not None:

@@ -45,13 +45,34 @@ from vtdp_ros.nodes.common import (  # noqa: E402
 from vtdp_ros.policy.runner import PARTS, GripperTarget, ObservationAssembler, PolicyRunner, stale_parts  # noqa: E402
 
 
+def _temporal_ensemble(text: str) -> float | str | None:
+    """Parameter temporal_ensemble: "" the checkpoint's setting, "off", or ACT's weight decay m >= 0."""
+    text = text.strip().lower()
+    if text in ("", "checkpoint"):
+        return "checkpoint"
+    if text == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"parameter temporal_ensemble: expected '' (the checkpoint's), 'off' or a number >= 0, "
+                         f"got {text!r}")
+    return value
+
+
 class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy")
         p = declare(self, {"checkpoint": "", "mode": "lockstep", "control_hz": 20.0, "n_action_steps": 0,
                            "stale_observation_ms": 200.0, "device": "cpu", "threads": 1, "seed": 0,
-                           "diagnostics_period_s": 0.5, "observation_pairing": "stamp", "proprio_alignment": "",
-                           "temporal_ensemble": -1.0})
+                           "diagnostics_period_s": 0.5, "observation_pairing": "stamp", "proprio_alignment": ""})
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        # a string ('' the checkpoint's, 'off') or a number (-p temporal_ensemble:=0.5): typed at run time
+        p["temporal_ensemble"] = self.declare_parameter("temporal_ensemble", "",
+                                                        ParameterDescriptor(dynamic_typing=True)).value
         if p["observation_pairing"] not in ("stamp", "newest"):
             raise ValueError(f"parameter observation_pairing: expected 'stamp' or 'newest', got "
                              f"{p['observation_pairing']!r}")
@@ -89,9 +110,8 @@ class PolicyNode(Node):
         if "img" in policy.config.obs_keys:
             raise ValueError(f"{p['checkpoint']}: method {policy.config.method} reads RGB; policy_node serves the "
                              "point-cloud methods (vtdp, dp3)")
-        # temporal_ensemble: ACT's weight decay m >= 0 over the predictions covering a step; < 0: off
-        ensemble = float(p["temporal_ensemble"])
-        self.runner = PolicyRunner(policy, int(p["n_action_steps"]) or None, ensemble if ensemble >= 0 else None)
+        self.runner = PolicyRunner(policy, int(p["n_action_steps"]) or None,
+                                   _temporal_ensemble(str(p["temporal_ensemble"])))
         self.runner.reset(int(p["seed"]))
         self.gripper = GripperTarget.from_config()
         self.assembler = ObservationAssembler()

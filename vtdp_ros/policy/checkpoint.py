@@ -65,6 +65,31 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]
     return meta, tensors
 
 
+INFERENCE_SETTINGS = ("temporal_ensemble",)  # config keys that change how a trained policy runs, not its weights
+
+
+def write_inference_settings(source: Path, out: Path, **settings: Any) -> Path:
+    """A copy of ``source`` with the config's inference settings changed: the same tensors, byte for byte, and the
+    same metadata otherwise; the change is recorded under info.inference_settings_from."""
+    from safetensors.torch import save_file
+
+    unknown = sorted(set(settings) - set(INFERENCE_SETTINGS))
+    if unknown:
+        raise ValueError(f"not inference settings: {unknown}; known: {list(INFERENCE_SETTINGS)}")
+    meta, tensors = read_checkpoint(source)
+    try:
+        config_from_dict({**meta["config"], **settings})  # validated before anything is written
+    except PolicyConfigError as error:
+        raise CheckpointError(f"{source}: {error}") from None
+    meta = {**meta, "config": {**meta["config"], **settings},
+            "info": {**meta.get("info", {}), "inference_settings_from": str(source)}}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(out), metadata={"vtdp": json.dumps(meta)})
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+    return out
+
+
 def load_policy(path: Path, weights: str = "ema", device: str = "cpu") -> DiffusionPolicy:
     """A policy in eval mode from a checkpoint (EMA weights by default; fp16 files are cast to fp32)."""
     meta, tensors = read_checkpoint(path)

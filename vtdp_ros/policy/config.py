@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +89,9 @@ class PolicyConfig:
     n_pred_actions: int = 5      # actions of the chunk from the current step on that the policy commits to
     n_action_steps: int = 2      # of which this many execute before the next prediction
     gripper_action: str = "delta"  # GRIPPER_ACTIONS; the runner turns a target back into the step's delta
+    # inference only: ACT's temporal ensembling, the weight decay m >= 0 over the predictions covering a step
+    # (vtdp_ros.policy.runner); null: off. Travels in the checkpoint; `vtdp policy eval --temporal-ensemble` overrides
+    temporal_ensemble: float | None = None
     encoder: EncoderConfig = EncoderConfig()
     transformer: TransformerConfig = TransformerConfig()
     diffusion: DiffusionConfig = DiffusionConfig()
@@ -110,6 +114,8 @@ class PolicyConfig:
         need(1 <= self.n_action_steps <= self.n_pred_actions, "n_action_steps", "must be in [1, n_pred_actions]")
         need(self.gripper_action in GRIPPER_ACTIONS, "gripper_action",
              f"one of {list(GRIPPER_ACTIONS)}, got {self.gripper_action!r}")
+        need(self.temporal_ensemble is None or (math.isfinite(self.temporal_ensemble) and self.temporal_ensemble >= 0),
+             "temporal_ensemble", f"null (off) or a weight decay >= 0, got {self.temporal_ensemble!r}")
         t = self.transformer
         need(t.n_emb > 0 and t.n_heads > 0 and t.n_emb % t.n_heads == 0, "transformer.n_emb",
              "must be a positive multiple of n_heads")
@@ -167,10 +173,12 @@ def _build(cls: type, data: Any, where: str) -> Any:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PolicyConfigError(f"{key}: expected an integer, got {value!r}")
             kwargs[name] = value
-        elif isinstance(default, float):
+        elif isinstance(default, float) or (default is None and value is not None):  # None: an optional number
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise PolicyConfigError(f"{key}: expected a number, got {value!r}")
             kwargs[name] = float(value)
+        elif default is None:
+            kwargs[name] = None
         else:
             if not isinstance(value, str):
                 raise PolicyConfigError(f"{key}: expected a string, got {value!r}")

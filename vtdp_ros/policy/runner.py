@@ -34,7 +34,8 @@ class PolicyRunner:
     """History of the last ``n_obs_steps`` observations and the queue of actions still to execute."""
 
     def __init__(self, policy: Any, n_action_steps: int | None = None,
-                 temporal_ensemble: float | None = None) -> None:
+                 temporal_ensemble: float | str | None = "checkpoint") -> None:
+        """``temporal_ensemble``: "checkpoint" (the config's ``temporal_ensemble``), None (off) or the decay m."""
         self.policy = policy
         config = policy.config
         self.n_obs_steps = int(config.n_obs_steps)
@@ -43,7 +44,10 @@ class PolicyRunner:
             raise ValueError(f"n_action_steps must be 1..{config.n_pred_actions} (the checkpoint's predicted "
                              f"actions), got {steps}")
         self.n_action_steps = steps
-        if temporal_ensemble is not None and not (np.isfinite(temporal_ensemble) and temporal_ensemble >= 0):
+        if temporal_ensemble == "checkpoint":
+            temporal_ensemble = config.temporal_ensemble
+        if temporal_ensemble is not None and not (isinstance(temporal_ensemble, int | float)
+                                                  and np.isfinite(temporal_ensemble) and temporal_ensemble >= 0):
             raise ValueError(f"temporal_ensemble is the weight decay m >= 0 (None: off), got {temporal_ensemble}")
         self.temporal_ensemble = None if temporal_ensemble is None else float(temporal_ensemble)
         self.chunks: collections.deque = collections.deque()  # (first step, (n_pred, 7) chunk), oldest first
