@@ -4,7 +4,7 @@
 path of ``vtdp policy eval --via graph`` (vtdp_ros.eval.graph_eval: policy_node and twin_merger as processes,
 the sim cell judged from the privileged state) and writes ``policy_demo_summary.json`` and ``policy_demo.png``
 (the end state of the scene beside the TCP path). The scene seed defaults to 1000: the checkpoint was trained on
-demos of seeds 200..299, which an evaluation never reuses. That checkpoint solves 12 of 30 seeded OS episodes
+demos of seeds 200..299, which an evaluation never reuses. That checkpoint solves 20 of 30 seeded OS episodes
 (models/policy/vtdp_OS/README.md): the summary reports what happened, success or not.
 """
 
