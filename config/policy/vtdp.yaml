@@ -10,6 +10,9 @@ horizon: 8
 n_obs_steps: 2
 n_pred_actions: 5            # the chunk from the current step on
 n_action_steps: 2            # executed before the next prediction
+# inference only (travels in the checkpoint): ACT's temporal ensembling, each step the mean over every kept
+# prediction covering it, weight exp(-m*i), i = 0 the oldest; null = off. `vtdp policy set-inference` changes it.
+temporal_ensemble: null
 encoder:
   point_mlp: [64, 128, 512]  # DP3 per-point MLP (LayerNorm + ReLU), max-pool
   point_out: 256

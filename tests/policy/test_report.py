@@ -95,12 +95,17 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     assert stop_rows == [f"| VT-DP | OS | 1 of 1 | {cause} 1 |"] and cause.split(":")[0] in (
         "hand_object_force", "environment_force")
     # where the episodes got to: the eval JSON's sub-goal rates in the task's order (whatever this checkpoint reached)
-    subgoal_rows = [line for line in text.split("## Where the episodes got to")[1].splitlines()
+    subgoal_rows = [line for line in text.split("## Where the episodes got to")[1].split("\n## ")[0].splitlines()
                     if line.startswith("| VT-DP | OS |")]
     order = ["block_grasped", "block_lifted", "block_above_platform", "block_on_platform"]  # the task's order
     rates = saved["subgoal_reached_rates"]
     assert sorted(rates) == sorted(order) and rates["block_on_platform"] == 0.0  # stopped: never placed
     assert subgoal_rows == ["| VT-DP | OS | " + " -> ".join(f"{name} {rates[name]:.2f}" for name in order) + " |"]
+    # how each result ran: the committed OS checkpoint with its own ensembling, the tiny checkpoints without
+    runs = text.split("## How each result ran")[1].split("\n## ")[0]
+    ensemble = json.loads((REPO / "models/policy/vtdp_OS/policy_fp16.json").read_text())["config"]["temporal_ensemble"]
+    assert "| VT-DP | OS | 2 | " + ("off" if ensemble is None else f"on, m = {ensemble:g}") + " |" in runs
+    assert "| VT-DP | OP | 2 | off |" in runs and "| DP3 | OS | 2 | off |" in runs
     # robustness: nominal -> perturbed, with how many episodes left the training ranges
     assert "Robustness" in text and "0.00 (n=1) -> 0.00 (n=1, " in text and "ep. out of range" in text
     for name in ("success.png", "contact_forces.png"):
@@ -121,6 +126,10 @@ def test_committed_eval_json_with_banner_lines_and_forces(tmp_path):
     assert f"| VT-DP | ours | {committed['success_rate']:.2f} (n=30) | not run |" in text
     assert f"| {committed['avg_contact_force_n']:.3f} (n=30) |" in text
     assert "Robustness" not in text  # no perturbed results
+    # how it ran: the committed checkpoint's own temporal ensembling, as its eval JSON records it
+    ensemble = committed["temporal_ensemble"]
+    how = "off" if ensemble is None else f"on, m = {ensemble:g}"
+    assert f"| VT-DP | OS | {committed['n_action_steps']} | {how} |" in text
 
 
 def test_bad_inputs_fail_naming_the_file(results, tmp_path, capsys):
@@ -136,6 +145,9 @@ def test_bad_inputs_fail_naming_the_file(results, tmp_path, capsys):
     (bad / "OS" / "vtdp.json").write_text(json.dumps({**data, "method": "vtdp",
                                                       "subgoal_reached_rates": {"block_grasped": 1.5}}))
     with pytest.raises(ReportError, match="subgoal_reached_rates: expected"):
+        collect(bad)
+    (bad / "OS" / "vtdp.json").write_text(json.dumps({**data, "method": "vtdp", "temporal_ensemble": -1}))
+    with pytest.raises(ReportError, match="temporal_ensemble: expected null"):
         collect(bad)
     (bad / "OS" / "vtdp.json").write_text("not json")
     with pytest.raises(ReportError, match="not a JSON object"):
