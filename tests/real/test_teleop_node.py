@@ -178,8 +178,13 @@ def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, 
                     return decoded
             return None
 
+        def seen() -> list[str]:  # for a failure's message: which events reached the probe
+            return [semantic.decode(m, semantic.EpisodeEvent).event for m in probe.messages[T.EPISODE_EVENTS.name]]
+
         _keys(teleop, "n")
-        assert probe.spin_until(lambda: event("recorder_opened") is not None, 40)
+        # one clean-clone run on a machine loaded with two other jobs got no recorder_opened in 40 s (2 of 2 passed
+        # alone); the message says whether teleop's own start event was out
+        assert probe.spin_until(lambda: event("recorder_opened") is not None, 60), seen()
         _keys(teleop, "w")
         probe.spin_for(0.6)
         _keys(teleop, "c")
