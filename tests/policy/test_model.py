@@ -214,6 +214,32 @@ def test_a_constant_action_dimension_maps_back_to_its_constant_whatever_the_netw
     assert float(normalized.abs().max()) <= 1.0 + 1e-4   # the training targets stay in the diffusion range
 
 
+def test_a_constant_input_dimension_keeps_its_training_value_and_passes_deviations_in_raw_units():
+    """The pad torques about x and y are 0 in every demo: scaled by 2 / MIN_SPAN, 0.5 mN m of noise reached the
+    network as +-1000 and every perturbed OS episode ended in a protective stop. An input's constant dimension
+    now maps to -1 at its constant (as before) and moves one-for-one with a deviation; varying ones keep min-max."""
+    policy = make_policy(TINY, SHAPES).eval()
+    rng = np.random.default_rng(0)
+    state = rng.uniform(-0.3, 0.3, (50, STATE_DIM))
+    state[:, 3] = 0.0                 # exactly constant
+    state[:, 4] = 0.25                # constant, not at 0
+    action = rng.uniform(-0.01, 0.01, (50, 7))
+    action[:, 4] = 0.0
+    policy.fit_normalizer({"action": action, "state": state, "point_cloud": rng.uniform(0, 1, (50, 256, 3)),
+                           "tactile_point_cloud": rng.uniform(0, 1, (50, 128, 3))})
+    norm = policy.normalizer
+    at_constant = norm.normalize("state", torch.as_tensor(state[:2], dtype=torch.float32)).numpy()
+    assert np.allclose(at_constant[:, 3:5], -1.0) and float(np.abs(at_constant).max()) <= 1.0 + 1e-5
+    moved = state[:1].copy()
+    moved[0, 3] += 5e-4
+    moved[0, 4] -= 5e-4
+    shifted = norm.normalize("state", torch.as_tensor(moved, dtype=torch.float32)).numpy()
+    assert np.allclose(shifted[0, 3:5], [-1.0 + 5e-4, -1.0 - 5e-4], atol=1e-6)
+    varying = 2.0 / (state[:, 0].max() - state[:, 0].min())
+    assert np.isclose(float(norm.state_scale[0]), varying, rtol=1e-5)
+    assert float(norm.action_scale[4]) == pytest.approx(2.0 / norm.MIN_SPAN)  # outputs keep the MIN_SPAN rule
+
+
 def test_gripper_target_action_trains_on_widths_and_runs_as_the_delta_that_reaches_them(tmp_path):
     from vtdp_ros.policy.checkpoint import load_policy
     from vtdp_ros.policy.dataset import gripper_targets_from_deltas, load_replay, robot_limits

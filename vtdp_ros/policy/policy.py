@@ -31,9 +31,15 @@ class Normalizer(nn.Module):
     the network outputs in [-1, 1] maps back to within MIN_SPAN of the constant. Centring it with scale 1 (this
     normalizer's first rule) passed the network's output through in raw units: with the scripted reference's demos,
     whose roll and pitch commands span 4e-7 rad, the policy commanded ~0.002 rad a step of roll and pitch and
-    tipped the fingers into the table (30 protective stops in 30 OS episodes)."""
+    tipped the fingers into the table (30 protective stops in 30 OS episodes).
+
+    That rule is for what the network outputs (``OUTPUT_KEYS``). A constant *input* dimension (the pad torques
+    about x and y, 0 in every demo) gets scale 1 instead, at the same normalized value (-1) at its constant, so
+    training and inference on the demos' inputs are unchanged while a deviation (sensor noise) passes in its raw
+    units rather than x 2e6 (`--perturb`: 0.5 mN m of torque noise stopped every OS episode; README "Robustness")."""
 
     MIN_SPAN = 1e-6
+    OUTPUT_KEYS = ("action",)
 
     def __init__(self, dims: dict[str, int]) -> None:
         super().__init__()
@@ -48,6 +54,8 @@ class Normalizer(nn.Module):
             flat = array.reshape(-1, array.shape[-1])
             low, high = flat.min(0), flat.max(0)
             scale = 2.0 / np.maximum(high - low, self.MIN_SPAN)
+            if key not in self.OUTPUT_KEYS:
+                scale = np.where(high - low < self.MIN_SPAN, 1.0, scale)
             offset = -1.0 - low * scale
             getattr(self, f"{key}_scale").copy_(torch.as_tensor(scale, dtype=torch.float32))
             getattr(self, f"{key}_offset").copy_(torch.as_tensor(offset, dtype=torch.float32))
