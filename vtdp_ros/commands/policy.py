@@ -91,11 +91,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _temporal_ensemble(text: str) -> float | str | None:
     """``off`` -> None; ``checkpoint`` (the default) -> the checkpoint's setting; otherwise the weight decay, a
-    finite number >= 0. (argparse passes a string default through this too.)"""
-    word = text.strip().lower()
-    if word in ("off", "checkpoint"):
-        return None if word == "off" else "checkpoint"
-    return arguments.nonnegative_float(text)
+    finite number >= 0, by the rule policy_node's parameter follows. (argparse passes a string default through
+    this too.)"""
+    from vtdp_ros.policy.runner import temporal_ensemble_setting
+
+    try:
+        return temporal_ensemble_setting(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _set_inference(args: argparse.Namespace) -> int:

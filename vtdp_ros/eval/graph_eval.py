@@ -78,11 +78,10 @@ def evaluate_graph(task: str, method: str, checkpoint: Path, episodes: int, seed
             figures = _run(task, method, episodes, seed, max_steps, params_file, supervisor, step_timeout_s, trace,
                            episode_end)
             # what policy_node executes of each chunk (its parameters; 0 / '': the checkpoint's), by its own rules
-            from vtdp_ros.nodes.policy_node import _temporal_ensemble
-            from vtdp_ros.policy.runner import PolicyRunner
+            from vtdp_ros.policy.runner import PolicyRunner, temporal_ensemble_setting
 
             probe = PolicyRunner(policy, int(parameters["policy"].get("n_action_steps", 0)) or None,
-                                 _temporal_ensemble(str(parameters["policy"].get("temporal_ensemble", ""))))
+                                 temporal_ensemble_setting(str(parameters["policy"].get("temporal_ensemble", ""))))
             return {**figures, "n_action_steps": probe.n_action_steps, "temporal_ensemble": probe.temporal_ensemble}
         finally:
             supervisor.shutdown(config.shutdown_grace_s)

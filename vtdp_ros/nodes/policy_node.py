@@ -42,24 +42,22 @@ from vtdp_ros.nodes.common import (  # noqa: E402
     steady_timer,
     subscription,
 )
-from vtdp_ros.policy.runner import PARTS, GripperTarget, ObservationAssembler, PolicyRunner, stale_parts  # noqa: E402
+from vtdp_ros.policy.runner import (  # noqa: E402
+    PARTS,
+    GripperTarget,
+    ObservationAssembler,
+    PolicyRunner,
+    stale_parts,
+    temporal_ensemble_setting,
+)
 
 
 def _temporal_ensemble(text: str) -> float | str | None:
-    """Parameter temporal_ensemble: "" the checkpoint's setting, "off", or ACT's weight decay m >= 0."""
-    text = text.strip().lower()
-    if text in ("", "checkpoint"):
-        return "checkpoint"
-    if text == "off":
-        return None
+    """Parameter temporal_ensemble: '' the checkpoint's setting, 'off', or ACT's weight decay m >= 0."""
     try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value >= 0):
-        raise ValueError(f"parameter temporal_ensemble: expected '' (the checkpoint's), 'off' or a number >= 0, "
-                         f"got {text!r}")
-    return value
+        return temporal_ensemble_setting(text)
+    except ValueError as error:
+        raise ValueError(f"parameter temporal_ensemble: {error}") from None
 
 
 class PolicyNode(Node):

@@ -30,6 +30,24 @@ from vtdp_ros.policy.dataset import state_vector
 PARTS = ("tcp_pose", "gripper", *(f"wrench_{side}" for side in T.PAD_SIDES), "point_cloud", "tactile_point_cloud")
 
 
+def temporal_ensemble_setting(text: str) -> float | str | None:
+    """A temporal-ensembling setting as text (`vtdp policy eval --temporal-ensemble`, policy_node's parameter) ->
+    PolicyRunner's argument: '' or 'checkpoint' -> "checkpoint" (the checkpoint's config), 'off' -> None, else the
+    weight decay m, a finite number >= 0. ValueError names what it got."""
+    word = text.strip().lower()
+    if word in ("", "checkpoint"):
+        return "checkpoint"
+    if word == "off":
+        return None
+    try:
+        value = float(word)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"expected '' or 'checkpoint' (the checkpoint's), 'off' or a number >= 0, got {text!r}")
+    return value
+
+
 class PolicyRunner:
     """History of the last ``n_obs_steps`` observations and the queue of actions still to execute."""
 
