@@ -22,7 +22,7 @@ from vtdp_ros.policy.config import (
     config_from_dict,
     load_policy_config,
 )
-from vtdp_ros.policy.dataset import STATE_DIM, Episode, write_zarr
+from vtdp_ros.policy.dataset import STATE_DIM, STATE_MIN_SPAN, Episode, write_zarr
 from vtdp_ros.policy.policy import make_policy, model_method, parameter_breakdown, parameter_count
 from vtdp_ros.policy.train import train
 
@@ -105,7 +105,12 @@ def test_training_lowers_loss_and_resumes(tmp_path):
     for name in ("policy.safetensors", "policy_fp16.safetensors", "policy.json", "latest.resume.pt"):
         assert (tmp_path / "run" / name).is_file(), name
     # the demos' scene seeds travel in the checkpoint (the evaluation refuses them)
-    assert json.loads((tmp_path / "run" / "policy_fp16.json").read_text())["info"]["demo_seeds"] == [0, 1, 2, 3]
+    info = json.loads((tmp_path / "run" / "policy_fp16.json").read_text())["info"]
+    assert info["demo_seeds"] == [0, 1, 2, 3]
+    # training floors the state's spans (the tiny demos hold every state dimension but x constant)
+    assert info["normalizer_state_min_span"] == STATE_MIN_SPAN.tolist()
+    scale = load_policy(tmp_path / "run" / "policy_fp16.safetensors").normalizer.state_scale.numpy()
+    np.testing.assert_allclose(scale[1:], 2.0 / STATE_MIN_SPAN[1:], rtol=1e-6)
     other = dataclasses.replace(config, horizon=6)
     with pytest.raises(ValueError, match="config differs"):
         train(other, data, tmp_path / "run", progress=False, log=lambda *_: None)
@@ -238,6 +243,37 @@ def test_a_constant_input_dimension_keeps_its_training_value_and_passes_deviatio
     varying = 2.0 / (state[:, 0].max() - state[:, 0].min())
     assert np.isclose(float(norm.state_scale[0]), varying, rtol=1e-5)
     assert float(norm.action_scale[4]) == pytest.approx(2.0 / norm.MIN_SPAN)  # outputs keep the MIN_SPAN rule
+
+
+def test_a_span_floor_keeps_noise_on_a_nearly_constant_input_small_and_centres_its_demo_range():
+    """The TCP's tilt entries span 3e-4 in the OS demos: scaled by 1e4, 0.01 rad of rotation noise reached the
+    network as +-100 and every perturbed episode stopped. With a floor, a dimension narrower than it is scaled for
+    the floor and centred (a deviation of half the floor reads as 1); wider ones keep min-max; outputs refuse one."""
+    policy = make_policy(TINY, SHAPES).eval()
+    rng = np.random.default_rng(0)
+    state = rng.uniform(-0.3, 0.3, (50, STATE_DIM))
+    state[:, 5] = 1e-4 + rng.uniform(0.0, 3e-4, 50)     # a tilt entry: varies, but by far less than its floor
+    state[:, 13] = 0.0                                   # a pad torque: constant
+    floor = np.full(STATE_DIM, 1e-3)
+    floor[5], floor[13] = 0.5, 0.01
+    data = {"action": rng.uniform(-0.01, 0.01, (50, 7)), "state": state,
+            "point_cloud": rng.uniform(0, 1, (50, 256, 3)), "tactile_point_cloud": rng.uniform(0, 1, (50, 128, 3))}
+    policy.fit_normalizer(data, {"state": floor})
+    norm = policy.normalizer
+    normalized = norm.normalize("state", torch.as_tensor(state, dtype=torch.float32)).numpy()
+    middle = (state[:, 5].min() + state[:, 5].max()) / 2
+    assert np.allclose(normalized[:, 5], (state[:, 5] - middle) * 2 / 0.5, atol=1e-5)
+    assert np.allclose(normalized[:, 13], 0.0) and float(np.abs(normalized).max()) <= 1.0 + 1e-5
+    tilted = state[:1].copy()
+    tilted[0, 5] += 0.01                                 # 0.01 rad of tilt noise
+    tilted[0, 13] += 5e-4                                # 0.5 mN m of torque noise
+    shifted = norm.normalize("state", torch.as_tensor(tilted, dtype=torch.float32)).numpy()
+    assert np.allclose(shifted[0, [5, 13]] - normalized[0, [5, 13]], [0.04, 0.1], atol=1e-5)
+    assert np.isclose(float(norm.state_scale[0]), 2.0 / (state[:, 0].max() - state[:, 0].min()), rtol=1e-5)
+    with pytest.raises(ValueError, match="output"):
+        norm.fit(data, {"action": np.ones(7)})
+    with pytest.raises(ValueError, match="finite and > 0"):
+        norm.fit(data, {"state": np.zeros(STATE_DIM)})
 
 
 def test_gripper_target_action_trains_on_widths_and_runs_as_the_delta_that_reaches_them(tmp_path):

@@ -35,6 +35,15 @@ STATE_NAMES = (
     + [f"{side}_{k}" for side in T.PAD_SIDES for k in ("fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm")])
 ACTION_NAMES = ["ax", "ay", "az", "arx", "ary", "arz", "ac"]
 STATE_DIM = len(STATE_NAMES)  # 22
+# The normalizer's span floor per state dimension (vtdp_ros.policy.policy.Normalizer): the smallest range the
+# policy's input is scaled for, so that a dimension the demos hardly vary (the TCP's tilt, the pad torques about
+# x and y) does not magnify sensor noise; a deviation of half the floor reaches the network as 1.
+STATE_MIN_SPAN = np.array(
+    [0.02] * 3                                       # TCP position, m
+    + [0.5] * 6                                      # rotation entries (0.5: about 15 degrees of tilt)
+    + [0.01]                                         # gripper width, m
+    + [1.0, 1.0, 1.0, 0.01, 0.01, 0.01] * len(T.PAD_SIDES))  # per pad: force N, torque N m
+assert len(STATE_MIN_SPAN) == STATE_DIM
 ACTION_DIM = 7
 POLICY_RGB_TOPIC = T.POLICY_RGB.name  # the downscaled D415 colour stream (vtdp_ros.datagen.recording)
 

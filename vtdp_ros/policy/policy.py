@@ -33,10 +33,15 @@ class Normalizer(nn.Module):
     whose roll and pitch commands span 4e-7 rad, the policy commanded ~0.002 rad a step of roll and pitch and
     tipped the fingers into the table (30 protective stops in 30 OS episodes).
 
-    That rule is for what the network outputs (``OUTPUT_KEYS``). A constant *input* dimension (the pad torques
-    about x and y, 0 in every demo) gets scale 1 instead, at the same normalized value (-1) at its constant, so
-    training and inference on the demos' inputs are unchanged while a deviation (sensor noise) passes in its raw
-    units rather than x 2e6 (`--perturb`: 0.5 mN m of torque noise stopped every OS episode; README "Robustness")."""
+    That rule is for what the network outputs (``OUTPUT_KEYS``). An *input* dimension that hardly varies in the
+    demos must not magnify a deviation the demos never showed: the pad torques about x and y (0 in every demo,
+    scale 2e6) and the TCP's tilt entries of R (span 3e-4, scale 1e4) turned 0.5 mN m of torque noise or 0.01 rad
+    of rotation noise into inputs of +-1000 and +-100, and every perturbed OS episode ended in a protective stop
+    (`--perturb`, README "Robustness"). So ``fit`` takes a physical span floor per input dimension
+    (``min_span``; the state's: vtdp_ros.policy.dataset.STATE_MIN_SPAN): a dimension spanning less is scaled as
+    if it spanned the floor, centred on its demo range (a constant maps to 0), so a deviation of half the floor
+    reaches the network as 1. An input dimension with no floor given that is constant gets scale 1 (its constant
+    maps to -1; a deviation passes in raw units)."""
 
     MIN_SPAN = 1e-6
     OUTPUT_KEYS = ("action",)
@@ -48,14 +53,26 @@ class Normalizer(nn.Module):
             self.register_buffer(f"{key}_scale", torch.ones(dim))
             self.register_buffer(f"{key}_offset", torch.zeros(dim))
 
-    def fit(self, data: dict[str, np.ndarray]) -> None:
+    def fit(self, data: dict[str, np.ndarray], min_span: dict[str, np.ndarray] | None = None) -> None:
+        """Stats from raw training arrays; ``min_span[key]``: per-dimension span floors (inputs only)."""
+        min_span = min_span or {}
         for key in self.keys:
             array = np.asarray(data[key], np.float64)
             flat = array.reshape(-1, array.shape[-1])
             low, high = flat.min(0), flat.max(0)
-            scale = 2.0 / np.maximum(high - low, self.MIN_SPAN)
-            if key not in self.OUTPUT_KEYS:
-                scale = np.where(high - low < self.MIN_SPAN, 1.0, scale)
+            if key in min_span:
+                if key in self.OUTPUT_KEYS:
+                    raise ValueError(f"min_span: {key!r} is an output; its span floor is MIN_SPAN")
+                floor = np.broadcast_to(np.asarray(min_span[key], np.float64), low.shape)
+                if not np.all(np.isfinite(floor) & (floor > 0)):
+                    raise ValueError(f"min_span[{key!r}] must be finite and > 0 for every dimension")
+                middle, span = (low + high) / 2, np.maximum(high - low, floor)
+                low = np.where(high - low < floor, middle - span / 2, low)
+                scale = 2.0 / span
+            else:
+                scale = 2.0 / np.maximum(high - low, self.MIN_SPAN)
+                if key not in self.OUTPUT_KEYS:
+                    scale = np.where(high - low < self.MIN_SPAN, 1.0, scale)
             offset = -1.0 - low * scale
             getattr(self, f"{key}_scale").copy_(torch.as_tensor(scale, dtype=torch.float32))
             getattr(self, f"{key}_offset").copy_(torch.as_tensor(offset, dtype=torch.float32))
@@ -137,13 +154,14 @@ class DiffusionPolicy(nn.Module):
             return cloud
         return cloud - state[..., None, :3]
 
-    def fit_normalizer(self, data: dict[str, np.ndarray]) -> None:
-        """Fit the normalizer on raw training arrays (clouds taken into the encoders' frame first)."""
+    def fit_normalizer(self, data: dict[str, np.ndarray], min_span: dict[str, np.ndarray] | None = None) -> None:
+        """Fit the normalizer on raw training arrays (clouds taken into the encoders' frame first); ``min_span``:
+        span floors per input key (Normalizer.fit)."""
         arrays = {k: data[k] for k in self.normalizer.keys}
         for key in CLOUD_KEYS:
             if key in arrays:
                 arrays[key] = self.cloud_in_frame(np.asarray(arrays[key], np.float64), np.asarray(data["state"]))
-        self.normalizer.fit(arrays)
+        self.normalizer.fit(arrays, {k: v for k, v in (min_span or {}).items() if k in self.normalizer.keys})
 
     # ---- training ----------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:

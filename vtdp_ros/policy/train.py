@@ -20,6 +20,7 @@ import torch
 from vtdp_ros.policy.checkpoint import load_training_state, save_checkpoint
 from vtdp_ros.policy.config import PolicyConfig
 from vtdp_ros.policy.dataset import (
+    STATE_MIN_SPAN,
     SequenceSampler,
     episode_seeds,
     gripper_targets_from_deltas,
@@ -129,12 +130,15 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
         state = torch.load(resume_path, weights_only=False)
         ema.steps, start_epoch, global_step = state["ema_steps"], info["epoch"], info["global_step"]
         history = state["history"]
+        state_min_span = info.get("normalizer_state_min_span")  # a run started before the floors has none
         log(f"resuming {latest} at epoch {start_epoch} (step {global_step})")
     else:
         policy = make_policy(config, shapes).to(device)
         train_rows = np.concatenate([train_sampler.indices(w) for w in range(len(train_sampler))])
         rows = np.unique(train_rows)
-        policy.fit_normalizer({k: replay.data[k][rows] for k in {*policy.normalizer.keys, "state"}})
+        policy.fit_normalizer({k: replay.data[k][rows] for k in {*policy.normalizer.keys, "state"}},
+                              {"state": STATE_MIN_SPAN})
+        state_min_span = STATE_MIN_SPAN.tolist()
         ema = EMA(policy, run.ema_decay)
         state, start_epoch, global_step, history = None, 0, 0, []
     optimizer = torch.optim.AdamW(policy.parameters(), lr=run.lr, weight_decay=run.weight_decay)
@@ -154,10 +158,12 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
         rng.bit_generator.state = state["numpy_rng"]
         generator.set_state(state["torch_rng"])
 
+    def run_info(epoch: int) -> dict[str, Any]:
+        return {"epoch": epoch, "global_step": global_step, "data": str(data), "method": config.method,
+                "demo_seeds": demo_seeds, "normalizer_state_min_span": state_min_span}
+
     def checkpoint(epoch: int) -> None:
-        info = {"epoch": epoch, "global_step": global_step, "data": str(data), "method": config.method,
-                "demo_seeds": demo_seeds}
-        save_checkpoint(latest, policy, ema.model, info)
+        save_checkpoint(latest, policy, ema.model, run_info(epoch))
         torch.save({"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(), "ema_steps": ema.steps,
                     "numpy_rng": rng.bit_generator.state, "torch_rng": generator.get_state(), "history": history},
                    resume_path)
@@ -200,8 +206,7 @@ def train(config: PolicyConfig, data: Path, out_dir: Path, device: str = "cpu", 
         checkpoint(len(history) and history[-1]["epoch"])
         raise
     elapsed = time.perf_counter() - started
-    info = {"epoch": epochs, "global_step": global_step, "data": str(data), "method": config.method,
-            "demo_seeds": demo_seeds}
+    info = run_info(epochs)
     save_checkpoint(out_dir / "policy.safetensors", policy, ema.model, info, weights="ema")
     save_checkpoint(out_dir / "policy_fp16.safetensors", policy, ema.model, info, fp16=True, weights="ema")
     summary = {"method": config.method, "params": parameter_count(policy), "epochs": epochs,
