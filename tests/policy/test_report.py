@@ -85,7 +85,11 @@ def test_tables_hold_ours_beside_the_paper(results, tmp_path, capsys):
     assert "| VLM Planning | paper | 170 | 306 | / | 345 |" in text
     assert "| oracle_demos + VT-DP (privileged scripted demos, stand-in for human data) | ours | not run |" in text
     assert "| Human data+VT-DP | paper | 0.809 | 0.493 | 0.932 | 0.196 |" in text
-    assert "| VASK+VT-DP | ours | no contact (n=1) | no contact (n=1) |" in text  # no pad force: not a zero
+    # pad force: the OS run's own mean if its pads touched before the stop (checkpoint-dependent), and the tiny OP
+    # policy's, which never touches, "no contact": a missing figure is not a zero
+    os_pads = saved["avg_contact_force_n"]
+    os_cell = "no contact" if os_pads is None else f"{os_pads:.3f}"
+    assert f"| VASK+VT-DP | ours | {os_cell} (n=1) | no contact (n=1) |" in text
     assert "| VASK+VT-DP | 1 of 1 | 0 of 1 | not run | not run |" in text  # protective stops
     # where the stops happen, from the eval JSON's protective_stop_causes (the one OS stop of the tiny policy)
     stop_section = text.split("## Where the protective stops happen")[1].split("## Where the episodes got to")[0]
