@@ -171,8 +171,8 @@ def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, 
         assert probe.spin_until(ready, 60)
         probe.spin_for(2.0)   # graph discovery is seen before the publishers have matched their subscribers
 
-        def event(kind: str) -> semantic.EpisodeEvent | None:
-            for msg in probe.messages[T.EPISODE_EVENTS.name]:
+        def event(kind: str) -> semantic.EpisodeEvent | None:  # the newest of its kind
+            for msg in reversed(probe.messages[T.EPISODE_EVENTS.name]):
                 decoded = semantic.decode(msg, semantic.EpisodeEvent)
                 if decoded.event == kind:
                     return decoded
@@ -181,17 +181,29 @@ def test_a_teleop_demo_is_recorded_through_safety_and_recorder(ros_domain: int, 
         def seen() -> list[str]:  # for a failure's message: which events reached the probe
             return [semantic.decode(m, semantic.EpisodeEvent).event for m in probe.messages[T.EPISODE_EVENTS.name]]
 
-        _keys(teleop, "n")
-        # one clean-clone run on a machine loaded with two other jobs got no recorder_opened in 40 s (2 of 2 passed
-        # alone); the message says whether teleop's own start event was out
-        assert probe.spin_until(lambda: event("recorder_opened") is not None, 60), seen()
+        # Episode events are reliable but volatile: a start published before teleop's writer has matched the
+        # recorder's reader is lost for the recorder, and no API shows whether two other nodes' endpoints matched
+        # (clean-clone runs under xdist saw teleop's start reach this probe and never the recorder, 3 times). So the
+        # test does what the operator does when the recorder does not acknowledge: press "n" again (teleop aborts
+        # the unacknowledged episode and starts a new one); the episode checked below is the newest.
+        for _ in range(4):
+            _keys(teleop, "n")
+            if probe.spin_until(lambda: event("recorder_opened") is not None, 15):
+                break
+        assert event("recorder_opened") is not None, seen()
         _keys(teleop, "w")
         probe.spin_for(0.6)
         _keys(teleop, "c")
         probe.spin_for(0.3)
         _keys(teleop, "m")
-        assert probe.spin_until(lambda: event("recorder_closed") is not None, 30)
-        closed = event("recorder_closed")
+        opened = event("recorder_opened")
+
+        def closed_event() -> semantic.EpisodeEvent | None:  # the close of the acknowledged episode, not an abort's
+            closed = event("recorder_closed")
+            return closed if closed is not None and closed.episode_id == opened.episode_id else None
+
+        assert probe.spin_until(lambda: closed_event() is not None, 30), seen()
+        closed = closed_event()
         assert closed.info["finished"], closed.info
         moved = [geometry.msg_to_twist(m)[0] for m in probe.messages[T.SAFE_TWIST_CMD.name]]
         assert any(np.allclose(v, [CFG.linear_speed_m_s, 0, 0]) for v in moved)  # through the gate, unchanged
