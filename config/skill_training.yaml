@@ -56,6 +56,15 @@ skills:
     # off: every run with it diverged (critic loss 1e8+, README "Skill coverage").
     family_weight_block: 1.0
     family_weight_knob: 1.0
+    # Family expert (opt-in, off: README "Family experts"): the cup (PB) with a policy of its own, trained on cups
+    # alone beside the block + knob one (`vtdp skills train --skill grasp --family cup`, committed in
+    # experts/cup/): with the three families in one network SAC diverged (automatic temperature) or learned the
+    # cup and lost the knob (README "Skill coverage"). The library routes each episode by the family one-hot both
+    # policies observe. Off because PB's Move and Rotate were fitted to the block Grasp's cup hand-overs (PB
+    # 0.55 -> 0.00 with it on). Switched on in a VTDP_CONFIG_DIR copy by `python -m
+    # vtdp_ros.skills.family_experts --out DIR` (these keys, and Move's below):
+    # family_weight_cup: 1.0
+    # family_experts: [cup]
     bc_weight: 10.0
     # Before SAC: the actor clones the demos (alone: 8 of 10 eval episodes), the critics evaluate it on them.
     bc_pretrain_steps: 3000
@@ -80,6 +89,18 @@ skills:
     # observation is the base-frame one, so the committed checkpoints were kept (100 env episodes, F_p: 0.98 with
     # it, 0.99 without; the yaw drifts slightly in an episode).
     yaw_frame_observation: 1
+    # Family expert (opt-in, off as Grasp's): a cup carried with its ball (PB) with a policy of its own, beside the
+    # committed block Move, which predates families (trained block-only: base_observes_family 0, it is served its
+    # observation without the one-hot). `vtdp skills train --skill move --family cup` trains it from MoveOracle
+    # demos with BC (the Grasp / Rotate / open_lid recipe; expert_settings are its own keys), committed in
+    # experts/cup/. Switched on with Grasp's (python -m vtdp_ros.skills.family_experts):
+    # family_weight_block: 1.0
+    # family_weight_cup: 1.0
+    # family_experts: [cup]
+    # base_observes_family: 0
+    # expert_settings:
+    #   cup: {demo_episodes: 50, demo_batch_fraction: 0.5, bc_pretrain_steps: 3000, critic_pretrain_steps: 3000,
+    #         bc_weight: 10.0}
     # The committed Move predates Skills v2 (50k SAC steps, no demos). A retrain from 50 MoveOracle demos
     # (demo_episodes / demo_batch_fraction / bc_pretrain_steps as grasp) with a 4-20 mm set-up squeeze reached
     # 0.91 in 100 env episodes but 0.30 of its plan steps in OS (runs/skills_v10): not committed.

@@ -17,7 +17,8 @@ def without_families(config: SkillConfig, *also: str) -> SkillConfig:
 
     The committed skill_training.yaml switches families on for some skills; tests of the block set-up strip them.
     """
-    for key in [k for k in config.extra if k.startswith(families.FAMILY_KEY_PREFIX) or k in also]:
+    for key in [k for k in config.extra if k.startswith(families.FAMILY_KEY_PREFIX) or k in also
+                or k == "family_experts"]:
         del config.extra[key]
     return config
 

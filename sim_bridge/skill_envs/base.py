@@ -16,7 +16,7 @@ import numpy as np
 import pybullet as p
 
 from sim_bridge import validation
-from sim_bridge.config import config_dir, load_yaml
+from sim_bridge.config import ConfigError, config_dir, load_yaml
 from sim_bridge.contacts import ContactAccounting, ForceStatistics
 from sim_bridge.robot import ACTION_NAMES
 from sim_bridge.skill_envs import rewards
@@ -40,7 +40,15 @@ class SkillConfig:
     eval_episodes: int
 
 
-def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
+def load_skill_config(skill: str, force_penalty: bool = True, family: str | None = None,
+                      library: bool = True) -> SkillConfig:
+    """One skill's training set-up from config/skill_training.yaml (errors name the key).
+
+    Family experts (skill key ``family_experts: [cup]``): those families are served by a policy of their own,
+    trained on that family alone, beside the skill's base policy (the other families). ``family`` selects an
+    expert's set-up (its family only); ``library=False`` the base policy's (the experts' families left out);
+    the default, the library's: every family the skill serves, as evaluation and the executor see it.
+    """
     data = load_yaml(config_dir() / "skill_training.yaml")
     w = "skill_training.yaml"
     skills = validation.mapping(data.get("skills", {}), f"{w}: skills")
@@ -59,12 +67,91 @@ def load_skill_config(skill: str, force_penalty: bool = True) -> SkillConfig:
     # and its own training length and checkpoint period (a recipe that selects among close checkpoints)
     total_steps = int(entry.pop("total_steps", defaults["total_steps"]))
     checkpoint_every_steps = int(entry.pop("checkpoint_every_steps", defaults["checkpoint_every_steps"]))
+    select_families(entry, f"{w}: skills.{skill}", family, library)
     return SkillConfig(
         name=skill, max_steps=int(entry.pop("max_steps")), action_axes=list(entry.pop("action_axes")),
         reward=reward, randomization=randomization, contact_threshold_n=float(defaults["contact_threshold_n"]),
         force_penalty=force_penalty, extra=entry, sac=sac,
         total_steps=total_steps, checkpoint_every_steps=checkpoint_every_steps,
         eval_episodes=int(defaults["eval_episodes"]))
+
+
+def family_experts(extra: dict[str, Any]) -> list[str]:
+    """The families a skill serves with a policy of their own (``family_experts``), [] if none."""
+    return list(extra.get("family_experts", []))
+
+
+def select_families(entry: dict[str, Any], where: str, family: str | None, library: bool) -> None:
+    """Rewrite ``entry``'s family_weight_* keys for one role: an expert (``family``), the base policy
+    (``library=False``: the experts' families removed) or the library (all of them, unchanged).
+
+    Why experts: SAC on Grasp's block + knob + cup diverged with the automatic temperature, and with it fixed (or
+    a lower target entropy) learned the cup (0.90-0.97) and lost the knob (0.00-0.03) in every run, while block +
+    knob alone reach 0.98 on the knob and the cup alone trains stably: the families compete for one network.
+    """
+    from sim_bridge.skill_envs import families
+
+    experts = entry.get("family_experts", [])
+    if not isinstance(experts, list) or not all(isinstance(name, str) for name in experts):
+        raise ConfigError(f"{where}.family_experts: expected a list of family names, got {experts!r}")
+    prefix = families.FAMILY_KEY_PREFIX
+    for name in experts:
+        if name not in families.FAMILIES:
+            raise ConfigError(f"{where}.family_experts: unknown object family {name!r} "
+                              f"(known: {list(families.FAMILIES)})")
+        if f"{prefix}{name}" not in entry:
+            raise ConfigError(f"{where}.family_experts: {name!r} needs its {prefix}{name} key (its weight in the "
+                              "library's evaluation)")
+    base = [key for key in entry if key.startswith(prefix) and key[len(prefix):] not in experts]
+    observes_family = base_observes_family(entry, where)
+    if experts and not base:
+        raise ConfigError(f"{where}.family_experts: every family is an expert; the base policy needs one of its own")
+    settings = entry.pop("expert_settings", {})
+    if not isinstance(settings, dict) or set(settings) - set(experts):
+        raise ConfigError(f"{where}.expert_settings: expected a mapping from the family experts {experts} to "
+                          f"their own skill settings, got {settings!r}")
+    for name, own in settings.items():
+        if not isinstance(own, dict):
+            raise ConfigError(f"{where}.expert_settings.{name}: expected a mapping of skill settings, got {own!r}")
+        for key, value in own.items():
+            if key.startswith(prefix) or key in ("family_experts", "base_observes_family", "expert_settings"):
+                raise ConfigError(f"{where}.expert_settings.{name}.{key}: families are not an expert's setting")
+            validation.number(value, f"{where}.expert_settings.{name}.{key}", ge=0)
+    if family is not None:
+        if family not in experts:
+            raise ValueError(f"{where}: object family {family!r} has no expert policy "
+                             f"(family_experts: {experts})")
+        for key in [key for key in entry if key.startswith(prefix)]:
+            del entry[key]
+        entry[f"{prefix}{family}"] = 1.0
+        entry["expert_family"] = family
+        # the expert's own recipe (e.g. solver demos where the base policy trained without): its keys win
+        entry.update(settings.get(family, {}))
+    elif not library:
+        for name in experts:
+            del entry[f"{prefix}{name}"]
+        if not observes_family:
+            # a base trained before families (Move): the default block-only set-up, no one-hot in its observation
+            del entry[f"{prefix}block"]
+
+
+def base_observes_family(entry: dict[str, Any], where: str = "skill_training.yaml") -> bool:
+    """Skill key ``base_observes_family`` (default 1): 0 for a base policy trained in the default block-only
+    set-up, before families existed (the committed Move). Its family must then be the block alone; the library
+    serves it the observation without the family one-hot (checkpoints.FamilyExpertPolicy)."""
+    value = entry.get("base_observes_family", 1)
+    if value not in (0, 1) or isinstance(value, float) and not value.is_integer():
+        raise ConfigError(f"{where}.base_observes_family: expected 0 or 1, got {value!r}")
+    if value == 0:
+        from sim_bridge.skill_envs import families
+
+        prefix = families.FAMILY_KEY_PREFIX
+        experts = entry.get("family_experts", [])
+        base = sorted(key[len(prefix):] for key in entry if key.startswith(prefix) and key[len(prefix):] not in experts)
+        if base != ["block"] or not experts:
+            raise ConfigError(f"{where}.base_observes_family: 0 needs family experts and the block as the base "
+                              f"policy's only family, got base families {base}")
+    return bool(value)
 
 
 def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], where: str) -> None:
@@ -92,7 +179,8 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     if entry.get("start_bank_share") is not None:   # a share of the held starts drawn from the bank
         validation.number(entry["start_bank_share"], f"{where}.start_bank_share", gt=0, le=1)
     for key, value in entry.items():
-        if key not in ("max_steps", "action_axes", "reward", "randomization", "sac", "start_bank"):
+        if key not in ("max_steps", "action_axes", "reward", "randomization", "sac", "start_bank", "family_experts",
+                       "base_observes_family", "expert_settings"):
             # the skill's own settings (target_lift_m, hold_steps, success_radius_m, ...): positive numbers
             validation.number(value, f"{where}.{key}", gt=0)
     for section, at in ((validation.require_key(defaults, "reward", d), f"{d}.reward"),

@@ -75,6 +75,19 @@ def one_hot(family: str) -> np.ndarray:
     return vector
 
 
+def family_of_observation(observation: np.ndarray) -> str:
+    """The family a family-mode observation names: its one-hot over FAMILIES sits just before the last entry
+    (every skill env's observation ends with [..., task terms, one-hot, step fraction]; SkillEnv._observation).
+    An observation without a valid one-hot there is an error, never a guess."""
+    vector = np.asarray(observation, dtype=float)
+    if vector.ndim != 1 or vector.size < len(FAMILIES) + 1:
+        raise ValueError(f"expected one flat skill observation, got shape {vector.shape}")
+    hot = vector[-1 - len(FAMILIES):-1]
+    if not (np.all((hot == 0.0) | (hot == 1.0)) and hot.sum() == 1.0):
+        raise ValueError(f"observation entries {-1 - len(FAMILIES)}..-2 are not a family one-hot: {hot.tolist()}")
+    return FAMILIES[int(np.argmax(hot))]
+
+
 @functools.cache
 def task_config(name: str) -> Any:
     from sim_bridge.tasks.config import load_task_config

@@ -63,9 +63,15 @@ class GraspEnv(SkillEnv):
         grasp lifted it, but Move then dropped it in 6 of 20 OS episodes (`vtdp vask run --task OS`)."""
         robot = self.world.robot
         centre = self.block.position(self.world)
-        if self.object_family != "block":   # knob, handle, cup: their own pinch geometry (families.py)
-            return centre
         tips_below_tcp_m = float(robot.tcp_matrix()[2, 3] - robot.fingertip_pinch_point()[2])
+        if self.object_family == "cup":
+            # the pads at the cup's pinch height (0.6 of it: the PB reference, the solver's demos, Rotate's set-up).
+            # The cup's centre as the tips' target put the pads 7 mm higher than the demos: the first cup expert
+            # learned that grip, and its hand-overs tilted the cup in the pinch (PB: Rotate timed out in 20 of 20)
+            bottom = self.block.cup.position(self.world)
+            return np.array([centre[0], centre[1], bottom[2] + self.block.grasp_height_m() - tips_below_tcp_m])
+        if self.object_family != "block":   # knob, handle: their own pinch geometry (families.py)
+            return centre
         return np.array([centre[0], centre[1], object_grasp_z_m(centre, self.block.size_m[2]) - tips_below_tcp_m])
 
     def held_offset_m(self) -> float:

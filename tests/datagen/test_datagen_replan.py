@@ -107,7 +107,9 @@ def test_the_graph_replans_inside_the_episode_and_the_next_episode_gets_its_scen
                                  {"planner": "keyword"}, executor_config=executor_yaml, replan=True,
                                  episode_timeout_s=240.0)
     entries = {e["seed"]: e for e in json.loads((out / MANIFEST).read_text())["episodes"]}
-    assert sorted(entries) == [1, 2] and figures["replans"] == 2
+    # each entry in the message: this count came out 1 in about one clean-clone run of four (under xdist load),
+    # and the entry with replans 0 (its failure, replan_errors) is what says why
+    assert sorted(entries) == [1, 2] and figures["replans"] == 2, (figures, entries)
     for entry in entries.values():
         assert entry["replans"] == 1 and entry["failure"] == "grasp:timeout", entry
         assert _plans_in_bag(out / entry["bag"]) == [entry["episode_id"], f"{entry['episode_id']}-replan1"]

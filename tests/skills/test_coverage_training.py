@@ -17,7 +17,7 @@ pytestmark = pytest.mark.timeout(900)
 SMOKE = {"learning_starts": 100, "batch_size": 32}
 OPT_IN = {
     "grasp": ({"family_weight_block": 1.0, "family_weight_knob": 1.0, "family_weight_handle": 1.0,
-               "family_weight_cup": 1.0}, {}),
+               "family_weight_cup": 1.0, "family_experts": []}, {}),   # all four in one network
     "rotate": ({"family_weight_block": 1.0, "family_weight_cup": 1.0, "lift_before_start_m": 0.12},
                {"goal_angle_ranges_rad": [[-1.8, -0.6], [0.6, 1.8]]}),
     "move": ({"family_weight_block": 1.0, "family_weight_cup": 1.0}, {}),

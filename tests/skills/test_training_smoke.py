@@ -25,6 +25,18 @@ def env_families(skill: str) -> dict | None:
     return families.family_weights(load_skill_config(skill).extra)
 
 
+def train_family_experts(skill: str, models_dir, force_penalty: bool = True, steps: int = 150) -> list[str]:
+    """The skill's family experts (skill_training.yaml family_experts) at smoke size: the library needs them."""
+    from sim_bridge.skill_envs.base import family_experts, load_skill_config
+
+    names = family_experts(load_skill_config(skill).extra)
+    for family in names:
+        train_skill(skill, steps=steps, force_penalty=force_penalty, models_dir=models_dir, progress_bar=False,
+                    demo_episodes=1, pretrain_steps=20, family=family,
+                    sac_overrides={"learning_starts": 100, "batch_size": 32})
+    return names
+
+
 def _configured_demo_episodes(skill: str) -> int:
     training = yaml.safe_load((config_dir() / "skill_training.yaml").read_text())
     return int(training["skills"][skill].get("demo_episodes", 0))
@@ -40,12 +52,12 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     run = path.parent
     assert (run / "config.json").is_file() and (run / "progress.csv").is_file()
     assert json.loads((run / "config.json").read_text())["skill"] == skill
-    assert load_policy(skill, True, tmp_path).num_timesteps == 200
+    assert load_policy(skill, True, tmp_path, experts=False).num_timesteps == 200
     # a row of the first run (a 200-step run may not have logged one of its own yet)
     (run / "progress.csv").write_text("time/total_timesteps,rollout/success_rate\n123,0.25\n")
     # Resume continues from the saved step count, and keeps the progress rows of the run before it.
     train_skill(skill, steps=260, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
-    assert load_policy(skill, True, tmp_path).num_timesteps == 260
+    assert load_policy(skill, True, tmp_path, experts=False).num_timesteps == 260
     with (run / "progress.csv").open() as file:
         rows = list(csv.DictReader(file))
     assert rows[0]["time/total_timesteps"] == "123" and rows[0]["rollout/success_rate"] == "0.25"
@@ -56,6 +68,7 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     train_skill(skill, steps=280, models_dir=tmp_path, progress_bar=False, sac_overrides={"learning_starts": 100})
     with (run / "progress.csv").open() as file:
         assert [row["time/total_timesteps"] for row in csv.DictReader(file)][:2] == ["50", "123"]
+    experts = train_family_experts(skill, tmp_path)
     # Evaluating prints only; eval.json is written with save=True (`vtdp skills eval --save`).
     figures = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False)
     assert set(figures) >= EVAL_KEYS | NEW_EVAL_KEYS and figures["episodes"] == 2
@@ -63,6 +76,7 @@ def test_train_then_load_and_evaluate(skill, tmp_path):
     assert figures["action_dims"] == len(figures["action_axes"]) and 0 <= figures["protective_stops"] <= 2
     trained_families = set(env_families(skill) or {"handle" if skill == "horizontal_pull" else "block"})
     assert set(figures["success_by_family"]) <= trained_families and figures["success_by_family"]
+    assert figures.get("family_experts", []) == experts
     assert not (run / "eval.json").exists()
     saved = evaluate_skill(skill, episodes=2, models_dir=tmp_path, progress_bar=False, save=True)
     assert json.loads((run / "eval.json").read_text()) == saved
@@ -88,6 +102,7 @@ def test_report_writes_table_box_plots_and_curves(tmp_path):
     for force_penalty in (True, False):
         train_skill("grasp", steps=150, force_penalty=force_penalty, models_dir=models, progress_bar=False,
                     demo_episodes=1, pretrain_steps=20, sac_overrides={"learning_starts": 100, "batch_size": 32})
+        train_family_experts("grasp", models, force_penalty)
         evaluate_skill("grasp", force_penalty=force_penalty, episodes=2, models_dir=models, progress_bar=False,
                        save=True)
     table, boxes, curves = write_report(tmp_path / "report", models_dir=models, episodes=2)
@@ -111,5 +126,5 @@ def test_resume_without_the_replay_buffer_collects_and_refills_demos_first(tmp_p
     printed = capsys.readouterr().out
     assert "0 transitions in the replay buffer; collecting 60 steps before training" in printed
     assert "demo buffer refilled with" in printed
-    model = load_policy("grasp", True, tmp_path)
+    model = load_policy("grasp", True, tmp_path, experts=False)
     assert model.num_timesteps == 200 and model.learning_starts == 180  # 120 + 60: updates ran from step 180

@@ -22,6 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         command.add_argument("--models-dir", default=None,
                              type=arguments.output_dir if name == "train" else arguments.existing_dir)
         command.add_argument("--seed", type=arguments.seed, default=0)
+        command.add_argument("--family", default=None, choices=["block", "knob", "handle", "cup"],
+                             help="a family expert of the skill (skill_training.yaml family_experts): train / "
+                                  "evaluate that policy alone on its family (experts/<family>/)")
     train = sub.choices["train"]
     train.add_argument("--steps", type=arguments.positive_int, default=None,
                        help="total environment steps (default: config)")
@@ -47,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     select.add_argument("--seed", type=arguments.seed, default=50,
                         help="validation seed (must not overlap the committed evaluation's seed 0 x 100 episodes)")
     select.add_argument("--json", action="store_true")
+    select.add_argument("--family", default=None, choices=["block", "knob", "handle", "cup"],
+                        help="select among a family expert's checkpoints (experts/<family>/)")
     select.set_defaults(func=_select)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")
     report.add_argument("--models-dir", type=arguments.existing_dir, default=None)
@@ -78,7 +83,7 @@ def _train(args: argparse.Namespace) -> int:
     from vtdp_ros.skills.train import train_skill
 
     path = train_skill(args.skill, steps=args.steps, force_penalty=not args.no_force_penalty, seed=args.seed,
-                       models_dir=args.models_dir, resume=not args.no_resume)
+                       models_dir=args.models_dir, resume=not args.no_resume, family=args.family)
     print(f"saved {path}")
     return 0
 
@@ -92,7 +97,7 @@ def _eval(args: argparse.Namespace) -> int:
                                     "evaluation, so it is not written (drop --save)")
     figures = evaluate_skill(args.skill, force_penalty=not args.no_force_penalty, episodes=args.episodes,
                              models_dir=args.models_dir, checkpoint=args.checkpoint, seed=args.seed,
-                             save=args.save, reset_options=options)
+                             save=args.save, reset_options=options, family=args.family)
     if args.json:
         print(json.dumps(figures))
     else:
@@ -126,7 +131,7 @@ def _select(args: argparse.Namespace) -> int:
 
     # a SelectionError (a ValueError) is an expected failure: one line, exit 2 (vtdp_ros.cli)
     selection = select_checkpoint(args.skill, force_penalty=not args.no_force_penalty, models_dir=args.models_dir,
-                                  episodes=args.episodes, seed=args.seed)
+                                  episodes=args.episodes, seed=args.seed, family=args.family)
     if args.json:
         print(json.dumps(selection))
     else:

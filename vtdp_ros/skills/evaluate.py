@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from sim_bridge.contacts import ForceStatistics
 from sim_bridge.skill_envs import make_skill_env
+from sim_bridge.skill_envs.base import family_experts
 from vtdp_ros.skills.checkpoints import load_policy, run_dir, variant_name
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap the training resets
@@ -36,13 +37,19 @@ def episode_outcome(info: dict[str, Any], protective_stopped: bool) -> str:
 
 def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, models_dir: Path | None = None,
                    checkpoint: Path | None = None, seed: int = 0, save: bool = False,
-                   progress_bar: bool = True, reset_options: dict[str, Any] | None = None) -> dict:
+                   progress_bar: bool = True, reset_options: dict[str, Any] | None = None,
+                   family: str | None = None) -> dict:
     """``reset_options``: passed to every ``env.reset`` (a fixed goal, family or start, e.g. Rotate at PB's pour
-    angle); the figures then say so under "reset_options" and are never saved as the run's eval.json."""
+    angle); the figures then say so under "reset_options" and are never saved as the run's eval.json.
+
+    What is evaluated: by default the skill as the library runs it (its base policy with its family experts, on
+    every family it serves); with ``family`` that expert alone on its family; with ``checkpoint`` (and no
+    ``family``) that file as the base policy, on the base policy's families."""
     if reset_options and save:
         raise ValueError("an evaluation with reset_options is not the run's eval.json: save must be False")
-    model = load_policy(skill, force_penalty, models_dir, checkpoint)
-    env = make_skill_env(skill, force_penalty=force_penalty)
+    model = load_policy(skill, force_penalty, models_dir, checkpoint, family=family)
+    env = make_skill_env(skill, force_penalty=force_penalty, family=family,
+                         library=checkpoint is None or family is not None)
     successes, lengths, forces = [], [], []
     hand = ForceStatistics()
     stops = 0
@@ -86,10 +93,14 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
         "success_by_family": {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())},
         "outcomes": dict(sorted(outcomes.items())),
     }
+    if family is not None:
+        figures["family_expert"] = family
+    elif family_experts(env.config.extra) and checkpoint is None:
+        figures["family_experts"] = family_experts(env.config.extra)
     if reset_options:
         figures["reset_options"] = dict(reset_options)
     if save and checkpoint is None:
-        out = run_dir(skill, force_penalty, models_dir)
+        out = run_dir(skill, force_penalty, models_dir, family)
         (out / "eval.json").write_text(json.dumps(figures, indent=2))
         np.save(out / "eval_contact_forces_n.npy", force_array.astype(np.float32))
         np.save(out / "eval_hand_forces_n.npy", np.asarray(hand.contact_step_means_n, dtype=np.float32))

@@ -30,6 +30,14 @@ def _fmt(value: float | int | None, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
 
+def _families_cell(figures: dict) -> str:
+    """'block 1.00, knob 0.98, cup* 0.95': success per object family, * where a family expert served it."""
+    experts = set(figures.get("family_experts", []))
+    by_family = figures.get("success_by_family") or {}
+    return ", ".join(f"{family}{'*' if family in experts else ''} {rate:.2f}" for family, rate in by_family.items()) \
+        or "n/a"
+
+
 def _eval_figures(skill: str, force_penalty: bool, models_dir: Path | None, episodes: int) -> dict | None:
     out = run_dir(skill, force_penalty, models_dir)
     if not checkpoint_path(skill, force_penalty, models_dir).exists():
@@ -130,20 +138,23 @@ def write_report(out_dir: Path, models_dir: Path | None = None, episodes: int = 
                 rows.append(figures)
         box_data.append((skill, with_fp, without_fp))
     lines = ["| skill | variant | action dims | episodes | success rate | paper | mean pad force (N) | "
-             "p95 pad force (N) | max pad force (N) | mean hand force (N) | max hand force (N) | protective stops |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "p95 pad force (N) | max pad force (N) | mean hand force (N) | max hand force (N) | protective stops | "
+             "success by family |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         axes = r.get("action_axes") or _action_axes(r["skill"])
         lines.append(f"| {r['skill']} | {r['variant']} | {len(axes)} ({', '.join(axes)}) | {r['episodes']} | "
                      f"{r['success_rate']:.2f} | {_paper_cell(r['skill'])} | {r['mean_contact_force_n']:.3f} | "
                      f"{r['p95_contact_force_n']:.3f} | {r['max_contact_force_n']:.3f} | "
                      f"{_fmt(r.get('mean_hand_force_n'))} | {_fmt(r.get('max_hand_force_n'))} | "
-                     f"{_fmt(r.get('protective_stops'))} |")
+                     f"{_fmt(r.get('protective_stops'))} | {_families_cell(r)} |")
     lines.append("")
     lines.append("Action dims: the skill's active axes of the paper's 7-D TCP command {ax, ay, az, arx, ary, arz, ac} "
                  "(the other axes are held at zero); the paper's skills act on the full 7-D command. Pad force: both "
                  "GelSight pads, contact periods only (as the paper); hand force: every robot link vs the task "
-                 "object, control steps with any such contact.")
+                 "object, control steps with any such contact. Success by family: a family marked * has a policy of "
+                 "its own (a family expert, `family_experts` in config/skill_training.yaml), the others share the "
+                 "skill's base policy.")
     lines.append("")
     lines.append("Force reduction with F_p (mean contact force, vs the no-F_p ablation):")
     for skill, with_fp, without_fp in box_data:

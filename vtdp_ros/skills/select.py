@@ -60,18 +60,18 @@ def _timesteps(path: Path) -> int:
 
 
 def select_checkpoint(skill: str, force_penalty: bool = True, models_dir: Path | None = None, episodes: int = 20,
-                      seed: int = 50, progress_bar: bool = True) -> dict:
+                      seed: int = 50, progress_bar: bool = True, family: str | None = None) -> dict:
     if validation_overlaps_eval(seed, episodes):
         raise SelectionError(f"validation seeds (seed {seed}, {episodes} episodes) overlap the committed evaluation's "
                              f"(seed 0, {EVAL_EPISODES} episodes); choose seed >= {-(-EVAL_EPISODES // episodes)}")
-    out = run_dir(skill, force_penalty, models_dir)
+    out = run_dir(skill, force_penalty, models_dir, family)
     candidates = _candidates(out)
     if not candidates:
         raise SelectionError(f"no checkpoints in {out} (train with `vtdp skills train --skill {skill}` first)")
     figures = []
     for steps, path in candidates:
         result = evaluate_skill(skill, force_penalty, episodes=episodes, models_dir=models_dir, checkpoint=path,
-                                seed=seed, progress_bar=progress_bar)
+                                seed=seed, progress_bar=progress_bar, family=family)
         figures.append({"steps": steps, "checkpoint": path.name, "success_rate": result["success_rate"],
                         "protective_stops": result["protective_stops"],
                         "mean_hand_force_n": result["mean_hand_force_n"],
@@ -83,7 +83,7 @@ def select_checkpoint(skill: str, force_penalty: bool = True, models_dir: Path |
         shutil.copyfile(out / "policy.zip", out / "policy_final.zip")
     if chosen.resolve() != (out / "policy.zip").resolve():
         shutil.copyfile(chosen, out / "policy.zip")
-    selection = {"skill": skill, "force_penalty": force_penalty, "validation_seed": seed,
+    selection = {"skill": skill, "force_penalty": force_penalty, "family_expert": family, "validation_seed": seed,
                  "validation_episodes": episodes, "selected_steps": best["steps"], "candidates": figures}
     (out / "selection.json").write_text(json.dumps(selection, indent=2))
     config_path = out / "config.json"

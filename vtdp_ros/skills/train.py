@@ -188,7 +188,9 @@ def add_bc_regularizer(model, weight: float, batch_size: int = 128) -> None:
 def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True, seed: int = 0,
                 models_dir: Path | None = None, progress_bar: bool = True, resume: bool = True,
                 sac_overrides: dict | None = None, demo_episodes: int | None = None,
-                pretrain_steps: int | None = None) -> Path:
+                pretrain_steps: int | None = None, family: str | None = None) -> Path:
+    """Train one policy of a skill: its base policy, or with ``family`` that family's expert (skill key
+    ``family_experts``), on that family alone, into <variant>/experts/<family>/."""
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -196,9 +198,9 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
     from stable_baselines3.common.monitor import Monitor
 
     torch.set_num_threads(1)  # two trainings side by side on 2 cores beat one with 2 threads
-    out = run_dir(skill, force_penalty, models_dir)
+    env = make_skill_env(skill, force_penalty=force_penalty, family=family, library=False)
+    out = run_dir(skill, force_penalty, models_dir, family)
     out.mkdir(parents=True, exist_ok=True)
-    env = make_skill_env(skill, force_penalty=force_penalty)
     _RememberContactForces(env)
     config = env.config
     total_steps = int(steps if steps is not None else config.total_steps)
@@ -264,6 +266,7 @@ def train_skill(skill: str, steps: int | None = None, force_penalty: bool = True
     (out / "config.json").write_text(json.dumps({
         "demos": demos,
         "skill": skill, "force_penalty": force_penalty, "seed": seed, "total_steps": total_steps,
+        "family_expert": family,
         "sac": config.sac, "reward": config.reward, "randomization": config.randomization,
         "skill_config": {k: v for k, v in dataclasses.asdict(config).items()
                          if k in ("max_steps", "action_axes", "extra", "contact_threshold_n")},
