@@ -116,6 +116,10 @@ def select_families(entry: dict[str, Any], where: str, family: str | None, libra
         for key, value in own.items():
             if key.startswith(prefix) or key in ("family_experts", "base_observes_family", "expert_settings"):
                 raise ConfigError(f"{where}.expert_settings.{name}.{key}: families are not an expert's setting")
+            if key == "start_bank":   # a recorded hand-over bank (a file path), as the skill key
+                if not isinstance(value, str) or not value.strip():
+                    raise ConfigError(f"{where}.expert_settings.{name}.start_bank: expected a file path, got {value!r}")
+                continue
             validation.number(value, f"{where}.expert_settings.{name}.{key}", ge=0)
     if family is not None:
         if family not in experts:

@@ -191,3 +191,27 @@ def test_the_cup_grasp_distance_leads_the_pads_to_where_the_solver_pinches(exper
             assert np.allclose(env.grasp_point()[:2], env.block.position(env.world)[:2])
     finally:
         env.close()
+
+
+def test_expert_settings_apply_to_their_expert_only(tmp_path, monkeypatch):
+    config_copy_with(tmp_path, monkeypatch, "move", family_weight_block=1.0, family_weight_cup=1.0,
+                     family_experts=["cup"], base_observes_family=0,
+                     expert_settings={"cup": {"demo_episodes": 7, "start_bank": "config/handovers/PB_rotate.json"}})
+    expert = load_skill_config("move", family="cup", library=False).extra
+    assert expert["demo_episodes"] == 7 and expert["start_bank"] == "config/handovers/PB_rotate.json"
+    for role in ({}, {"library": False}):
+        assert "demo_episodes" not in load_skill_config("move", **role).extra   # the base's recipe is its own
+        assert "expert_settings" not in load_skill_config("move", **role).extra
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"handle": {"demo_episodes": 5}}, "expected a mapping from the family experts"),
+    ({"cup": {"family_weight_block": 1.0}}, "families are not an expert's setting"),
+    ({"cup": {"start_bank": ""}}, "start_bank: expected a file path"),
+    ({"cup": {"demo_episodes": -1}}, "demo_episodes"),
+])
+def test_bad_expert_settings_are_a_clear_error(settings, message, tmp_path, monkeypatch):
+    config_copy_with(tmp_path, monkeypatch, "move", family_weight_block=1.0, family_weight_cup=1.0,
+                     family_experts=["cup"], base_observes_family=0, expert_settings=settings)
+    with pytest.raises(ConfigError, match=message):
+        load_skill_config("move")
