@@ -56,6 +56,12 @@ skills:
     # off: every run with it diverged (critic loss 1e8+, README "Skill coverage").
     family_weight_block: 1.0
     family_weight_knob: 1.0
+    # The drawer handle's stem (CP's cabinet) has a policy of its own, a family expert (README "Family experts"):
+    # `vtdp skills train --skill grasp --family handle`, experts/handle/, 50k SAC steps per variant. No plan grasps
+    # the handle (Horizontal pull reaches and clamps it itself), so it extends Grasp's coverage without changing a
+    # task.
+    family_weight_handle: 1.0
+    family_experts: [handle]
     # Family expert (opt-in, off: README "Family experts"): the cup (PB) with a policy of its own, trained on cups
     # alone beside the block + knob one (`vtdp skills train --skill grasp --family cup`, committed in
     # experts/cup/): with the three families in one network SAC diverged (automatic temperature) or learned the
@@ -64,7 +70,7 @@ skills:
     # 0.55 -> 0.00 with it on). Switched on in a VTDP_CONFIG_DIR copy by `python -m
     # vtdp_ros.skills.family_experts --out DIR` (these keys, and Move's below):
     # family_weight_cup: 1.0
-    # family_experts: [cup]
+    # family_experts: [handle, cup]
     bc_weight: 10.0
     # Before SAC: the actor clones the demos (alone: 8 of 10 eval episodes), the critics evaluate it on them.
     bc_pretrain_steps: 3000

@@ -20,15 +20,15 @@ def family_env(*names: str) -> GraspEnv:
     return GraspEnv(config=config)
 
 
-def test_the_committed_grasp_covers_blocks_and_the_knob():
-    env = GraspEnv()
+def test_the_committed_grasp_covers_blocks_the_knob_and_the_handle():
+    env = GraspEnv()   # the library's families: the base policy's block + knob, the handle expert's handle
     try:
-        assert env.family_weights() == {"block": 0.5, "knob": 0.5}
+        assert env.family_weights() == pytest.approx({"block": 1 / 3, "knob": 1 / 3, "handle": 1 / 3})
         seen = set()
-        for seed in range(8):
+        for seed in range(12):
             env.reset(seed=seed)
             seen.add(env.object_family)
-        assert seen == {"block", "knob"}
+        assert seen == {"block", "knob", "handle"}
     finally:
         env.close()
 

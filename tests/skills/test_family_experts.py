@@ -27,8 +27,9 @@ def test_the_committed_config_keeps_the_experts_off_and_documents_the_switch():
     from sim_bridge.config import config_dir
 
     text = (config_dir() / "skill_training.yaml").read_text()
+    on_by_default = {"grasp": ["handle"], "move": []}   # the handle expert is on; the cup experts are opt-in
     for skill, keys in EXPERT_KEYS.items():
-        assert family_experts(load_skill_config(skill).extra) == []
+        assert family_experts(load_skill_config(skill).extra) == on_by_default[skill]
         entry = text[text.index(f"\n  {skill}:\n") + 1:]
         entry = entry[:re.search(r"\n  [a-z_]+:\n", entry).start()]   # up to the next skill's entry
         for key in keys:   # each key the switch sets is in the skill's entry, commented out
@@ -39,7 +40,8 @@ def test_the_committed_experts_load_beside_their_base_policies(experts_on):
     for skill in EXPERT_KEYS:
         for force_penalty in (True, False):
             policy = load_policy(skill, force_penalty)
-            assert isinstance(policy, FamilyExpertPolicy) and set(policy.experts) == {"cup"}
+            assert isinstance(policy, FamilyExpertPolicy)
+            assert set(policy.experts) == ({"handle", "cup"} if skill == "grasp" else {"cup"})
             assert policy.base_sees_family == (skill == "grasp")   # the committed Move predates families
     with pytest.raises(FileExistsError, match="choose a new directory"):
         write_experts_config(Path(os.environ["VTDP_CONFIG_DIR"]))
@@ -49,8 +51,8 @@ def test_the_grasp_config_has_three_roles(experts_on):
     library = families.family_weights(load_skill_config("grasp").extra)
     base = families.family_weights(load_skill_config("grasp", library=False).extra)
     expert = load_skill_config("grasp", family="cup", library=False).extra
-    assert family_experts(load_skill_config("grasp").extra) == ["cup"]
-    assert set(library) == {"block", "knob", "cup"}
+    assert family_experts(load_skill_config("grasp").extra) == ["handle", "cup"]
+    assert set(library) == {"block", "knob", "handle", "cup"}
     assert set(base) == {"block", "knob"}          # the base policy never trains on the expert's family
     assert families.family_weights(expert) == {"cup": 1.0} and expert["expert_family"] == "cup"
     with pytest.raises(ValueError, match="'knob' has no expert policy"):
@@ -59,12 +61,12 @@ def test_the_grasp_config_has_three_roles(experts_on):
 
 @pytest.mark.parametrize("experts, message", [
     (["bowl"], "unknown object family 'bowl'"),
-    (["handle"], "needs its family_weight_handle key"),
+    (["cup"], "needs its family_weight_cup key"),
     ("cup", "expected a list of family names"),
-    (["block", "knob", "cup"], "every family is an expert"),
+    (["block", "knob", "handle"], "every family is an expert"),
 ])
 def test_a_bad_family_experts_key_is_a_clear_error(experts, message, tmp_path, monkeypatch):
-    config_copy_with(tmp_path, monkeypatch, "grasp", family_experts=experts, family_weight_cup=1.0)
+    config_copy_with(tmp_path, monkeypatch, "grasp", family_experts=experts)
     with pytest.raises(ConfigError, match=message):
         load_skill_config("grasp")
 
@@ -167,7 +169,7 @@ def test_a_missing_expert_checkpoint_names_its_file_and_command(tmp_path, expert
     assert load_policy("grasp", True, tmp_path, experts=False).observation_space.shape == (33,)
     expert = checkpoint_path("grasp", True, tmp_path, family="cup")
     assert expert == path.parent / "experts" / "cup" / "policy.zip"
-    with pytest.raises(CheckpointError, match=r"cup expert.*experts/cup/policy.zip.*--family cup"):
+    with pytest.raises(CheckpointError, match=r"handle expert.*experts/handle/policy.zip.*--family handle"):
         load_policy("grasp", True, tmp_path)
 
 

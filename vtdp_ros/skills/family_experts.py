@@ -1,6 +1,6 @@
-"""The committed family experts switched on: a copy of config/ whose skill_training.yaml serves the PB cup with
+"""The committed cup experts switched on: a copy of config/ whose skill_training.yaml serves the PB cup with
 Grasp's and Move's cup experts (models/skills/{grasp,move}/<variant>/experts/cup/). They are off in the committed
-config (README "Family experts"); select the copy with VTDP_CONFIG_DIR:
+config (README "Family experts"; Grasp's handle expert is on there); select the copy with VTDP_CONFIG_DIR:
 
     .venv/bin/python -m vtdp_ros.skills.family_experts --out /tmp/config_experts
     VTDP_CONFIG_DIR=/tmp/config_experts vtdp skills eval --skill grasp --episodes 100 --json
@@ -15,7 +15,7 @@ from typing import Any
 
 # The keys commented out in config/skill_training.yaml, per skill entry (the recipe the experts were trained with).
 EXPERT_KEYS: dict[str, dict[str, Any]] = {
-    "grasp": {"family_weight_cup": 1.0, "family_experts": ["cup"]},
+    "grasp": {"family_weight_cup": 1.0, "family_experts": ["handle", "cup"]},
     "move": {"family_weight_block": 1.0, "family_weight_cup": 1.0, "family_experts": ["cup"],
              "base_observes_family": 0,
              "expert_settings": {"cup": {"demo_episodes": 50, "demo_batch_fraction": 0.5, "bc_pretrain_steps": 3000,
