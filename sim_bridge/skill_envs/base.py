@@ -76,6 +76,10 @@ def load_skill_config(skill: str, force_penalty: bool = True, family: str | None
         eval_episodes=int(defaults["eval_episodes"]))
 
 
+# The family-expert keys of a skill entry (select_families reads them; they are not numeric skill settings).
+FAMILY_EXPERT_KEYS = ("family_experts", "base_observes_family", "expert_settings")
+
+
 def family_experts(extra: dict[str, Any]) -> list[str]:
     """The families a skill serves with a policy of their own (``family_experts``), [] if none."""
     return list(extra.get("family_experts", []))
@@ -102,8 +106,8 @@ def select_families(entry: dict[str, Any], where: str, family: str | None, libra
         if f"{prefix}{name}" not in entry:
             raise ConfigError(f"{where}.family_experts: {name!r} needs its {prefix}{name} key (its weight in the "
                               "library's evaluation)")
-    base = [key for key in entry if key.startswith(prefix) and key[len(prefix):] not in experts]
-    observes_family = base_observes_family(entry, where)
+    base = [key[len(prefix):] for key in entry if key.startswith(prefix) and key[len(prefix):] not in experts]
+    observes_family = _base_observes_family(entry, where, base, experts)
     if experts and not base:
         raise ConfigError(f"{where}.family_experts: every family is an expert; the base policy needs one of its own")
     settings = entry.pop("expert_settings", {})
@@ -114,7 +118,7 @@ def select_families(entry: dict[str, Any], where: str, family: str | None, libra
         if not isinstance(own, dict):
             raise ConfigError(f"{where}.expert_settings.{name}: expected a mapping of skill settings, got {own!r}")
         for key, value in own.items():
-            if key.startswith(prefix) or key in ("family_experts", "base_observes_family", "expert_settings"):
+            if key.startswith(prefix) or key in FAMILY_EXPERT_KEYS:
                 raise ConfigError(f"{where}.expert_settings.{name}.{key}: families are not an expert's setting")
             if key == "start_bank":   # a recorded hand-over bank (a file path), as the skill key
                 if not isinstance(value, str) or not value.strip():
@@ -139,22 +143,17 @@ def select_families(entry: dict[str, Any], where: str, family: str | None, libra
             del entry[f"{prefix}block"]
 
 
-def base_observes_family(entry: dict[str, Any], where: str = "skill_training.yaml") -> bool:
+def _base_observes_family(entry: dict[str, Any], where: str, base_families: list[str], experts: list[str]) -> bool:
     """Skill key ``base_observes_family`` (default 1): 0 for a base policy trained in the default block-only
-    set-up, before families existed (the committed Move). Its family must then be the block alone; the library
-    serves it the observation without the family one-hot (checkpoints.FamilyExpertPolicy)."""
+    set-up, before families existed (the committed Move). Its family (``base_families``: the families not served
+    by an expert) must then be the block alone; the library serves it the observation without the family one-hot
+    (checkpoints.FamilyExpertPolicy)."""
     value = entry.get("base_observes_family", 1)
     if value not in (0, 1) or isinstance(value, float) and not value.is_integer():
         raise ConfigError(f"{where}.base_observes_family: expected 0 or 1, got {value!r}")
-    if value == 0:
-        from sim_bridge.skill_envs import families
-
-        prefix = families.FAMILY_KEY_PREFIX
-        experts = entry.get("family_experts", [])
-        base = sorted(key[len(prefix):] for key in entry if key.startswith(prefix) and key[len(prefix):] not in experts)
-        if base != ["block"] or not experts:
-            raise ConfigError(f"{where}.base_observes_family: 0 needs family experts and the block as the base "
-                              f"policy's only family, got base families {base}")
+    if value == 0 and (sorted(base_families) != ["block"] or not experts):
+        raise ConfigError(f"{where}.base_observes_family: 0 needs family experts and the block as the base "
+                          f"policy's only family, got base families {sorted(base_families)}")
     return bool(value)
 
 
@@ -183,8 +182,8 @@ def _check_training_values(defaults: dict[str, Any], entry: dict[str, Any], wher
     if entry.get("start_bank_share") is not None:   # a share of the held starts drawn from the bank
         validation.number(entry["start_bank_share"], f"{where}.start_bank_share", gt=0, le=1)
     for key, value in entry.items():
-        if key not in ("max_steps", "action_axes", "reward", "randomization", "sac", "start_bank", "family_experts",
-                       "base_observes_family", "expert_settings"):
+        if key not in ("max_steps", "action_axes", "reward", "randomization", "sac", "start_bank",
+                       *FAMILY_EXPERT_KEYS):
             # the skill's own settings (target_lift_m, hold_steps, success_radius_m, ...): positive numbers
             validation.number(value, f"{where}.{key}", gt=0)
     for section, at in ((validation.require_key(defaults, "reward", d), f"{d}.reward"),

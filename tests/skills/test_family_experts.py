@@ -217,3 +217,9 @@ def test_bad_expert_settings_are_a_clear_error(settings, message, tmp_path, monk
                      family_experts=["cup"], base_observes_family=0, expert_settings=settings)
     with pytest.raises(ConfigError, match=message):
         load_skill_config("move")
+
+
+def test_the_cli_offers_exactly_the_object_families():
+    from vtdp_ros.commands.skills import OBJECT_FAMILIES
+
+    assert OBJECT_FAMILIES == list(families.FAMILIES)   # spelled out there to keep pybullet out of CLI start-up

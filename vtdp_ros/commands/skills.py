@@ -9,6 +9,8 @@ from pathlib import Path
 from vtdp_ros import arguments
 
 LEARNED_SKILLS = ["grasp", "rotate", "move", "lateral_move", "horizontal_pull", "open_lid"]
+# sim_bridge.skill_envs.families.FAMILIES, spelled out: importing it (pybullet) would slow every vtdp command's start
+OBJECT_FAMILIES = ["block", "knob", "handle", "cup"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         command.add_argument("--models-dir", default=None,
                              type=arguments.output_dir if name == "train" else arguments.existing_dir)
         command.add_argument("--seed", type=arguments.seed, default=0)
-        command.add_argument("--family", default=None, choices=["block", "knob", "handle", "cup"],
+        command.add_argument("--family", default=None, choices=OBJECT_FAMILIES,
                              help="a family expert of the skill (skill_training.yaml family_experts): train / "
                                   "evaluate that policy alone on its family (experts/<family>/)")
     train = sub.choices["train"]
@@ -50,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     select.add_argument("--seed", type=arguments.seed, default=50,
                         help="validation seed (must not overlap the committed evaluation's seed 0 x 100 episodes)")
     select.add_argument("--json", action="store_true")
-    select.add_argument("--family", default=None, choices=["block", "knob", "handle", "cup"],
+    select.add_argument("--family", default=None, choices=OBJECT_FAMILIES,
                         help="select among a family expert's checkpoints (experts/<family>/)")
     select.set_defaults(func=_select)
     report = sub.add_parser("report", help="markdown table + force box plots + learning curves")

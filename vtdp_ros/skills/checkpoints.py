@@ -74,20 +74,21 @@ class FamilyExpertPolicy:
         if base_dim not in (library_dim, library_dim - len(FAMILIES)):
             raise CheckpointError(f"the base policy observes {base_dim} entries, the family experts "
                                   f"{library_dim}: neither the same nor the experts' without the family one-hot")
+        from sim_bridge.skill_envs.families import family_of_observation
+
         self.base, self.experts = base, dict(experts)
         self.base_sees_family = base_dim == library_dim
         self.observation_space, self.action_space = first.observation_space, base.action_space
+        self._family_of, self._one_hot_size = family_of_observation, len(FAMILIES)   # resolved once, not per step
 
     def policy_for(self, observation: np.ndarray) -> tuple[Any, np.ndarray]:
         """The policy for this observation, and the observation as that policy was trained to see it."""
-        from sim_bridge.skill_envs.families import FAMILIES, family_of_observation
-
-        family = family_of_observation(observation)
+        family = self._family_of(observation)
         if family in self.experts:
             return self.experts[family], observation
         if self.base_sees_family:
             return self.base, observation
-        return self.base, np.concatenate([observation[:-1 - len(FAMILIES)], observation[-1:]])
+        return self.base, np.concatenate([observation[:-1 - self._one_hot_size], observation[-1:]])
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[np.ndarray, Any]:

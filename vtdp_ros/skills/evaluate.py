@@ -93,10 +93,11 @@ def evaluate_skill(skill: str, force_penalty: bool = True, episodes: int = 100, 
         "success_by_family": {family: round(float(np.mean(v)), 4) for family, v in sorted(by_family.items())},
         "outcomes": dict(sorted(outcomes.items())),
     }
+    served_by_experts = family_experts(env.config.extra)
     if family is not None:
         figures["family_expert"] = family
-    elif family_experts(env.config.extra) and checkpoint is None:
-        figures["family_experts"] = family_experts(env.config.extra)
+    elif served_by_experts and checkpoint is None:
+        figures["family_experts"] = served_by_experts
     if reset_options:
         figures["reset_options"] = dict(reset_options)
     if save and checkpoint is None:
